@@ -1,0 +1,43 @@
+"""``cone-manipulator``: the command-line tool.
+
+Each subcommand lives in the module that owns its concept and exposes
+``cli_main(argv) -> int``; this file only dispatches, so importing the tool
+does not import rclpy, pymunk or matplotlib until a subcommand needs them.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from typing import Sequence
+
+#: subcommand -> (module, one-line help)
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "conformance": ("cone_manipulator.core.conformance", "check the model against a conformance vectors file"),
+    "figures": ("cone_manipulator.figures", "write PNG figures of a part's energy, shadows and graph"),
+}
+
+
+def _usage() -> str:
+    lines = ["usage: cone-manipulator <command> [options]", "", "commands:"]
+    lines += [f"  {name:<13} {help_text}" for name, (_, help_text) in SUBCOMMANDS.items()]
+    lines += ["", "'cone-manipulator <command> --help' shows a command's options."]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run a subcommand and return its exit status."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help"):
+        print(_usage())
+        return 0 if args else 2
+    command, rest = args[0], args[1:]
+    if command not in SUBCOMMANDS:
+        print(f"cone-manipulator: unknown command {command!r}\n\n{_usage()}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(SUBCOMMANDS[command][0])
+    return int(module.cli_main(rest) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
