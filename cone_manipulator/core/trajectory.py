@@ -1,0 +1,399 @@
+"""Time-parameterised joint trajectories for the two actuators ``hinge`` (phi) and ``tilt`` (beta).
+
+The planner produces a geometric path: waypoints in (phi, beta) joined by
+straight segments in joint space, with a settle pause (hold) after some
+waypoints. :func:`time_parameterise` gives every straight segment a
+synchronised trapezoidal (triangular when short) velocity profile along the
+path parameter, from rest to rest, so both joints start and stop together and
+the path stays exactly the straight segment.
+
+Representation: a :class:`JointTrajectory` is a list of points whose
+acceleration is constant from each point to the next (the value stored at a
+point holds until the next point). Every knot of the profile (start and end of
+each acceleration, cruise and hold phase, and each waypoint) is a point, so the
+points describe the analytic profile exactly and :meth:`JointTrajectory.sample`
+evaluates it without approximation, also after a ``to_dict``/``from_dict``
+round trip. Points between the knots, at most ``sample_period`` apart, serve
+followers that interpolate linearly between points.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from cone_manipulator.core.conventions import JOINT_NAMES
+
+#: Default spacing of the sampled points, s.
+DEFAULT_SAMPLE_PERIOD = 0.02
+
+#: Segments shorter than this (joint-space norm, rad) are skipped.
+ZERO_LENGTH_TOLERANCE = 1e-12
+
+#: Sine of the largest angle between two joint-space directions still treated as collinear.
+COLLINEAR_TOLERANCE = 1e-9
+
+#: A waypoint time this close (s) to a knot is that knot.
+_TIME_TOLERANCE = 1e-12
+
+_JOINT_COUNT = len(JOINT_NAMES)
+
+
+def _read_only(values: ArrayLike, shape: tuple[int, ...], what: str) -> NDArray[np.float64]:
+    """A finite, read-only float copy of ``values`` with the given shape (-1 = any length)."""
+    array = np.array(values, dtype=float)
+    if array.ndim != len(shape) or any(want not in (-1, got) for want, got in zip(shape, array.shape)):
+        expected = "x".join("N" if n == -1 else str(n) for n in shape)
+        raise ValueError(f"{what} must have shape ({expected}), got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{what} must be finite, got {array.tolist()}")
+    array.setflags(write=False)
+    return array
+
+
+def _joint_limits(values: ArrayLike, what: str) -> NDArray[np.float64]:
+    """Per-joint limits as a (2,) array, validated finite and positive."""
+    limits = _read_only(values, (_JOINT_COUNT,), f"{what} (one per joint {JOINT_NAMES})")
+    if np.any(limits <= 0.0):
+        raise ValueError(f"{what} must be positive, got {limits.tolist()}")
+    return limits
+
+
+def _evaluate_piecewise(
+    knot_times: NDArray[np.float64],
+    positions: NDArray[np.float64],
+    velocities: NDArray[np.float64],
+    accelerations: NDArray[np.float64],
+    t: ArrayLike,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Evaluate a constant-acceleration-between-knots profile at times ``t`` (at rest outside its span)."""
+    t = np.asarray(t, dtype=float)
+    if not np.all(np.isfinite(t)):
+        raise ValueError("sample times must be finite")
+    index = np.clip(np.searchsorted(knot_times, t, side="right") - 1, 0, len(knot_times) - 1)
+    tau = (t - knot_times[index])[..., None]
+    inside = ((t >= knot_times[0]) & (t <= knot_times[-1]))[..., None]
+    tau = np.where(inside, tau, 0.0)
+    acc = np.where(inside, accelerations[index], 0.0)
+    vel = np.where(inside, velocities[index] + acc * tau, 0.0)
+    pos = positions[index] + velocities[index] * tau + 0.5 * acc * tau**2
+    return pos, vel, acc
+
+
+@dataclass(frozen=True, eq=False)
+class JointTrajectory:
+    """A trajectory of the joints ``hinge`` and ``tilt``: points with constant acceleration between them.
+
+    ``waypoint_times[k]`` is the time at which the trajectory reaches the
+    planner's waypoint ``k`` (the start of its hold); it is empty when the
+    trajectory did not come from :func:`time_parameterise` (e.g. ``from_dict``).
+    """
+
+    times: NDArray[np.float64]
+    positions: NDArray[np.float64]
+    velocities: NDArray[np.float64]
+    accelerations: NDArray[np.float64]
+    waypoint_times: NDArray[np.float64] = field(default_factory=lambda: np.empty(0))
+
+    def __post_init__(self) -> None:
+        """Validate shapes and time order, and freeze the arrays."""
+        times = _read_only(self.times, (-1,), "times")
+        if times.size == 0:
+            raise ValueError("a trajectory needs at least one point")
+        if times[0] < 0.0 or np.any(np.diff(times) <= 0.0):
+            raise ValueError("times must be non-negative and strictly increasing")
+        object.__setattr__(self, "times", times)
+        for name in ("positions", "velocities", "accelerations"):
+            object.__setattr__(self, name, _read_only(getattr(self, name), (times.size, _JOINT_COUNT), name))
+        object.__setattr__(self, "waypoint_times", _read_only(self.waypoint_times, (-1,), "waypoint_times"))
+
+    @property
+    def joint_names(self) -> tuple[str, str]:
+        """Names of the joints, in column order."""
+        return JOINT_NAMES
+
+    @property
+    def duration(self) -> float:
+        """Time of the last point, s."""
+        return float(self.times[-1])
+
+    def sample(self, t: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Exact (position, velocity, acceleration) at times ``t``, each of shape ``t.shape + (2,)``.
+
+        The acceleration is right-continuous; before the first and after the
+        last point the joints are at rest at the first/last position.
+        """
+        return _evaluate_piecewise(self.times, self.positions, self.velocities, self.accelerations, t)
+
+    def check_limits(
+        self,
+        max_velocity: ArrayLike,
+        max_acceleration: ArrayLike,
+        position_bounds: Sequence[tuple[float, float]] | None = None,
+        tol: float = 1e-9,
+    ) -> list[str]:
+        """Violations of per-joint velocity, acceleration and (optional) position limits; empty when fine.
+
+        The check is exact for the whole profile, not only the points: speed is
+        linear and acceleration constant between points, and a position
+        extremum inside an interval is checked where the velocity crosses zero.
+        """
+        v_max = _joint_limits(max_velocity, "max_velocity")
+        a_max = _joint_limits(max_acceleration, "max_acceleration")
+        step = np.diff(self.times)[:, None]
+        arriving = self.velocities[:-1] + self.accelerations[:-1] * step  # left limit at the next point
+        checks = (
+            ("velocity", np.concatenate([self.velocities, arriving]), np.concatenate([self.times, self.times[1:]]),
+             v_max, "rad/s"),
+            ("acceleration", self.accelerations, self.times, a_max, "rad/s^2"),
+        )
+        violations = []
+        for kind, values, times, limit, unit in checks:
+            magnitudes = np.abs(values)
+            for joint, name in enumerate(JOINT_NAMES):
+                worst = int(np.argmax(magnitudes[:, joint]))
+                if magnitudes[worst, joint] > limit[joint] + tol:
+                    violations.append(f"{name} {kind} {magnitudes[worst, joint]:.6g} {unit} exceeds the limit "
+                                      f"{limit[joint]:.6g} {unit} at t={times[worst]:.6g} s")
+        if position_bounds is not None:
+            violations += self._position_violations(position_bounds, tol)
+        return violations
+
+    def _position_violations(self, position_bounds: Sequence[tuple[float, float]], tol: float) -> list[str]:
+        """Violations of per-joint (low, high) position bounds, including extrema between points."""
+        bounds = _read_only(position_bounds, (_JOINT_COUNT, 2), "position_bounds (a (low, high) pair per joint)")
+        if np.any(bounds[:, 0] > bounds[:, 1]):
+            raise ValueError(f"position_bounds must have low <= high, got {bounds.tolist()}")
+        step = np.diff(self.times)[:, None]
+        vel, acc = self.velocities[:-1], self.accelerations[:-1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tau = np.where(acc != 0.0, -vel / acc, -1.0)
+        interior = (tau > 0.0) & (tau < step)
+        tau = np.where(interior, tau, 0.0)
+        extrema = np.where(interior, self.positions[:-1] + vel * tau + 0.5 * acc * tau**2, self.positions[:-1])
+        candidates = np.concatenate([self.positions, extrema])
+        candidate_times = np.concatenate([np.repeat(self.times[:, None], _JOINT_COUNT, 1),
+                                          self.times[:-1, None] + tau])
+        violations = []
+        for joint, name in enumerate(JOINT_NAMES):
+            low, high = bounds[joint]
+            for side, excess in (("below", low - candidates[:, joint]), ("above", candidates[:, joint] - high)):
+                worst = int(np.argmax(excess))
+                if excess[worst] > tol:
+                    violations.append(f"{name} position {candidates[worst, joint]:.6g} rad is {side} the bound "
+                                      f"[{low:.6g}, {high:.6g}] at t={candidate_times[worst, joint]:.6g} s")
+        return violations
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict ``{"joint_names": [...], "points": [{"t", "positions", "velocities", "accelerations"}]}``."""
+        return {
+            "joint_names": list(JOINT_NAMES),
+            "points": [
+                {"t": t, "positions": q, "velocities": v, "accelerations": a}
+                for t, q, v, a in zip(self.times.tolist(), self.positions.tolist(),
+                                      self.velocities.tolist(), self.accelerations.tolist())
+            ],
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "JointTrajectory":
+        """Read a trajectory written by :meth:`to_dict`."""
+        try:
+            names, points = data["joint_names"], data["points"]
+        except (KeyError, TypeError):
+            raise ValueError("a trajectory dict needs the keys 'joint_names' and 'points'") from None
+        if tuple(names) != JOINT_NAMES:
+            raise ValueError(f"joint_names must be {list(JOINT_NAMES)}, got {list(names)}")
+        keys = ("t", "positions", "velocities", "accelerations")
+        try:
+            columns = {key: [point[key] for point in points] for key in keys}
+        except (KeyError, TypeError):
+            raise ValueError(f"every trajectory point needs the keys {list(keys)}") from None
+        return cls(times=columns["t"], positions=columns["positions"],
+                   velocities=columns["velocities"], accelerations=columns["accelerations"])
+
+
+@dataclass(frozen=True)
+class _Profile:
+    """A rest-to-rest trapezoidal motion of path length ``length`` along unit joint-space ``direction``."""
+
+    start: NDArray[np.float64]
+    direction: NDArray[np.float64]
+    length: float
+    peak_speed: float
+    acceleration: float
+
+    @classmethod
+    def fastest(cls, start: NDArray[np.float64], end: NDArray[np.float64],
+                max_velocity: NDArray[np.float64], max_acceleration: NDArray[np.float64]) -> "_Profile":
+        """The minimum-time straight profile from ``start`` to ``end`` within per-joint limits."""
+        displacement = end - start
+        length = float(np.linalg.norm(displacement))
+        direction = displacement / length
+        with np.errstate(divide="ignore", over="ignore"):
+            speed_limit = float(np.min(max_velocity / np.abs(direction)))
+            acceleration = float(np.min(max_acceleration / np.abs(direction)))
+        peak_speed = min(speed_limit, math.sqrt(acceleration * length))
+        return cls(start, direction, length, peak_speed, acceleration)
+
+    @property
+    def ramp_time(self) -> float:
+        """Duration of the acceleration (and of the deceleration) phase, s."""
+        return self.peak_speed / self.acceleration
+
+    @property
+    def ramp_length(self) -> float:
+        """Path length covered while accelerating, rad."""
+        return 0.5 * self.peak_speed * self.ramp_time
+
+    @property
+    def cruise_time(self) -> float:
+        """Duration of the constant-speed phase (0 for a triangular profile), s."""
+        return max(0.0, (self.length - 2.0 * self.ramp_length) / self.peak_speed)
+
+    @property
+    def duration(self) -> float:
+        """Total duration, s."""
+        return 2.0 * self.ramp_time + self.cruise_time
+
+    def time_at(self, distance: float) -> float:
+        """Time at which the path parameter reaches ``distance`` (0 <= distance <= length)."""
+        if distance <= self.ramp_length:
+            return math.sqrt(2.0 * distance / self.acceleration)
+        if distance <= self.length - self.ramp_length:
+            return self.ramp_time + (distance - self.ramp_length) / self.peak_speed
+        return self.duration - math.sqrt(2.0 * max(0.0, self.length - distance) / self.acceleration)
+
+    def phases(self) -> list[tuple[float, float, float, float]]:
+        """(start time, start distance, start speed, acceleration) of each phase of positive duration."""
+        phases = [(0.0, 0.0, 0.0, self.acceleration)]
+        if self.cruise_time > 0.0:
+            phases.append((self.ramp_time, self.ramp_length, self.peak_speed, 0.0))
+        phases.append((self.ramp_time + self.cruise_time, self.length - self.ramp_length, self.peak_speed,
+                       -self.acceleration))
+        return phases
+
+
+def _holds_per_waypoint(holds: Sequence[float] | Mapping[int, float] | None, count: int) -> NDArray[np.float64]:
+    """Hold durations as a (count,) array from a per-waypoint sequence, an {index: seconds} mapping or None."""
+    if holds is None:
+        return np.zeros(count)
+    if isinstance(holds, Mapping):
+        per_waypoint = np.zeros(count)
+        for index, seconds in holds.items():
+            if not isinstance(index, (int, np.integer)) or not -count <= index < count:
+                raise ValueError(f"hold index {index!r} is not a waypoint index (0..{count - 1})")
+            per_waypoint[index] = seconds
+        holds = per_waypoint
+    per_waypoint = np.asarray(holds, dtype=float)
+    if per_waypoint.shape != (count,):
+        raise ValueError(f"holds must give one duration per waypoint ({count}), got shape {per_waypoint.shape}")
+    if not np.all(np.isfinite(per_waypoint)) or np.any(per_waypoint < 0.0):
+        raise ValueError(f"holds must be finite and non-negative, got {per_waypoint.tolist()}")
+    return per_waypoint
+
+
+def _stop_indices(waypoints: NDArray[np.float64], holds: NDArray[np.float64], merge_collinear: bool) -> list[int]:
+    """Indices of the waypoints at which the trajectory comes to rest (always the first and the last)."""
+    count = len(waypoints)
+    if not merge_collinear:
+        return list(range(count))
+    displacements = np.diff(waypoints, axis=0)
+    lengths = np.linalg.norm(displacements, axis=1)
+    moving = np.flatnonzero(lengths > ZERO_LENGTH_TOLERANCE)
+    directions = displacements[moving] / lengths[moving, None]
+    stops = [0]
+    for k in range(1, count - 1):
+        incoming, outgoing = np.searchsorted(moving, k) - 1, np.searchsorted(moving, k)
+        if holds[k] > 0.0 or incoming < 0 or outgoing >= len(moving):
+            stops.append(k)
+            continue
+        u, w = directions[incoming], directions[outgoing]
+        if abs(u[0] * w[1] - u[1] * w[0]) > COLLINEAR_TOLERANCE or np.dot(u, w) <= 0.0:
+            stops.append(k)
+    return stops + [count - 1] if count > 1 else stops
+
+
+def time_parameterise(
+    waypoints: ArrayLike,
+    holds: Sequence[float] | Mapping[int, float] | None = None,
+    *,
+    max_velocity: ArrayLike,
+    max_acceleration: ArrayLike,
+    sample_period: float = DEFAULT_SAMPLE_PERIOD,
+    merge_collinear: bool = False,
+) -> JointTrajectory:
+    """Time-parameterise a straight-segment joint path (N x (phi, beta)) from rest to rest.
+
+    ``holds`` gives the pause (s, at zero velocity) after each waypoint, as a
+    length-N sequence or an ``{index: seconds}`` mapping. Each segment is a
+    minimum-time trapezoidal profile within the per-joint limits, starting and
+    ending at rest; with ``merge_collinear``, consecutive collinear segments
+    without a hold between them share one profile (no stop in between).
+    Zero-length segments are skipped.
+    """
+    points = _read_only(waypoints, (-1, _JOINT_COUNT), "waypoints (N x (phi, beta))")
+    if len(points) == 0:
+        raise ValueError("waypoints must contain at least one point")
+    hold_times = _holds_per_waypoint(holds, len(points))
+    v_max = _joint_limits(max_velocity, "max_velocity")
+    a_max = _joint_limits(max_acceleration, "max_acceleration")
+    if not (math.isfinite(sample_period) and sample_period > 0.0):
+        raise ValueError(f"sample_period must be positive and finite, got {sample_period!r}")
+
+    knot_times: list[float] = []
+    knot_states: list[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]] = []
+    waypoint_times = np.zeros(len(points))
+    rest = np.zeros(_JOINT_COUNT)
+    clock, here = 0.0, points[0]
+
+    def hold(index: int) -> None:
+        nonlocal clock
+        if hold_times[index] > 0.0:
+            knot_times.append(clock)
+            knot_states.append((here, rest, rest))
+            clock += float(hold_times[index])
+
+    stops = _stop_indices(points, hold_times, merge_collinear)
+    hold(stops[0])
+    for first, last in zip(stops[:-1], stops[1:]):
+        if np.linalg.norm(points[last] - here) > ZERO_LENGTH_TOLERANCE:
+            profile = _Profile.fastest(here, points[last], v_max, a_max)
+            for start_time, distance, speed, acceleration in profile.phases():
+                knot_times.append(clock + start_time)
+                knot_states.append((profile.start + profile.direction * distance, profile.direction * speed,
+                                    profile.direction * acceleration))
+            for k in range(first + 1, last):
+                distance = float(np.clip(np.dot(points[k] - profile.start, profile.direction), 0.0, profile.length))
+                waypoint_times[k] = clock + profile.time_at(distance)
+            clock, here = clock + profile.duration, points[last]
+        else:
+            waypoint_times[first + 1:last] = clock
+        waypoint_times[last] = clock
+        hold(last)
+    knot_times.append(clock)
+    knot_states.append((here, rest, rest))
+    return _sampled_trajectory(np.array(knot_times), knot_states, waypoint_times, sample_period)
+
+
+def _sampled_trajectory(
+    knot_times: NDArray[np.float64],
+    knot_states: list[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]],
+    waypoint_times: NDArray[np.float64],
+    sample_period: float,
+) -> JointTrajectory:
+    """Sample the knot profile at every knot, every waypoint time and at most ``sample_period`` apart."""
+    positions, velocities, accelerations = (np.array(column) for column in zip(*knot_states))
+    extra = waypoint_times[np.min(np.abs(waypoint_times[:, None] - knot_times[None, :]), axis=1) > _TIME_TOLERANCE]
+    anchors = np.unique(np.concatenate([knot_times, extra]))
+    gaps = np.diff(anchors)
+    steps = np.maximum(1, np.ceil(gaps / sample_period - 1e-9)).astype(int)
+    step_in_gap = np.arange(steps.sum()) - np.repeat(np.cumsum(steps) - steps, steps)
+    times = np.append(np.repeat(anchors[:-1], steps) + step_in_gap * np.repeat(gaps / steps, steps), anchors[-1])
+    pos, vel, acc = _evaluate_piecewise(knot_times, positions, velocities, accelerations, times)
+    return JointTrajectory(times=times, positions=pos, velocities=vel, accelerations=acc,
+                           waypoint_times=waypoint_times)
