@@ -1,0 +1,652 @@
+"""Quasi-static, frictionless mechanics of a planar part in the two-palm cone.
+
+Implements the model of ``docs/cone-model.md`` (conventions in :mod:`conventions`):
+
+- placement: at cone-frame orientation psi the part is pushed into the cone until it
+  touches both palm LINES (:func:`cg_position`, :func:`support_vertices`);
+- the potential energy U(psi), the world height of the CG (:func:`potential_energy`);
+- the candidate states, an edge flush on a palm (:func:`all_states`), their flush
+  placement (:func:`rest_pose`) and the three stability conditions
+  (:func:`check_state`, :func:`stable_states`, :func:`stable_beta_intervals`), with
+  U's one-sided slopes at the flush orientation in closed form (:func:`flush_slopes`);
+- the quasi-static fall from any orientation and its energy margin (:func:`fall`).
+
+Closed forms used throughout. Let ``h(a) = max_i v_i . (cos a, sin a)`` be the support
+function of the hull (v_i relative to the CG, part frame). The CG's distance from the
+palm line P is ``d_P(psi) = h(theta_P)`` with ``theta_L = phi/2 + pi - psi`` and
+``theta_R = -phi/2 - psi`` (the part-frame direction of the outward normal -n_P), and
+``U = lam_L d_L + lam_R d_R`` with (lam_L, lam_R) the gravity weights. Between flush
+orientations the touching vertices do not change, so U = A cos psi + B sin psi there:
+a concave sinusoid (U > 0 when the part is caught), with a convex kink at each flush
+orientation. Minima of U are therefore flush kinks and maxima have the value hypot(A, B).
+
+At the flush orientation of edge k on palm P everything is written in the palm frame F
+(x along u_P from the hinge, y along the inward normal n_P): the part's shape in F does
+not depend on phi and the other palm is the ray at angle phi from the x axis, for either
+palm. Per part these tables are computed once and cached (keyed by the Part object).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import weakref
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .conventions import (Palm, StateId, flush_psi, flush_theta, gravity_weights, is_caught, palm_direction,
+                          palm_normal, rotation, world_up_in_cone, wrap_angle)
+from .part import Part
+
+TWO_PI = 2.0 * math.pi
+
+#: A start orientation within this of a flush orientation (rad) is taken to be at that kink.
+KINK_SNAP = 1e-9
+
+#: Flush orientations closer than this (rad) are one kink (a double-flush placement).
+KINK_MERGE = 1e-12
+
+#: Distance (relative to the part's radius) within which a vertex counts as touching a palm line.
+TOUCH_TOLERANCE = 1e-9
+
+#: Outcomes of :func:`fall`.
+OUTCOME_REST = "rest"
+OUTCOME_FALL = "fall"
+OUTCOME_DROP = "drop"
+OUTCOME_UNSUPPORTED = "unsupported"
+
+
+class Condition(enum.Enum):
+    """Result of checking a state: STABLE, or the first of the doc's conditions 1, 2, 3 that fails."""
+
+    STABLE = 0
+    NOT_CAUGHT = 1
+    NOT_MINIMUM = 2
+    OFF_PALM = 3
+
+
+@dataclass(frozen=True)
+class Contact:
+    """A hull vertex touching a palm; ``s`` is its distance from the hinge along the palm (m)."""
+
+    palm: Palm
+    vertex_index: int
+    point_cone: tuple[float, float]
+    s: float
+
+
+class FlushPlacement(NamedTuple):
+    """Where a state's flush placement puts the part: palm coordinates of the CG and of the contacts."""
+
+    s_cg: float              # CG's coordinate along the flush palm, m
+    height: float            # CG's height above the flush palm, m
+    s_first: float           # palm coordinate of the flush edge's vertex k
+    s_second: float          # palm coordinate of the flush edge's vertex k+1
+    s_other: float           # palm coordinate of the vertex on the other palm
+    second_vertex: int       # index of vertex k+1
+    other_vertex: int        # index of the vertex on the other palm
+
+
+@dataclass(frozen=True)
+class RestPose:
+    """The flush placement of a state at (phi, beta): its edge on ``state.palm``, a vertex on the other.
+
+    Attributes:
+        state: the state (edge, palm).
+        phi, beta: the cone configuration.
+        theta: world orientation of the part frame, in (-pi, pi].
+        psi: cone-frame orientation (theta - beta), in (-pi, pi].
+
+    ``placement``, ``cg_cone``, ``cg_world`` and ``contacts`` are derived on first use
+    (so that :func:`stable_states` stays fast).
+    """
+
+    state: StateId
+    phi: float
+    beta: float
+    theta: float
+    psi: float
+    part: Part = field(repr=False, compare=False)
+
+    @cached_property
+    def placement(self) -> FlushPlacement:
+        """Palm coordinates of the CG and the contacts, and the contact vertices."""
+        geo = _geometry(self.part)
+        cand = _resolve(self.part, self.state)
+        flush = _flush(geo, cand, self.phi)
+        return FlushPlacement(float(flush.s_cg), float(flush.height), float(flush.s_first), float(flush.s_second),
+                              float(flush.s_other), (self.state.edge_index + 1) % geo.count, int(flush.other_vertex))
+
+    @cached_property
+    def cg_cone(self) -> tuple[float, float]:
+        """CG position in the cone frame (hinge at the origin), m."""
+        palm = self.state.palm
+        placement = self.placement
+        point = placement.s_cg * palm_direction(self.phi, palm) + placement.height * palm_normal(self.phi, palm)
+        return float(point[0]), float(point[1])
+
+    @cached_property
+    def cg_world(self) -> tuple[float, float]:
+        """CG position in the world frame (hinge at the origin), m."""
+        point = rotation(self.beta) @ np.array(self.cg_cone)
+        return float(point[0]), float(point[1])
+
+    @cached_property
+    def contacts(self) -> tuple[Contact, ...]:
+        """The flush edge's end vertices k and k+1 on ``state.palm``, then the vertex on the other palm."""
+        palm, edge = self.state.palm, self.state.edge_index
+        p = self.placement
+        on_palm = palm_direction(self.phi, palm)
+        on_other = palm_direction(self.phi, palm.other)
+
+        def contact(which: Palm, vertex: int, s: float, direction: NDArray) -> Contact:
+            return Contact(which, vertex, (float(s * direction[0]), float(s * direction[1])), s)
+
+        return (contact(palm, edge, p.s_first, on_palm), contact(palm, p.second_vertex, p.s_second, on_palm),
+                contact(palm.other, p.other_vertex, p.s_other, on_other))
+
+    @property
+    def max_palm_coordinate(self) -> float:
+        """Largest palm coordinate s of the contacts (condition 3 is ``<= palm_length``), m."""
+        return max(self.placement.s_first, self.placement.s_second, self.placement.s_other)
+
+
+@dataclass(frozen=True)
+class StateCheck:
+    """Result of :func:`check_state`: the first failing condition (or STABLE) and the flush pose."""
+
+    condition: Condition
+    pose: RestPose
+
+    @property
+    def stable(self) -> bool:
+        """True when all three conditions hold."""
+        return self.condition is Condition.STABLE
+
+
+@dataclass(frozen=True)
+class FallResult:
+    """Quasi-static fall of a part released at rest (see :func:`fall`).
+
+    Attributes:
+        outcome: "rest", "fall", "drop" or "unsupported".
+        target: the state the part ends in ("rest"/"fall"), else None.
+        target_theta: world orientation in that state, else None.
+        target_stable: the target satisfies all three conditions at (phi, beta) with the palm length.
+        energy_margin: U(next local maximum beyond the target, in the fall direction) - U(start), m;
+            for "rest" the depth of the well (the lower of its two maxima minus U); None otherwise.
+        direction: +1 or -1, the sense of the rotation in psi (0 for rest, drop, unsupported).
+        normalised_margin: energy_margin / part.radius (dimensionless), or None.
+    """
+
+    outcome: str
+    target: StateId | None = None
+    target_theta: float | None = None
+    target_stable: bool = False
+    energy_margin: float | None = None
+    direction: int = 0
+    normalised_margin: float | None = None
+
+
+# ----------------------------------------------------------------------------------------------
+# Per-part tables.
+
+class _Geometry:
+    """Phi-independent tables of one part, indexed by candidate c (left edges 0..N-1, then right).
+
+    ``x_table[c, i]``, ``y_table[c, i]``: vertex i relative to the CG in the palm frame F of
+    candidate c (x along the palm away from the hinge, y along the inward normal).
+    """
+
+    def __init__(self, part: Part) -> None:
+        v = np.array(part.hull_from_cg, dtype=float)
+        n = len(v)
+        alpha = np.array(part.edge_normal_angles, dtype=float)
+        self.vertices = v
+        self.count = n
+        self.radius = part.radius
+        self.alpha0 = float(alpha[0])
+        # Normal angles measured from edge 0's, ascending in [0, 2pi) for a CCW hull.
+        self.normal_offsets = np.mod(alpha - self.alpha0, TWO_PI)
+        if np.any(np.diff(self.normal_offsets) <= 0.0):
+            raise ValueError(f"part {part.name!r}: hull edge normals are not in counter-clockwise order")
+        self.states: tuple[StateId, ...] = tuple(
+            StateId(k, float(alpha[k]), palm) for palm in (Palm.LEFT, Palm.RIGHT) for k in range(n))
+        edge = np.tile(np.arange(n), 2)
+        self.edge = edge
+        self.is_left = np.repeat([True, False], n)
+        #: +1 on the right palm, -1 on the left: the other palm's outward normal, in the part
+        #: frame, is at alpha + pi + sign*phi in the flush orientation.
+        self.sign = np.where(self.is_left, -1.0, 1.0)
+        alpha_c = alpha[edge]
+        self.other_base = np.mod(alpha_c + math.pi - self.alpha0, TWO_PI)
+        # The flush orientation is affine in phi (slope +-1/2, the paper's eq. 3); take it from
+        # conventions.flush_psi once: psi_flush(phi) = psi_at_zero + psi_rate * phi.
+        self.psi_at_zero = np.concatenate([flush_psi(alpha, Palm.LEFT, 0.0), flush_psi(alpha, Palm.RIGHT, 0.0)])
+        at_one = np.concatenate([flush_psi(alpha, Palm.LEFT, 1.0), flush_psi(alpha, Palm.RIGHT, 1.0)])
+        self.psi_rate = np.round(2.0 * wrap_angle(at_one - self.psi_at_zero)) / 2.0
+        normal = np.stack([np.cos(alpha_c), np.sin(alpha_c)], -1)
+        tangent = np.stack([-normal[:, 1], normal[:, 0]], -1)
+        self.x_table = self.sign[:, None] * (tangent @ v.T)
+        self.y_table = -(normal @ v.T)
+        rows = np.arange(2 * n)
+        self.height = -self.y_table[rows, edge]                    # CG height above the flush palm
+        self.x_first = self.x_table[rows, edge]                    # vertex k
+        self.x_second = self.x_table[rows, (edge + 1) % n]         # vertex k+1
+        self.x_flat = self.x_table.ravel()
+        self.y_flat = self.y_table.ravel()
+        self.row_offset = rows * n
+
+    def support_offsets(self, direction_offset: NDArray) -> NDArray[np.intp]:
+        """Support vertex for part-frame directions given as offsets from edge 0's normal.
+
+        For a direction exactly on an edge normal it is the edge's start vertex (the
+        support just below that direction).
+        """
+        return np.searchsorted(self.normal_offsets, np.mod(direction_offset, TWO_PI), side="left") % self.count
+
+    def candidate(self, edge_index: int, palm: Palm | str) -> int:
+        """Candidate index of (edge, palm)."""
+        return int(edge_index) + (0 if Palm.parse(palm) is Palm.LEFT else self.count)
+
+
+_GEOMETRY_CACHE: "weakref.WeakKeyDictionary[Part, _Geometry]" = weakref.WeakKeyDictionary()
+
+
+def _geometry(part: Part) -> _Geometry:
+    """The cached tables of ``part`` (keyed by the Part object itself, not its name)."""
+    geometry = _GEOMETRY_CACHE.get(part)
+    if geometry is None:
+        geometry = _GEOMETRY_CACHE[part] = _Geometry(part)
+    return geometry
+
+
+class _Flush(NamedTuple):
+    """Flush placements of candidates (arrays broadcast over candidates and phi)."""
+
+    other_vertex: NDArray          # index of the vertex on the other palm
+    s_cg: NDArray                  # CG's coordinate along the flush palm
+    height: NDArray                # CG's height above the flush palm
+    s_first: NDArray               # palm coordinate of edge vertex k
+    s_second: NDArray              # palm coordinate of edge vertex k+1
+    s_other: NDArray               # palm coordinate of the other contact
+    slopes: tuple[NDArray, NDArray, NDArray, NDArray]
+
+
+def _trig(phi: ArrayLike) -> tuple:
+    """cos(phi), sin(phi), 2 cos(phi/2), 2 sin(phi/2) (math for a scalar: this is the hot path)."""
+    if np.ndim(phi) == 0:
+        phi = float(phi)  # type: ignore[arg-type]
+        return math.cos(phi), math.sin(phi), 2.0 * math.cos(0.5 * phi), 2.0 * math.sin(0.5 * phi)
+    return np.cos(phi), np.sin(phi), 2.0 * np.cos(0.5 * phi), 2.0 * np.sin(0.5 * phi)
+
+
+def _flush(geo: _Geometry, cand: ArrayLike | slice, phi: ArrayLike) -> _Flush:
+    """Closed-form flush placement and one-sided slopes of candidates ``cand`` at opening ``phi``."""
+    sign = geo.sign[cand]
+    other = geo.support_offsets(geo.other_base[cand] + sign * phi)
+    flat = geo.row_offset[cand] + other
+    x_o, y_o = geo.x_flat[flat], geo.y_flat[flat]
+    height = geo.height[cand]
+    cos_phi, sin_phi, two_cos, two_sin = _trig(phi)
+    # The other palm is the ray (cos phi, sin phi) in F, inward normal (sin phi, -cos phi).
+    s_cg = (height * cos_phi - (x_o * sin_phi - y_o * cos_phi)) / sin_phi
+    along_other = x_o * cos_phi + y_o * sin_phi          # u_O . (vertex - CG)
+    x_first, x_second = geo.x_first[cand], geo.x_second[cand]
+    # dU/dpsi = a sin(beta) + b cos(beta): a = (x + along_other) / (2 cos(phi/2)),
+    # b = sign * (along_other - x) / (2 sin(phi/2)), x the flush vertex that stays in contact
+    # (k+1 just before the flush orientation, k just after).
+    slopes = ((x_second + along_other) / two_cos, sign * (along_other - x_second) / two_sin,
+              (x_first + along_other) / two_cos, sign * (along_other - x_first) / two_sin)
+    return _Flush(other, s_cg, height, s_cg + x_first, s_cg + x_second,
+                  s_cg * cos_phi + height * sin_phi + along_other, slopes)
+
+
+def _is_minimum(slopes: tuple[NDArray, ...], beta: float) -> NDArray[np.bool_]:
+    """Condition 2 from the flush slopes: left derivative < 0 < right derivative."""
+    a_left, b_left, a_right, b_right = slopes
+    sin_b, cos_b = math.sin(beta), math.cos(beta)
+    return (a_left * sin_b + b_left * cos_b < 0.0) & (a_right * sin_b + b_right * cos_b > 0.0)
+
+
+def _on_palm(flush: _Flush, palm_length: float) -> NDArray[np.bool_] | bool:
+    """Condition 3: every contact within the palm length (s >= 0 holds by construction)."""
+    if math.isinf(palm_length):
+        return True
+    return np.maximum(np.maximum(flush.s_first, flush.s_second), flush.s_other) <= palm_length
+
+
+def _check_phi(phi: float) -> None:
+    if not 0.0 < phi < math.pi:
+        raise ValueError(f"cone opening phi must be in (0, pi), got {phi!r}")
+
+
+def _flush_psis(geo: _Geometry, cands: NDArray[np.intp] | slice, phi: float) -> NDArray[np.float64]:
+    """Flush orientations psi of candidates, in (-pi, pi] (:func:`conventions.flush_psi`, all at once)."""
+    return wrap_angle(geo.psi_at_zero[cands] + geo.psi_rate[cands] * phi)
+
+
+def _poses(part: Part, cands: NDArray[np.intp], phi: float, beta: float) -> list[RestPose]:
+    """RestPose objects of the candidates ``cands`` at (phi, beta)."""
+    geo = _geometry(part)
+    psi = _flush_psis(geo, cands, phi)
+    theta = wrap_angle(psi + beta)
+    states = geo.states
+    return [RestPose(states[cand], phi, beta, theta_c, psi_c, part)
+            for cand, theta_c, psi_c in zip(cands.tolist(), theta.tolist(), psi.tolist())]
+
+
+# ----------------------------------------------------------------------------------------------
+# States.
+
+def state_id(part: Part, edge_index: int, palm: Palm | str) -> StateId:
+    """The state "hull edge ``edge_index`` flush on ``palm``"."""
+    if not 0 <= int(edge_index) < part.vertex_count:
+        raise IndexError(f"part {part.name!r} has hull edges 0..{part.vertex_count - 1}, got {edge_index}")
+    geo = _geometry(part)
+    return geo.states[geo.candidate(edge_index, palm)]
+
+
+def all_states(part: Part) -> list[StateId]:
+    """All 2N candidate states: every hull edge on the left palm, then every edge on the right."""
+    return list(_geometry(part).states)
+
+
+def _resolve(part: Part, state: StateId) -> int:
+    """Candidate index of ``state``, checked against the part's edge normals."""
+    geo = _geometry(part)
+    if 0 <= state.edge_index < geo.count:
+        cand = geo.candidate(state.edge_index, state.palm)
+        if geo.states[cand].matches(state.edge_normal_angle, state.palm):
+            return cand
+    return geo.candidate(part.edge_index(state.edge_normal_angle), state.palm)  # KeyError lists the edges
+
+
+# ----------------------------------------------------------------------------------------------
+# Placement and potential energy.
+
+def _touching_normal_angles(phi: ArrayLike, psi: ArrayLike) -> tuple[NDArray, NDArray]:
+    """Part-frame directions of the outward normals -n_L, -n_R at cone orientation psi.
+
+    That is the normal angle an edge must have to lie flush on the palm at psi:
+    ``flush_psi(alpha, P, phi) = psi`` gives ``alpha = flush_psi(0, P, phi) - psi``.
+    """
+    psi = np.asarray(psi, dtype=float)
+    return flush_psi(0.0, Palm.LEFT, phi) - psi, flush_psi(0.0, Palm.RIGHT, phi) - psi
+
+
+def support_vertices(part: Part, phi: ArrayLike, psi: ArrayLike) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Hull vertex indices touching the left and the right palm line at cone orientation psi.
+
+    Vectorised (broadcast) over phi and psi. At a flush orientation (two vertices touch)
+    the one returned is the vertex that stays in contact as psi increases.
+    """
+    geo = _geometry(part)
+    angle_left, angle_right = _touching_normal_angles(phi, psi)
+    return geo.support_offsets(angle_left - geo.alpha0), geo.support_offsets(angle_right - geo.alpha0)
+
+
+def cg_position(part: Part, phi: ArrayLike, psi: ArrayLike) -> NDArray[np.float64]:
+    """Cone-frame CG position (..., 2) at orientation psi, pushed in until it touches both palm lines.
+
+    Solves ``n_P . t = d_P = max_i (-n_P) . R(psi) v_i`` for both palms (d_P: the CG's distance
+    from palm line P); vectorised (broadcast) over phi and psi.
+    """
+    v = _geometry(part).vertices
+    angle_left, angle_right = _touching_normal_angles(phi, psi)
+    left, right = support_vertices(part, phi, psi)
+    d_left = v[left, 0] * np.cos(angle_left) + v[left, 1] * np.sin(angle_left)
+    d_right = v[right, 0] * np.cos(angle_right) + v[right, 1] * np.sin(angle_right)
+    n_left, n_right = palm_normal(phi, Palm.LEFT), palm_normal(phi, Palm.RIGHT)
+    det = n_left[..., 0] * n_right[..., 1] - n_left[..., 1] * n_right[..., 0]
+    # Cramer's rule for the 2x2 system.
+    return np.stack([(d_left * n_right[..., 1] - d_right * n_left[..., 1]) / det,
+                     (d_right * n_left[..., 0] - d_left * n_right[..., 0]) / det], -1)
+
+
+def potential_energy(part: Part, phi: ArrayLike, beta: ArrayLike, psi: ArrayLike) -> NDArray[np.float64]:
+    """U(psi) = t . (sin beta, cos beta): world height of the CG above the hinge (m).
+
+    Vectorised (broadcast) over phi, beta and psi.
+    """
+    return np.sum(cg_position(part, phi, psi) * world_up_in_cone(beta), axis=-1)
+
+
+def flush_slopes(part: Part, edge_index: int, palm: Palm | str,
+                 phi: ArrayLike) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """(a_left, b_left, a_right, b_right): U's one-sided psi-derivatives at the flush orientation.
+
+    dU/dpsi just below the flush orientation is ``a_left*sin(beta) + b_left*cos(beta)``
+    and just above it ``a_right*sin(beta) + b_right*cos(beta)`` (m/rad). Condition 2 is
+    left < 0 < right. Vectorised over phi. With F the palm frame, x_k and x_k1 the flush
+    edge's end vertices and w the other contact's position along the other palm (all
+    relative to the CG): ``a = (x + w) / (2 cos(phi/2))``, ``b = +-(w - x) / (2 sin(phi/2))``
+    (+ on the right palm), x = x_k1 for the left derivative and x_k for the right one.
+    """
+    geo = _geometry(part)
+    cand = _resolve(part, state_id(part, edge_index, palm))
+    return _flush(geo, cand, np.asarray(phi, dtype=float)).slopes
+
+
+def rest_pose(part: Part, state: StateId, phi: float, beta: float) -> RestPose:
+    """The flush placement of ``state`` at (phi, beta), whether stable or not."""
+    _check_phi(phi)
+    return _poses(part, np.array([_resolve(part, state)]), phi, beta)[0]
+
+
+def check_state(part: Part, state: StateId, phi: float, beta: float, palm_length: float = math.inf) -> StateCheck:
+    """Check the doc's three stability conditions for ``state`` at (phi, beta).
+
+    ``condition`` is the first that fails, in the doc's order (caught, minimum, on the palm).
+    """
+    _check_phi(phi)
+    cand = _resolve(part, state)
+    flush = _flush(_geometry(part), cand, phi)
+    pose = _poses(part, np.array([cand]), phi, beta)[0]
+    if not is_caught(phi, beta):
+        condition = Condition.NOT_CAUGHT
+    elif not bool(_is_minimum(flush.slopes, beta)):
+        condition = Condition.NOT_MINIMUM
+    elif not bool(_on_palm(flush, palm_length)):
+        condition = Condition.OFF_PALM
+    else:
+        condition = Condition.STABLE
+    return StateCheck(condition, pose)
+
+
+def stable_states(part: Part, phi: float, beta: float, palm_length: float = math.inf) -> list[RestPose]:
+    """All stable states at (phi, beta) with that palm length, in :func:`all_states` order."""
+    _check_phi(phi)
+    if not is_caught(phi, beta):
+        return []
+    geo = _geometry(part)
+    flush = _flush(geo, slice(None), phi)
+    stable = _is_minimum(flush.slopes, beta) & _on_palm(flush, palm_length)
+    return _poses(part, np.flatnonzero(stable), phi, beta)
+
+
+# ----------------------------------------------------------------------------------------------
+# Stable beta intervals (closed form).
+
+def _positive_arcs(a: float, b: float, low: float, high: float) -> list[tuple[float, float]]:
+    """Maximal sub-intervals of [low, high] where ``a sin(beta) + b cos(beta) > 0``."""
+    radius = math.hypot(a, b)
+    if radius == 0.0:
+        return []
+    gamma = math.atan2(b, a)   # a sin + b cos = radius * sin(beta + gamma)
+    arcs = []
+    first = math.floor((low + gamma) / TWO_PI) - 1
+    for k in range(first, first + 3 + int((high - low) // TWO_PI)):
+        start, end = -gamma + k * TWO_PI, math.pi - gamma + k * TWO_PI
+        lo, hi = max(start, low), min(end, high)
+        if hi > lo:
+            arcs.append((lo, hi))
+    return arcs
+
+
+def _intersect(first: list[tuple[float, float]], second: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """Intersection of two sorted lists of disjoint intervals."""
+    out, i, j = [], 0, 0
+    while i < len(first) and j < len(second):
+        lo, hi = max(first[i][0], second[j][0]), min(first[i][1], second[j][1])
+        if hi > lo:
+            out.append((lo, hi))
+        if first[i][1] < second[j][1]:
+            i += 1
+        else:
+            j += 1
+    return out
+
+
+def stable_beta_intervals(part: Part, state: StateId, phi: float, palm_length: float = math.inf,
+                          beta_range: tuple[float, float] = (-1.5, 1.5)) -> list[tuple[float, float]]:
+    """Maximal beta intervals inside ``beta_range`` where ``state`` is stable at fixed phi.
+
+    Closed form, ascending: condition 1 is ``|beta| < pi/2 - phi/2``; condition 2's two
+    inequalities (see :func:`flush_slopes`) are each a half-circle of beta; condition 3
+    depends on phi only (the flush placement in the cone frame does not depend on beta).
+    The ends are where a condition becomes an equality (the open set's closure), or the
+    ends of ``beta_range``.
+    """
+    _check_phi(phi)
+    geo = _geometry(part)
+    flush = _flush(geo, _resolve(part, state), phi)
+    if not bool(_on_palm(flush, palm_length)):
+        return []
+    low, high = beta_range
+    limit = 0.5 * (math.pi - phi)
+    intervals = [(max(low, -limit), min(high, limit))] if min(high, limit) > max(low, -limit) else []
+    a_left, b_left, a_right, b_right = (float(x) for x in flush.slopes)
+    intervals = _intersect(intervals, _positive_arcs(-a_left, -b_left, low, high))
+    return _intersect(intervals, _positive_arcs(a_right, b_right, low, high))
+
+
+# ----------------------------------------------------------------------------------------------
+# Falls.
+
+def _contact_palm_coordinates(part: Part, phi: float, psi: float) -> NDArray[np.float64]:
+    """Palm coordinates s of every vertex touching a palm line at orientation psi."""
+    geo = _geometry(part)
+    t = cg_position(part, phi, psi)
+    points = t + geo.vertices @ rotation(psi).T
+    tol = TOUCH_TOLERANCE * geo.radius
+    coordinates = []
+    for palm in (Palm.LEFT, Palm.RIGHT):
+        touching = points @ palm_normal(phi, palm) <= tol
+        coordinates.append(points[touching] @ palm_direction(phi, palm))
+    return np.concatenate(coordinates)
+
+
+class _Landscape(NamedTuple):
+    """U over one turn from psi0: kinks at psi0 + kink[m], segment m = [kink[m], kink[m+1]]."""
+
+    kink: NDArray           # M+1 offsets from psi0, ascending, kink[M] = kink[0] + 2pi
+    cand: NDArray           # candidate flush at each kink (M)
+    coeff_a: NDArray        # U = A cos psi + B sin psi on segment m (M)
+    coeff_b: NDArray
+    slope_start: NDArray    # dU/dpsi at the start of segment m (M)
+    slope_end: NDArray      # dU/dpsi at the end of segment m (M)
+
+
+def _landscape(part: Part, phi: float, beta: float, psi0: float) -> _Landscape:
+    """Kinks and sinusoid segments of U(psi) over one turn starting at psi0."""
+    geo = _geometry(part)
+    offsets = np.mod(_flush_psis(geo, slice(None), phi) - psi0, TWO_PI)
+    offsets[(offsets < KINK_SNAP) | (offsets > TWO_PI - KINK_SNAP)] = 0.0
+    order = np.argsort(offsets, kind="stable")
+    offsets = offsets[order]
+    keep = np.concatenate([[True], np.diff(offsets) > KINK_MERGE])
+    kink = np.append(offsets[keep], offsets[0] + TWO_PI)
+    cand = order[keep]
+    middle = psi0 + 0.5 * (kink[:-1] + kink[1:])
+    left, right = support_vertices(part, phi, middle)
+    lam_left, lam_right = gravity_weights(phi, beta)
+    g_left, g_right = lam_left * palm_normal(phi, Palm.LEFT), lam_right * palm_normal(phi, Palm.RIGHT)
+    v_left, v_right = geo.vertices[left], geo.vertices[right]
+    # U = -(g_L . R(psi) v_L + g_R . R(psi) v_R) and R(psi) v = cos(psi) v + sin(psi) J v.
+    coeff_a = -(v_left @ g_left + v_right @ g_right)
+    coeff_b = -(v_left[:, 0] * g_left[1] - v_left[:, 1] * g_left[0]
+                + v_right[:, 0] * g_right[1] - v_right[:, 1] * g_right[0])
+    start, end = psi0 + kink[:-1], psi0 + kink[1:]
+    slope_start = -coeff_a * np.sin(start) + coeff_b * np.cos(start)
+    slope_end = -coeff_a * np.sin(end) + coeff_b * np.cos(end)
+    return _Landscape(kink, cand, coeff_a, coeff_b, slope_start, slope_end)
+
+
+def _next_maximum(land: _Landscape, after_kink: int, direction: int) -> float:
+    """U at the first local maximum beyond kink ``after_kink`` in ``direction``."""
+    m = len(land.cand)
+    if direction > 0:
+        segments = (after_kink + np.arange(m)) % m
+        found = land.slope_end[segments] <= 0.0
+    else:
+        segments = (after_kink - 1 - np.arange(m)) % m
+        found = land.slope_start[segments] >= 0.0
+    segment = segments[int(np.argmax(found))]
+    return float(math.hypot(land.coeff_a[segment], land.coeff_b[segment]))
+
+
+def fall(part: Part, phi: float, beta: float, theta_start: float, palm_length: float = math.inf) -> FallResult:
+    """Quasi-static fall of the part released at rest at world orientation ``theta_start``.
+
+    The part touches both palm lines. Outcomes, checked in this order:
+
+    - "drop": condition 1 fails at (phi, beta);
+    - "unsupported": a contact of the start placement lies beyond ``palm_length``;
+    - "rest": the start is a flush kink that is a local minimum of U (within 1e-9 rad);
+    - "fall": the part rotates in the sense in which U decreases, through the two-contact
+      valley, to the next local minimum of U, a flush kink (the target). An orientation
+      exactly at a smooth maximum of U falls towards +psi.
+
+    The target's ``target_stable`` checks all three conditions with ``palm_length``.
+    """
+    _check_phi(phi)
+    if not is_caught(phi, beta):
+        return FallResult(OUTCOME_DROP)
+    psi0 = float(wrap_angle(theta_start - beta))
+    if not math.isinf(palm_length) and np.max(_contact_palm_coordinates(part, phi, psi0)) > palm_length:
+        return FallResult(OUTCOME_UNSUPPORTED)
+    land = _landscape(part, phi, beta, psi0)
+    m = len(land.cand)
+    at_kink = land.kink[0] == 0.0
+    right_slope = land.slope_start                      # at kink m, from above
+    left_slope = np.roll(land.slope_end, 1)             # at kink m, from below
+    is_minimum = (left_slope < 0.0) & (right_slope > 0.0)
+    # psi0 lies on the last segment (which ends at psi0 + 2pi, or at kink 0 when not at a kink).
+    a_start, b_start = float(land.coeff_a[-1]), float(land.coeff_b[-1])
+    u_start = a_start * math.cos(psi0) + b_start * math.sin(psi0)
+    geo = _geometry(part)
+    if at_kink and is_minimum[0]:
+        depth = min(_next_maximum(land, 0, +1), _next_maximum(land, 0, -1)) - u_start
+        state = geo.states[int(land.cand[0])]
+        return FallResult(OUTCOME_REST, state, float(wrap_angle(psi0 + beta)),
+                          check_state(part, state, phi, beta, palm_length).stable, depth, 0, depth / geo.radius)
+    if at_kink:
+        direction = 1 if right_slope[0] <= 0.0 else -1
+    else:
+        direction = 1 if -a_start * math.sin(psi0) + b_start * math.cos(psi0) <= 0.0 else -1
+    if direction > 0:
+        order = (np.arange(m) + (1 if at_kink else 0)) % m
+    else:
+        order = (m - 1 - np.arange(m)) % m
+    target_kink = int(order[int(np.argmax(is_minimum[order]))])
+    if not is_minimum[target_kink]:
+        raise RuntimeError(f"no local minimum of U found for part {part.name!r} at phi={phi}, beta={beta}")
+    margin = _next_maximum(land, target_kink, direction) - u_start
+    state = geo.states[int(land.cand[target_kink])]
+    return FallResult(OUTCOME_FALL, state, float(wrap_angle(psi0 + land.kink[target_kink] + beta)),
+                      check_state(part, state, phi, beta, palm_length).stable, margin, direction,
+                      margin / geo.radius)
+
+
+def release_from_state(part: Part, state: StateId, phi: float, beta: float,
+                       palm_length: float = math.inf) -> FallResult:
+    """:func:`fall` of the part released at rest in ``state``'s flush orientation at (phi, beta).
+
+    This is what happens just outside a shadow's boundary (the conformance vectors' exits).
+    """
+    return fall(part, phi, beta, float(flush_theta(state.edge_normal_angle, state.palm, phi, beta)), palm_length)

@@ -1,0 +1,400 @@
+"""The cone model's mechanics: the paper's facts, invariances, and agreement with brute force."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cone_manipulator.core.conventions import (Palm, StateId, angle_difference, catch_limit, flush_psi, palm_direction,
+                                               palm_normal, rotation, wrap_angle)
+from cone_manipulator.core.mechanics import (Condition, all_states, cg_position, check_state, fall, flush_slopes,
+                                             potential_energy, release_from_state, rest_pose, stable_beta_intervals,
+                                             stable_states, state_id, support_vertices)
+from cone_manipulator.core.part import Part, load_parts_library, make_part
+
+GRID = 40000
+PSI_GRID = np.linspace(-math.pi, math.pi, GRID, endpoint=False)
+
+
+def random_convex_part(rng: np.random.Generator, count: int | None = None, size: float = 0.03) -> Part:
+    """A random convex polygon (points on a random ellipse) with a random CG strictly inside."""
+    count = int(rng.integers(3, 10)) if count is None else count
+    while True:
+        angles = np.sort(rng.uniform(0.0, 2.0 * math.pi, count))
+        gaps = np.diff(np.append(angles, angles[0] + 2.0 * math.pi))
+        if gaps.min() > 0.15 and gaps.max() < math.pi - 0.1:
+            break
+    axes = size * rng.uniform(0.4, 1.0, 2)
+    points = np.stack([axes[0] * np.cos(angles), axes[1] * np.sin(angles)], -1) @ rotation(rng.uniform(-3, 3)).T
+    weights = rng.dirichlet(np.ones(count))
+    centroid = points.mean(axis=0)
+    cg = centroid + 0.8 * (weights @ points - centroid)
+    offset = rng.uniform(-0.01, 0.01, 2)
+    return make_part(points + offset, center_of_gravity=cg + offset, name="random")
+
+
+def random_parts(seed: int, how_many: int) -> list[Part]:
+    rng = np.random.default_rng(seed)
+    return [random_convex_part(rng) for _ in range(how_many)]
+
+
+def random_configuration(rng: np.random.Generator, margin: float = 0.05) -> tuple[float, float]:
+    phi = float(rng.uniform(0.3, 2.8))
+    limit = catch_limit(phi) - margin
+    return phi, float(rng.uniform(-limit, limit))
+
+
+def kink_distance(part: Part, state, phi: float, beta: float) -> float:
+    """How far (in dU/dpsi, m/rad) condition 2 is from an equality: small means near-degenerate."""
+    a_l, b_l, a_r, b_r = flush_slopes(part, state.edge_index, state.palm, phi)
+    left = a_l * math.sin(beta) + b_l * math.cos(beta)
+    right = a_r * math.sin(beta) + b_r * math.cos(beta)
+    return float(min(abs(left), abs(right)))
+
+
+@pytest.fixture(scope="module")
+def library() -> dict[str, Part]:
+    return load_parts_library()
+
+
+# ---------------------------------------------------------------------------------------------
+# Placement and energy.
+
+def test_cg_touches_both_palm_lines():
+    part = random_parts(1, 1)[0]
+    phi = 1.1
+    psi = np.linspace(-3, 3, 50)
+    t = cg_position(part, phi, psi)
+    for palm in (Palm.LEFT, Palm.RIGHT):
+        normal = palm_normal(phi, palm)
+        points = t[:, None, :] + np.einsum("kij,nj->kni", rotation(psi), part.hull_from_cg)
+        distances = points @ normal
+        assert np.allclose(distances.min(axis=1), 0.0, atol=1e-15)
+        left, right = support_vertices(part, phi, psi)
+        index = left if palm is Palm.LEFT else right
+        assert np.allclose(distances[np.arange(len(psi)), index], 0.0, atol=1e-15)
+
+
+def test_potential_energy_vectorised_equals_pointwise():
+    part = random_parts(2, 1)[0]
+    phi, beta = 0.9, 0.2
+    vectorised = potential_energy(part, phi, beta, PSI_GRID[::97])
+    pointwise = [float(potential_energy(part, phi, beta, float(p))) for p in PSI_GRID[::97]]
+    assert np.allclose(vectorised, pointwise, rtol=0, atol=1e-15)
+    phis = np.linspace(0.3, 2.8, 7)[:, None]
+    grid = potential_energy(part, phis, beta, PSI_GRID[None, ::997])
+    assert grid.shape == (7, len(PSI_GRID[::997]))
+    assert np.allclose(grid[3], potential_energy(part, float(phis[3, 0]), beta, PSI_GRID[::997]), atol=1e-15)
+
+
+def test_potential_energy_is_world_height_of_cg():
+    part = random_parts(3, 1)[0]
+    phi, beta, psi = 1.3, -0.4, 0.7
+    cg_world = rotation(beta) @ cg_position(part, phi, psi)
+    assert float(potential_energy(part, phi, beta, psi)) == pytest.approx(cg_world[1], abs=1e-15)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_flush_slopes_agree_with_finite_differences(seed):
+    rng = np.random.default_rng(100 + seed)
+    part = random_convex_part(rng)
+    phi, beta = random_configuration(rng)
+    step = 1e-6
+    for state in all_states(part):
+        psi = float(flush_psi(state.edge_normal_angle, state.palm, phi))
+        a_l, b_l, a_r, b_r = flush_slopes(part, state.edge_index, state.palm, phi)
+        u0, u_minus, u_plus = potential_energy(part, phi, beta, np.array([psi, psi - step, psi + step]))
+        assert (u0 - u_minus) / step == pytest.approx(a_l * math.sin(beta) + b_l * math.cos(beta), abs=1e-6)
+        assert (u_plus - u0) / step == pytest.approx(a_r * math.sin(beta) + b_r * math.cos(beta), abs=1e-6)
+
+
+def test_flush_slopes_vectorised_over_phi():
+    part = random_parts(4, 1)[0]
+    phis = np.linspace(0.3, 2.8, 9)
+    slopes = np.array(flush_slopes(part, 1, Palm.RIGHT, phis))
+    for i, phi in enumerate(phis):
+        assert np.allclose(slopes[:, i], flush_slopes(part, 1, "right", float(phi)), atol=1e-15)
+
+
+# ---------------------------------------------------------------------------------------------
+# Stable states.
+
+def grid_minima(part: Part, phi: float, beta: float) -> np.ndarray:
+    """psi of the strict local minima of U on the dense grid."""
+    u = potential_energy(part, phi, beta, PSI_GRID)
+    is_min = (u < np.roll(u, 1)) & (u < np.roll(u, -1))
+    return PSI_GRID[is_min]
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_stable_states_are_the_local_minima_of_u(seed):
+    rng = np.random.default_rng(200 + seed)
+    part = random_convex_part(rng)
+    phi, beta = random_configuration(rng)
+    poses = stable_states(part, phi, beta)
+    if any(kink_distance(part, state, phi, beta) < 1e-4 for state in all_states(part)):
+        pytest.skip("near-degenerate configuration")
+    minima = grid_minima(part, phi, beta)
+    assert len(poses) == len(minima) >= 1
+    step = 2 * math.pi / GRID
+    for pose in poses:
+        assert np.min(np.abs(angle_difference(minima, pose.psi))) <= 1.5 * step
+
+
+def test_stable_states_none_when_not_caught(library):
+    part = library["example"]
+    phi = 1.0
+    assert stable_states(part, phi, catch_limit(phi) + 1e-9) == []
+    assert stable_states(part, phi, -catch_limit(phi) - 1e-9) == []
+    assert stable_states(part, phi, catch_limit(phi) - 1e-3)
+
+
+def test_stable_states_match_check_state(library):
+    rng = np.random.default_rng(5)
+    for part in library.values():
+        for _ in range(20):
+            phi, beta = random_configuration(rng, margin=-0.1)
+            stable = {p.state for p in stable_states(part, phi, beta, 0.04)}
+            for state in all_states(part):
+                assert check_state(part, state, phi, beta, 0.04).stable == (state in stable)
+
+
+def test_check_state_reports_each_condition(library):
+    part = library["rectangle_2to1"]
+    state = state_id(part, 0, Palm.LEFT)
+    phi = 1.2
+    assert check_state(part, state, phi, 0.0).condition is Condition.STABLE
+    assert check_state(part, state, phi, catch_limit(phi) + 0.01).condition is Condition.NOT_CAUGHT
+    pose = rest_pose(part, state, phi, 0.0)
+    assert check_state(part, state, phi, 0.0, pose.max_palm_coordinate - 1e-6).condition is Condition.OFF_PALM
+    assert check_state(part, state, phi, 0.0, pose.max_palm_coordinate + 1e-6).stable
+    short_edge = state_id(part, 1, Palm.LEFT)  # stable only for beta > 0.285 at phi = 1.2
+    assert check_state(part, short_edge, phi, 0.3).stable
+    assert check_state(part, short_edge, phi, 0.2).condition is Condition.NOT_MINIMUM
+
+
+def test_rest_pose_geometry(library):
+    part = library["pentagon"]
+    phi, beta = 1.4, 0.1
+    for state in all_states(part):
+        pose = rest_pose(part, state, phi, beta)
+        assert pose.theta == pytest.approx(wrap_angle(pose.psi + beta))
+        assert np.allclose(pose.cg_cone, cg_position(part, phi, pose.psi), atol=1e-14)
+        assert np.allclose(pose.cg_world, rotation(beta) @ np.array(pose.cg_cone), atol=1e-14)
+        assert [c.palm for c in pose.contacts] == [state.palm, state.palm, state.palm.other]
+        assert pose.contacts[0].vertex_index == state.edge_index
+        for contact in pose.contacts:
+            vertex = np.array(pose.cg_cone) + rotation(pose.psi) @ part.hull_from_cg[contact.vertex_index]
+            assert np.allclose(vertex, contact.point_cone, atol=1e-14)
+            assert np.allclose(contact.point_cone, contact.s * palm_direction(phi, contact.palm), atol=1e-14)
+            assert contact.s >= 0.0
+
+
+def test_bad_input_raises_clearly(library):
+    part = library["example"]
+    with pytest.raises(ValueError, match="phi"):
+        stable_states(part, 0.0, 0.0)
+    with pytest.raises(ValueError, match="phi"):
+        fall(part, math.pi, 0.0, 0.0)
+    with pytest.raises(KeyError, match="no hull edge"):
+        rest_pose(part, StateId(0, 0.123, Palm.LEFT), 1.0, 0.0)
+    with pytest.raises(IndexError):
+        state_id(part, part.vertex_count, "left")
+    with pytest.raises(ValueError, match="palm"):
+        state_id(part, 0, "middle")
+
+
+def test_cache_is_per_part_object_not_per_name():
+    first = make_part([[0, 0], [0.06, 0], [0.06, 0.03], [0, 0.03]], name="same")
+    second = make_part([[0, 0], [0.05, 0], [0.0, 0.03]], name="same")
+    assert len(all_states(first)) == 8 and len(all_states(second)) == 6
+    assert {p.state.edge_normal_angle for p in stable_states(second, 1.0, 0.1)} <= set(second.edge_normal_angles)
+
+
+# ---------------------------------------------------------------------------------------------
+# The paper's facts and the model's invariances.
+
+def generic_stable_poses(part: Part, phi: float, beta: float, epsilon: float):
+    return [p for p in stable_states(part, phi, beta) if kink_distance(part, p.state, phi, beta) > 1e-4
+            and check_state(part, p.state, phi + epsilon, beta + epsilon).stable]
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_theta_follows_beta_one_for_one_and_phi_by_a_half(seed):
+    rng = np.random.default_rng(300 + seed)
+    part = random_convex_part(rng)
+    phi, beta = random_configuration(rng, margin=0.2)
+    epsilon = 1e-4
+    poses = generic_stable_poses(part, phi, beta, epsilon)
+    assert poses, "a caught part has a stable state"
+    for pose in poses:
+        tilted = rest_pose(part, pose.state, phi, beta + epsilon)
+        opened = rest_pose(part, pose.state, phi + epsilon, beta)
+        assert check_state(part, pose.state, phi, beta + epsilon).stable
+        assert angle_difference(tilted.theta, pose.theta) / epsilon == pytest.approx(1.0, abs=1e-9)
+        expected = 0.5 if pose.state.palm is Palm.LEFT else -0.5
+        assert angle_difference(opened.theta, pose.theta) / epsilon == pytest.approx(expected, abs=1e-9)
+
+
+def state_set(poses, palm_map=lambda p: p, normal_map=lambda a: a, theta_map=lambda t: t):
+    return sorted((palm_map(p.state.palm).value, round(float(wrap_angle(normal_map(p.state.edge_normal_angle))), 7),
+                   round(float(wrap_angle(theta_map(p.theta))), 7)) for p in poses)
+
+
+def assert_same_states(first, second):
+    assert len(first) == len(second)
+    for a, b in zip(first, second):
+        assert a[0] == b[0]
+        assert abs(angle_difference(a[1], b[1])) < 1e-6 and abs(angle_difference(a[2], b[2])) < 1e-6
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_mirrored_part_has_mirrored_stable_states(seed):
+    rng = np.random.default_rng(400 + seed)
+    part = random_convex_part(rng)
+    mirrored = part.transformed(mirror_x=True)
+    for _ in range(5):
+        phi, beta = random_configuration(rng)
+        expected = state_set(stable_states(part, phi, beta, 0.05), palm_map=lambda p: p.other,
+                             normal_map=lambda a: math.pi - a, theta_map=lambda t: -t)
+        assert_same_states(expected, state_set(stable_states(mirrored, phi, -beta, 0.05)))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_moving_or_rotating_the_polygon_only_relabels(seed):
+    rng = np.random.default_rng(500 + seed)
+    part = random_convex_part(rng)
+    turn = float(rng.uniform(-3, 3))
+    moved = part.transformed(rotation_angle=turn, offset=(0.3, -0.2))
+    for _ in range(5):
+        phi, beta = random_configuration(rng)
+        poses, moved_poses = stable_states(part, phi, beta, 0.05), stable_states(moved, phi, beta, 0.05)
+        expected = state_set(poses, normal_map=lambda a: a + turn, theta_map=lambda t: t - turn)
+        assert_same_states(expected, state_set(moved_poses))
+        for pose in moved_poses:
+            original = next(p for p in poses if pose.state.matches(p.state.edge_normal_angle + turn, p.state.palm))
+            assert np.allclose(pose.cg_world, original.cg_world, atol=1e-12)
+            assert np.allclose([c.s for c in pose.contacts], [c.s for c in original.contacts], atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_scaling_part_and_palm_together_changes_no_angle(seed):
+    rng = np.random.default_rng(600 + seed)
+    part = random_convex_part(rng)
+    scale = float(rng.uniform(0.2, 5.0))
+    scaled = part.transformed(scale=scale)
+    palm = 0.05
+    for _ in range(5):
+        phi, beta = random_configuration(rng)
+        assert_same_states(state_set(stable_states(part, phi, beta, palm)),
+                           state_set(stable_states(scaled, phi, beta, scale * palm)))
+        state = all_states(part)[int(rng.integers(len(all_states(part))))]
+        assert np.allclose(stable_beta_intervals(part, state, phi, palm),
+                           stable_beta_intervals(scaled, state, phi, scale * palm), atol=1e-12)
+        theta = float(rng.uniform(-3, 3))
+        original, big = fall(part, phi, beta, theta), fall(scaled, phi, beta, theta)
+        assert big.outcome == original.outcome
+        assert big.target.matches(original.target.edge_normal_angle, original.target.palm)
+        assert big.energy_margin == pytest.approx(scale * original.energy_margin, rel=1e-9)
+        assert big.normalised_margin == pytest.approx(original.normalised_margin, rel=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------
+# Stable beta intervals.
+
+@pytest.mark.parametrize("seed", range(6))
+def test_stable_beta_intervals_agree_with_a_beta_grid(seed):
+    rng = np.random.default_rng(700 + seed)
+    part = random_convex_part(rng)
+    betas = np.linspace(-1.5, 1.5, 1201)
+    step = betas[1] - betas[0]
+    for state in all_states(part):
+        phi = float(rng.uniform(0.3, 2.8))
+        intervals = stable_beta_intervals(part, state, phi)
+        inside = np.zeros(len(betas), dtype=bool)
+        for low, high in intervals:
+            assert -1.5 <= low < high <= 1.5
+            inside |= (betas > low) & (betas < high)
+        checked = np.array([check_state(part, state, phi, float(b)).stable for b in betas])
+        boundary = np.zeros(len(betas), dtype=bool)
+        for low, high in intervals:
+            boundary |= (np.abs(betas - low) < step) | (np.abs(betas - high) < step)
+        assert np.array_equal(inside[~boundary], checked[~boundary])
+
+
+def test_stable_beta_intervals_ends_are_where_a_condition_switches(library):
+    part = library["example"]
+    for state in all_states(part):
+        for phi in (0.5, 1.2, 2.5):
+            for low, high in stable_beta_intervals(part, state, phi):
+                for end, inward in ((low, 1.0), (high, -1.0)):
+                    if abs(abs(end) - 1.5) < 1e-12:
+                        continue
+                    assert check_state(part, state, phi, end + inward * 1e-9).stable
+                    assert not check_state(part, state, phi, end - inward * 1e-9).stable
+
+
+def test_stable_beta_intervals_empty_off_the_palm(library):
+    part = library["rectangle_2to1"]
+    state = state_id(part, 0, Palm.RIGHT)
+    assert stable_beta_intervals(part, state, 1.0)
+    assert stable_beta_intervals(part, state, 1.0, palm_length=0.01) == []
+
+
+# ---------------------------------------------------------------------------------------------
+# Falls.
+
+def grid_fall(part: Part, phi: float, beta: float, psi0: float, direction: int) -> tuple[float, float]:
+    """(psi of the minimum reached, U(next max beyond) - U(start)) by walking a fine psi grid."""
+    step = direction * 2e-5
+    psis = psi0 + step * np.arange(int(2 * 2 * math.pi / abs(step)))
+    u = potential_energy(part, phi, beta, psis)
+    rises = np.flatnonzero(np.diff(u) > 0)
+    bottom = rises[0]
+    falls_after = np.flatnonzero(np.diff(u[bottom:]) < 0)
+    top = bottom + falls_after[0]
+    return float(psis[bottom]), float(u[top] - u[0])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_fall_agrees_with_walking_down_a_grid(seed):
+    rng = np.random.default_rng(800 + seed)
+    part = random_convex_part(rng)
+    for _ in range(8):
+        phi, beta = random_configuration(rng)
+        theta = float(rng.uniform(-math.pi, math.pi))
+        result = fall(part, phi, beta, theta)
+        if result.outcome == "rest":
+            continue
+        assert result.outcome == "fall" and result.direction in (1, -1)
+        bottom, margin = grid_fall(part, phi, beta, theta - beta, result.direction)
+        assert abs(angle_difference(bottom + beta, result.target_theta)) < 1e-4
+        assert result.energy_margin == pytest.approx(margin, abs=1e-9)
+        assert result.normalised_margin == pytest.approx(result.energy_margin / part.radius)
+
+
+def test_fall_outcomes(library):
+    part = library["rectangle_2to1"]
+    phi = 1.2
+    assert fall(part, phi, catch_limit(phi) + 1e-6, 0.0).outcome == "drop"
+    pose = stable_states(part, phi, 0.1)[0]
+    rest = fall(part, phi, 0.1, pose.theta)
+    assert rest.outcome == "rest" and rest.target == pose.state and rest.target_stable and rest.direction == 0
+    assert rest.energy_margin > 0.0
+    assert abs(angle_difference(rest.target_theta, pose.theta)) < 1e-12
+    assert fall(part, phi, 0.1, pose.theta, palm_length=pose.max_palm_coordinate - 1e-6).outcome == "unsupported"
+    assert fall(part, phi, 0.1, pose.theta, palm_length=pose.max_palm_coordinate + 1e-6).outcome == "rest"
+
+
+def test_release_just_outside_an_interval_falls_elsewhere(library):
+    part = library["pentagon"]
+    for state in all_states(part):
+        for low, high in stable_beta_intervals(part, state, 1.3):
+            for beta in (low - 0.002, high + 0.002):
+                result = release_from_state(part, state, 1.3, beta)
+                if abs(beta) < catch_limit(1.3):
+                    assert result.outcome == "fall" and result.target != state
+                else:
+                    assert result.outcome == "drop"

@@ -1,0 +1,85 @@
+"""Property-based tests (hypothesis) of the cone model's mechanics on random convex parts."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from cone_manipulator.core.conventions import catch_limit, rotation
+from cone_manipulator.core.mechanics import check_state, fall, potential_energy, stable_states
+from cone_manipulator.core.part import Part, make_part
+
+PSI_GRID = np.linspace(-math.pi, math.pi, 20000, endpoint=False)
+SETTINGS = settings(deadline=None, max_examples=150)
+
+
+@st.composite
+def convex_parts(draw) -> Part:
+    """Convex polygons of 3..12 vertices, a few cm in size, with a random CG strictly inside."""
+    count = draw(st.integers(3, 12))
+    gaps = np.array(draw(st.lists(st.floats(0.2, 1.0), min_size=count, max_size=count)))
+    angles = np.cumsum(gaps / gaps.sum() * 2.0 * math.pi)
+    if np.max(gaps / gaps.sum() * 2.0 * math.pi) >= math.pi - 0.05:   # keep the CG well inside
+        gaps = np.ones(count)
+        angles = np.cumsum(gaps / count * 2.0 * math.pi)
+    axis_x, axis_y = draw(st.floats(0.01, 0.04)), draw(st.floats(0.01, 0.04))
+    turn = draw(st.floats(-math.pi, math.pi))
+    points = np.stack([axis_x * np.cos(angles), axis_y * np.sin(angles)], -1) @ rotation(turn).T
+    weights = np.array(draw(st.lists(st.floats(0.05, 1.0), min_size=count, max_size=count)))
+    shrink = draw(st.floats(0.0, 0.9))
+    centroid = points.mean(axis=0)
+    cg = centroid + shrink * (weights @ points / weights.sum() - centroid)
+    return make_part(points, center_of_gravity=cg, name="hypothesis")
+
+
+@st.composite
+def caught_configurations(draw) -> tuple[float, float]:
+    """(phi, beta) with the part caught, away from the catch limit."""
+    phi = draw(st.floats(0.2, 2.9))
+    limit = catch_limit(phi) - 0.01
+    return phi, draw(st.floats(-limit, limit))
+
+
+@SETTINGS
+@given(part=convex_parts(), configuration=caught_configurations())
+def test_a_caught_part_always_has_a_stable_state(part, configuration):
+    phi, beta = configuration
+    assert stable_states(part, phi, beta)
+
+
+@SETTINGS
+@given(part=convex_parts(), phi=st.floats(0.2, 2.9), beta=st.floats(-1.5, 1.5), theta=st.floats(-math.pi, math.pi))
+def test_a_fall_ends_in_a_stable_state_or_a_drop(part, phi, beta, theta):
+    result = fall(part, phi, beta, theta)
+    if abs(beta) >= catch_limit(phi):
+        assert result.outcome == "drop" and result.target is None
+    else:
+        assert result.outcome in ("fall", "rest")
+        assert result.target_stable
+        assert check_state(part, result.target, phi, beta).stable
+
+
+@SETTINGS
+@given(part=convex_parts(), configuration=caught_configurations(), theta=st.floats(-math.pi, math.pi))
+def test_the_fall_target_is_a_local_minimum_of_u(part, configuration, theta):
+    phi, beta = configuration
+    result = fall(part, phi, beta, theta)
+    psi = result.target_theta - beta
+    u_target, u_below, u_above = potential_energy(part, phi, beta, np.array([psi, psi - 1e-5, psi + 1e-5]))
+    assert u_below > u_target and u_above > u_target
+    u_start = float(potential_energy(part, phi, beta, theta - beta))
+    assert u_target <= u_start + 1e-15
+
+
+@SETTINGS
+@given(part=convex_parts(), configuration=caught_configurations(), theta=st.floats(-math.pi, math.pi))
+def test_the_energy_margin_is_bounded_by_the_range_of_u(part, configuration, theta):
+    phi, beta = configuration
+    result = fall(part, phi, beta, theta)
+    u = potential_energy(part, phi, beta, PSI_GRID)
+    u_range = float(u.max() - u.min())
+    assert -u_range - 1e-12 <= result.energy_margin <= u_range + 1e-12
+    assert math.isclose(result.normalised_margin, result.energy_margin / part.radius)
