@@ -165,12 +165,10 @@ class StateId:
         return f"{self.label} (n={self.edge_normal_angle:.4f})"
 
 
-# --- Added for the simulated rig (sim.py): the paper's start pose, a palm lying flat. ---
-
 def flat_palm_beta(phi: ArrayLike, palm: Palm) -> NDArray[np.float64] | float:
-    """The tilt beta at which ``palm`` lies horizontal with the cone above it (its inward normal world-up).
+    """Tilt at which ``palm`` lies horizontal with the cone above it (the paper's start).
 
     This is the catch limit itself: +(pi/2 - phi/2) for the left palm, -(pi/2 - phi/2) for the right.
     """
-    normal = palm_normal(phi, Palm.parse(palm))
-    return wrap_angle(0.5 * np.pi - np.arctan2(normal[..., 1], normal[..., 0]))
+    limit = catch_limit(phi)
+    return limit if Palm.parse(palm) is Palm.LEFT else -limit
