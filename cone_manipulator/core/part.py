@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -279,8 +280,11 @@ def make_part(vertices: ArrayLike, center_of_gravity: ArrayLike | None = None, n
 
 
 def default_library_path() -> Path:
-    """Where the parts library is: ``$CONE_MANIPULATOR_PARTS``, the checkout's
-    ``config/parts.yaml``, or the installed ``share/cone_manipulator/config/parts.yaml``.
+    """Where the parts library is.
+
+    In order: ``$CONE_MANIPULATOR_PARTS``; the checkout's ``config/parts.yaml``;
+    the installed package's share folder found through the ament index (colcon
+    installs); ``<sys.prefix>/share/cone_manipulator/config/parts.yaml``.
     """
     override = os.environ.get(PARTS_LIBRARY_ENV)
     if override:
@@ -288,7 +292,15 @@ def default_library_path() -> Path:
     checkout = Path(__file__).resolve().parents[2] / "config" / "parts.yaml"
     if checkout.exists():
         return checkout
-    import sys
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+    except ImportError:  # the core runs without ROS; fall through to the prefix
+        pass
+    else:
+        try:
+            return Path(get_package_share_directory("cone_manipulator")) / "config" / "parts.yaml"
+        except PackageNotFoundError:
+            pass
     return Path(sys.prefix) / "share" / "cone_manipulator" / "config" / "parts.yaml"
 
 

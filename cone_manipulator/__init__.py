@@ -1,0 +1,1 @@
+"""Planner, simulator and ROS 2 nodes for a two-palm cone parts manipulator."""

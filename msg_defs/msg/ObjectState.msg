@@ -1,0 +1,38 @@
+# State of the part in the manipulator, as predicted, simulated or sensed.
+# Interface version 1. SI units, radians, world frame (gravity is -y).
+
+# Time stamp and frame of the estimate.
+std_msgs/Header header
+
+# Where the state comes from.
+uint8 SOURCE_MODEL=0
+uint8 SOURCE_SIMULATION=1
+uint8 SOURCE_SENSOR=2
+
+# One of the SOURCE_* constants.
+uint8 source
+
+# Position of the part's centre of gravity in the world frame, metres.
+float64 x
+float64 y
+
+# World-frame orientation of the part frame, rad.
+float64 theta
+
+# True while the part touches the left palm.
+bool left_palm_contact
+
+# True while the part touches the right palm.
+bool right_palm_contact
+
+# True when the part is at rest (not moving).
+bool at_rest
+
+# True when rest_state holds the rest state the part is in.
+bool has_rest_state
+
+# The rest state the part is in; valid only when has_rest_state is true.
+RestState rest_state
+
+# True when the part was dropped or is lost (not held by the palms).
+bool lost

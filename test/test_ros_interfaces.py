@@ -1,0 +1,172 @@
+"""End-to-end tests of the cone_manipulator_msgs interfaces over real DDS.
+
+A stub node (``cone_manipulator.ros.stub_reorient_server``) runs in a separate
+process with the test's ROS environment (see conftest.py); this process calls
+its service and subscribes to the ObjectState it publishes.
+"""
+
+import math
+import os
+import time
+
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+
+from cone_manipulator_msgs.action import ReorientPart
+from cone_manipulator_msgs.msg import (
+    ConeConfiguration,
+    DeviceLimits,
+    ObjectState,
+    PartGeometry,
+    PlanStep,
+    RestState,
+    TransitionArc,
+)
+from cone_manipulator_msgs.srv import GetTransitionGraph, Reorient
+import conftest
+from conftest import stop_process, wait_for_line
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(90)]
+
+STUB = ["python", "-m", "cone_manipulator.ros.stub_reorient_server"]
+
+#: Seconds to wait for a subprocess to come up, for discovery, for an answer.
+START_TIMEOUT = 30.0
+DISCOVERY_TIMEOUT = 20.0
+ANSWER_TIMEOUT = 10.0
+
+
+@pytest.fixture
+def node():
+    """A node of this test process, in a context of its own."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    test_node = rclpy.create_node(f"test_client_{os.getpid()}", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(test_node)
+    test_node.executor_for_test = executor
+    try:
+        yield test_node
+    finally:
+        executor.shutdown()
+        test_node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def test_interface_constants():
+    """The constants keep the values of interface version 1."""
+    assert (RestState.LEFT, RestState.RIGHT) == (0, 1)
+    assert (ObjectState.SOURCE_MODEL, ObjectState.SOURCE_SIMULATION, ObjectState.SOURCE_SENSOR) == (0, 1, 2)
+    motions = ["TILT_UP", "TILT_DOWN", "OPEN", "CLOSE", "STABLE_MOVE"]
+    for cls in (PlanStep, TransitionArc):
+        assert [getattr(cls, name) for name in motions] == [0, 1, 2, 3, 4]
+    codes = ["OK", "INVALID_PART", "INVALID_START", "INVALID_GOAL", "UNREACHABLE", "OUT_OF_LIMITS", "BUSY",
+             "EXECUTION_FAILED", "TIMEOUT", "INVALID_REQUEST", "CANCELED"]
+    for cls in (Reorient.Response, ReorientPart.Result):
+        assert [getattr(cls, name) for name in codes] == list(range(11))
+    for name in ("OK", "INVALID_PART", "OUT_OF_LIMITS", "INVALID_REQUEST"):
+        assert getattr(GetTransitionGraph.Response, name) == getattr(Reorient.Response, name)
+    objectives = ["OBJECTIVE_DEFAULT", "OBJECTIVE_MOST_ROBUST", "OBJECTIVE_FEWEST_TRANSITIONS",
+                  "OBJECTIVE_SHORTEST_MOTION"]
+    for cls in (Reorient.Request, ReorientPart.Goal):
+        assert [getattr(cls, name) for name in objectives] == [0, 1, 2, 3]
+
+
+def test_action_goal_mirrors_service_request():
+    """ReorientPart's goal is Reorient's request minus ``execute``; its result is the response."""
+    request_fields = set(Reorient.Request.get_fields_and_field_types())
+    assert set(ReorientPart.Goal.get_fields_and_field_types()) == request_fields - {"execute"}
+    assert ReorientPart.Result.get_fields_and_field_types() == Reorient.Response.get_fields_and_field_types()
+    assert set(ReorientPart.Feedback.get_fields_and_field_types()) == {
+        "step_index", "step_count", "predicted_state", "observed_state"}
+    assert set(DeviceLimits.get_fields_and_field_types()) == {
+        "use_defaults", "phi_min", "phi_max", "beta_min", "beta_max", "palm_length", "forbid_hinge_crossing"}
+    assert set(ConeConfiguration.get_fields_and_field_types()) == {"phi", "beta"}
+
+
+def _spin_until(node, predicate, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        node.executor_for_test.spin_once(timeout_sec=0.1)
+    return True
+
+
+def test_reorient_service_across_processes(node, ros_process):
+    """A client here calls the stub's Reorient service in another process."""
+    service = f"/cone_test_{os.getpid()}/reorient"
+    server = ros_process(STUB + ["--service", service])
+    wait_for_line(server, "READY", START_TIMEOUT)
+
+    client = node.create_client(Reorient, service)
+    assert client.wait_for_service(timeout_sec=DISCOVERY_TIMEOUT), "Reorient service not discovered"
+
+    request = Reorient.Request()
+    request.part = PartGeometry(name="rectangle_2to1")
+    request.start = RestState(edge_index=0, edge_normal_angle=-math.pi / 2, palm=RestState.LEFT, theta=0.1)
+    request.goal = RestState(edge_index=1, edge_normal_angle=0.0, palm=RestState.RIGHT)
+    request.start_configuration = ConeConfiguration(phi=math.pi / 3, beta=0.0)
+    request.objective = Reorient.Request.OBJECTIVE_MOST_ROBUST
+    request.mu_max = 0.2
+    future = client.call_async(request)
+    assert _spin_until(node, future.done, ANSWER_TIMEOUT), "no answer from the Reorient service"
+
+    response = future.result()
+    assert response.success is False
+    assert response.error_code == Reorient.Response.INVALID_REQUEST
+    assert response.message == "not implemented"
+    assert response.executed is False
+    assert len(response.steps) == 0
+    node.destroy_client(client)
+
+    assert stop_process(server) == 0, "the stub did not exit cleanly on SIGINT"
+
+
+def test_object_state_across_processes(node, ros_process):
+    """ObjectState published in another process arrives here with its field values."""
+    topic = f"/cone_test_{os.getpid()}/object_state"
+    publisher = ros_process(STUB + ["--service", f"/cone_test_{os.getpid()}/unused", "--object-state-topic", topic,
+                                    "--rate", "20"])
+    wait_for_line(publisher, "READY", START_TIMEOUT)
+
+    received: list = []
+    node.create_subscription(ObjectState, topic, received.append, 10)
+    assert _spin_until(node, lambda: len(received) >= 2, DISCOVERY_TIMEOUT), "no ObjectState received"
+
+    state = received[-1]
+    assert state.header.frame_id == "world"
+    assert state.header.stamp.sec > 0
+    assert state.source == ObjectState.SOURCE_SIMULATION
+    assert (state.x, state.y, state.theta) == (0.0125, -0.25, 1.25)
+    assert (state.left_palm_contact, state.right_palm_contact) == (True, False)
+    assert state.at_rest is True
+    assert state.has_rest_state is True
+    assert state.rest_state.edge_index == 2
+    assert state.rest_state.edge_normal_angle == -1.5
+    assert state.rest_state.palm == RestState.RIGHT
+    assert state.rest_state.theta == 1.25
+    assert state.lost is False
+
+    assert stop_process(publisher) == 0, "the stub did not exit cleanly on SIGINT"
+
+
+def test_environment_is_local(ros_env):
+    """Subprocesses get loopback-only discovery and this process's domain id."""
+    assert ros_env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert ros_env["ROS_DOMAIN_ID"] == os.environ["ROS_DOMAIN_ID"]
+    assert 0 <= int(ros_env["ROS_DOMAIN_ID"]) <= 232
+    assert len(conftest._LOCK_FILES) <= 1, "conftest.py was imported twice and claimed two domains"
+
+
+def test_other_domain_is_not_heard(node, ros_process, ros_env):
+    """A publisher in another ROS domain is not received: the domain id reaches the processes."""
+    topic = f"/cone_test_{os.getpid()}/other_domain_state"
+    other_domain = dict(ros_env, ROS_DOMAIN_ID=str((int(ros_env["ROS_DOMAIN_ID"]) + 50) % 101))
+    publisher = ros_process(STUB + ["--service", f"/cone_test_{os.getpid()}/unused2", "--object-state-topic", topic,
+                                    "--rate", "20"], env=other_domain)
+    wait_for_line(publisher, "READY", START_TIMEOUT)
+    received: list = []
+    node.create_subscription(ObjectState, topic, received.append, 10)
+    assert not _spin_until(node, lambda: len(received) > 0, 2.0), "heard a publisher of another ROS domain"
