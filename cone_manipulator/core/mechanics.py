@@ -38,8 +38,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .conventions import (Palm, StateId, flush_psi, flush_theta, gravity_weights, is_caught, palm_direction,
-                          palm_normal, rotation, world_up_in_cone, wrap_angle)
+from .conventions import (Palm, StateId, catch_limit, flush_psi, flush_theta, gravity_weights, is_caught,
+                          palm_direction, palm_normal, rotation, world_up_in_cone, wrap_angle)
 from .part import Part
 
 TWO_PI = 2.0 * math.pi
@@ -456,6 +456,22 @@ def check_state(part: Part, state: StateId, phi: float, beta: float, palm_length
     else:
         condition = Condition.STABLE
     return StateCheck(condition, pose)
+
+
+def stable_along(part: Part, state: StateId, phi: ArrayLike, beta: ArrayLike,
+                 palm_length: float = math.inf) -> NDArray[np.bool_]:
+    """``check_state(...).stable`` for many configurations at once (vectorised over phi and beta).
+
+    The hot path of replaying a joint path through the model.
+    """
+    phi, beta = np.broadcast_arrays(np.asarray(phi, dtype=float), np.asarray(beta, dtype=float))
+    if np.any((phi <= 0.0) | (phi >= math.pi)):
+        raise ValueError("cone opening phi must be in (0, pi)")
+    flush = _flush(_geometry(part), _resolve(part, state), phi)
+    a_left, b_left, a_right, b_right = flush.slopes
+    sin_b, cos_b = np.sin(beta), np.cos(beta)
+    minimum = (a_left * sin_b + b_left * cos_b < 0.0) & (a_right * sin_b + b_right * cos_b > 0.0)
+    return (np.abs(beta) < catch_limit(phi)) & minimum & _on_palm(flush, palm_length)
 
 
 def stable_states(part: Part, phi: float, beta: float, palm_length: float = math.inf) -> list[RestPose]:
