@@ -1,0 +1,100 @@
+"""Benchmark: shadows and the full transition graph, per library part and for growing vertex counts.
+
+Run: ``python bench/bench_graph.py [--repeats N] [--graph-max-vertices N]``. Prints medians
+of repeated runs (wall clock, seconds) and how many quasi-static falls
+(``mechanics.release_from_state`` calls) a graph needs: with the mechanics' scalar fall at
+about 0.2 ms a call, those dominate the graph's cost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+from typing import Callable
+
+import numpy as np
+
+from cone_manipulator.core import mechanics
+from cone_manipulator.core.graph import DeviceLimits, build_transition_graph
+from cone_manipulator.core.part import Part, load_parts_library, make_part
+from cone_manipulator.core.regions import compute_shadows
+
+LIMITS = DeviceLimits()
+
+
+def median_time(action: Callable[[], object], repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        action()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def counted_falls(action: Callable[[], object]) -> int:
+    """How many falls ``action`` asks the mechanics for."""
+    original = mechanics.release_from_state
+    count = 0
+
+    def counting(*args, **kwargs):
+        nonlocal count
+        count += 1
+        return original(*args, **kwargs)
+
+    mechanics.release_from_state = counting
+    try:
+        action()
+    finally:
+        mechanics.release_from_state = original
+    return count
+
+
+def near_regular_part(vertices: int, seed: int) -> Part:
+    """A convex near-regular polygon of radius 2 cm (jittered, still strictly convex) with a perturbed CG."""
+    rng = np.random.default_rng(seed)
+    step = 2.0 * math.pi / vertices
+    angles = (np.arange(vertices) + rng.uniform(-0.25, 0.25, vertices)) * step
+    radii = 0.02 * (1.0 + 0.2 * step ** 2 * rng.uniform(-1.0, 1.0, vertices))
+    points = np.stack([radii * np.cos(angles), radii * np.sin(angles)], -1)
+    cg = points.mean(axis=0) + 0.002 * rng.uniform(-1.0, 1.0, 2)
+    part = make_part(points, center_of_gravity=cg, name=f"near_regular_{vertices}")
+    if part.vertex_count != vertices:
+        raise RuntimeError(f"the jittered {vertices}-gon lost hull vertices ({part.vertex_count} left)")
+    return part
+
+
+def report(part: Part, repeats: int, with_graph: bool) -> None:
+    shadows = median_time(lambda: compute_shadows(part, LIMITS.palm_length), repeats)
+    line = f"{part.name:<18} {part.vertex_count:>4} {shadows * 1e3:>10.1f}"
+    if with_graph:
+        graph = build_transition_graph(part, LIMITS)
+        seconds = median_time(lambda: build_transition_graph(part, LIMITS), repeats)
+        falls = counted_falls(lambda: build_transition_graph(part, LIMITS))
+        line += (f" {seconds * 1e3:>10.1f} {falls:>7} {len(graph.all_arcs):>6} {len(graph.arcs):>5}"
+                 f" {1e6 * seconds / falls:>8.0f}")
+    print(line, flush=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5, help="runs per measurement (median)")
+    parser.add_argument("--graph-max-vertices", type=int, default=32,
+                        help="largest vertex count whose full graph is timed (shadows are timed up to 256)")
+    args = parser.parse_args()
+    header = (f"{'part':<18} {'hull':>4} {'shadows ms':>10} {'graph ms':>10} {'falls':>7} {'arcs':>6} {'kept':>5}"
+              f" {'us/fall':>8}")
+    print("Library parts (default device limits):")
+    print(header)
+    for part in load_parts_library().values():
+        report(part, args.repeats, True)
+    print("\nGrowth, near-regular convex polygons with a perturbed CG:")
+    print(header)
+    for vertices in (4, 8, 16, 32, 64, 128, 256):
+        repeats = args.repeats if vertices <= 16 else 1
+        report(near_regular_part(vertices, seed=vertices), repeats, vertices <= args.graph_max_vertices)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,796 @@
+"""Shadows of the equivalence regions in (phi, beta), and their boundaries.
+
+The shadow of a state (edge e flush on palm P) is the set of cone configurations
+(phi, beta) at which the state is stable (docs/cone-model.md). Its structure:
+
+- Condition 3 (every contact on its palm) depends on phi only: in the cone frame
+  the flush placement depends on phi only. With D the depth of the other palm's
+  contact vertex below the flush edge's line, the contacts' palm coordinates are
+  ``s = D cot(phi) + c`` (the flush edge's two vertices, constants c) and
+  ``s = D / sin(phi)`` (the other contact), so ``s <= palm_length`` is a phi
+  interval in closed form. (``s >= 0`` holds by construction.) D and c are read
+  from :func:`mechanics.rest_pose` once per smooth span, so that the placement
+  has one source.
+- At fixed phi the beta set is one interval: condition 1 is
+  ``|beta| < pi/2 - phi/2`` and each of condition 2's inequalities
+  ``a sin(beta) + b cos(beta) < 0`` (or ``> 0``) is, for ``|beta| < pi/2``,
+  ``beta < atan(-b/a)`` or ``beta > atan(-b/a)`` depending on the sign of a
+  (a, b from :func:`mechanics.flush_slopes`).
+- a(phi), b(phi) are smooth between the openings at which the other palm's
+  contact vertex changes (an edge of the part lies flush on the other palm too);
+  those openings are known in closed form and split phi into smooth spans.
+
+So a shadow is a union of pieces over phi intervals, each bounded below and above by
+boundary curves ``beta = f(phi)`` tagged by the condition that bounds them, and by
+vertical segments (constant phi) at the ends of the pieces. Every curve is a closed
+form function of phi; the corners (where the bounding condition changes, where the
+interval closes, where a curve meets a limit) are roots of closed form functions,
+found by bracketing on a sample grid and refining to :data:`ROOT_TOLERANCE`. Only a
+feature narrower than the grid spacing (:data:`SAMPLE_SPACING`) could be missed;
+no boundary value is ever read off a grid.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Callable, Mapping
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import mechanics
+from .conventions import StateId, catch_limit, flush_psi, palm_normal, wrap_angle
+from .part import Part
+
+#: Margin (rad) kept from the hinge's mathematical range (0, pi): the joint domain.
+JOINT_DOMAIN_MARGIN = 1e-3
+
+#: The joint domain in phi: the widest phi range a shadow is computed over.
+PHI_DOMAIN: tuple[float, float] = (JOINT_DOMAIN_MARGIN, math.pi - JOINT_DOMAIN_MARGIN)
+
+#: The beta range beyond which no opening catches a part (condition 1).
+BETA_DOMAIN: tuple[float, float] = (-0.5 * math.pi, 0.5 * math.pi)
+
+#: Accuracy (rad) to which corners of shadows are located.
+ROOT_TOLERANCE = 1e-12
+
+#: Largest spacing (rad) of the grid on which changes of the bounding condition are bracketed.
+SAMPLE_SPACING = 0.05
+
+#: Fewest grid samples per smooth span.
+MIN_SAMPLES = 8
+
+#: Spans shorter than this (rad) are left out (numerically coincident support switches).
+MIN_SPAN = 1e-10
+
+#: Boundary curves shorter than this (rad of phi) are merged into their neighbour.
+MIN_CURVE = 1e-9
+
+#: Boundary curves are evaluated this far (rad) inside their smooth span, where the
+#: other palm's contact vertex is unambiguous.
+SPAN_INSET = 1e-11
+
+#: Spacing (rad) of the polyline through a boundary curve used for distances.
+OUTLINE_SPACING = 2e-3
+
+# Candidate bounds that do not bound (e.g. a slope condition that is an upper bound is no
+# lower bound): -pi/2 and +pi/2, beyond the catch limits, and the values the bound tends
+# to as it stops bounding (a -> 0), so that a candidate changes continuously there.
+_NO_LOWER = -0.5 * math.pi
+_NO_UPPER = 0.5 * math.pi
+
+
+class BoundaryKind(enum.Enum):
+    """Which condition bounds a shadow along a boundary."""
+
+    CATCH = "catch"                  # condition 1: |beta| = pi/2 - phi/2 (leaving it drops the part)
+    LEFT_SLOPE = "left_slope"        # condition 2: U's left derivative at the flush orientation is 0
+    RIGHT_SLOPE = "right_slope"      # condition 2: U's right derivative at the flush orientation is 0
+    PALM_LIMIT = "palm_limit"        # condition 3: a contact at the far end of its palm
+    DEVICE_LIMIT = "device_limit"    # the joint range the shadow was computed in
+
+
+class Side(enum.Enum):
+    """Where a boundary lies relative to the shadow (and the motion that leaves across it)."""
+
+    LOWER = "lower"          # beta = f(phi) below the shadow: tilting down leaves
+    UPPER = "upper"          # beta = f(phi) above the shadow: tilting up leaves
+    PHI_LOW = "phi_low"      # phi = const at the low-phi end: closing the cone leaves
+    PHI_HIGH = "phi_high"    # phi = const at the high-phi end: opening the cone leaves
+
+
+_LOWER_KINDS = (BoundaryKind.CATCH, BoundaryKind.LEFT_SLOPE, BoundaryKind.RIGHT_SLOPE, BoundaryKind.DEVICE_LIMIT)
+_UPPER_KINDS = _LOWER_KINDS
+
+
+def slope_bounds(slopes: tuple[ArrayLike, ArrayLike, ArrayLike, ArrayLike]
+                 ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """Condition 2 as beta bounds: (left_lower, left_upper, right_lower, right_upper).
+
+    From :func:`mechanics.flush_slopes`' (a_left, b_left, a_right, b_right): for
+    ``|beta| < pi/2``, ``a_left sin(beta) + b_left cos(beta) < 0`` is ``beta < atan(-b/a)``
+    when a > 0 (an upper bound) and ``beta > atan(-b/a)`` when a < 0 (a lower bound);
+    the right derivative's ``> 0`` the other way round. A bound that does not apply is
+    -pi/2 (lower) or +pi/2 (upper); a condition that holds for no beta gives lower bound pi/2.
+    """
+    a_left, b_left, a_right, b_right = (np.asarray(x, dtype=float) for x in slopes)
+
+    def bounds(a: NDArray, b: NDArray, negative: bool) -> tuple[NDArray, NDArray]:
+        # The condition is  s * (a tan(beta) + b) > 0  with s = -1 for "< 0", +1 for "> 0".
+        s = -1.0 if negative else 1.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            level = np.arctan(-b / a)
+        lower_when = s * a > 0.0             # beta > level
+        upper_when = s * a < 0.0             # beta < level
+        never = (a == 0.0) & (s * b <= 0.0)
+        lower = np.where(lower_when, level, np.where(never, 0.5 * math.pi, _NO_LOWER))
+        upper = np.where(upper_when, level, _NO_UPPER)
+        return lower, upper
+
+    left_lower, left_upper = bounds(a_left, b_left, negative=True)
+    right_lower, right_upper = bounds(a_right, b_right, negative=False)
+    return left_lower, left_upper, right_lower, right_upper
+
+
+def solve_brackets(func: Callable[[NDArray, NDArray], NDArray], lower: ArrayLike, upper: ArrayLike,
+                   tolerance: float = ROOT_TOLERANCE, max_iterations: int = 200) -> NDArray[np.float64]:
+    """Roots of a family of functions, one per bracket [lower[k], upper[k]] (vectorised).
+
+    ``func(x, index)`` returns the values of the functions of brackets ``index`` at ``x``
+    (arrays of the same length). Each must change sign (or vanish) over its bracket; it
+    may jump (then the jump is found). Illinois regula falsi, bisecting where the secant
+    step fails or a bracket shrank by less than half in three steps, and stepping at
+    least ``tolerance / 2`` from the ends; only unfinished brackets are evaluated. Each
+    bracket ends narrower than ``tolerance``.
+    """
+    a = np.array(lower, dtype=float)
+    b = np.array(upper, dtype=float)
+    if a.size == 0:
+        return a
+    everything = np.arange(a.size)
+    fa, fb = func(a, everything), func(b, everything)
+    kept = np.zeros(a.size, dtype=int)      # Illinois: the end kept last time (-1 a, +1 b)
+    width_before = b - a
+    for iteration in range(max_iterations):
+        index = np.flatnonzero((b - a > tolerance) & (fa != 0.0) & (fb != 0.0))
+        if index.size == 0:
+            break
+        ai, bi, fai, fbi = a[index], b[index], fa[index], fb[index]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c = bi - fbi * (bi - ai) / (fbi - fai)
+        bad = ~np.isfinite(c)
+        if iteration % 3 == 2:
+            bad |= bi - ai > 0.5 * width_before[index]
+            width_before[index] = bi - ai
+        # Step at least half the tolerance from either end, so that a root next to one end
+        # closes the bracket instead of creeping towards it.
+        c = np.clip(np.where(bad, 0.5 * (ai + bi), c), ai + 0.5 * tolerance, bi - 0.5 * tolerance)
+        fc = func(c, index)
+        move_a = np.sign(fc) == np.sign(fai)
+        move_b = ~move_a
+        # Illinois: halve the value kept at the end that stays twice in a row.
+        fb[index] = np.where(move_a & (kept[index] == 1), 0.5 * fbi, fbi)
+        fa[index] = np.where(move_b & (kept[index] == -1), 0.5 * fai, fai)
+        a[index[move_a]], fa[index[move_a]] = c[move_a], fc[move_a]
+        b[index[move_b]], fb[index[move_b]] = c[move_b], fc[move_b]
+        kept[index] = np.where(move_a, 1, -1)
+    return np.where(fa == 0.0, a, np.where(fb == 0.0, b, 0.5 * (a + b)))
+
+
+# ----------------------------------------------------------------------------------------------
+# Boundaries.
+
+@dataclass(frozen=True, eq=False)
+class BoundaryCurve:
+    """A piece of a shadow's lower or upper boundary: ``beta = f(phi)`` for phi in [phi_start, phi_end].
+
+    Attributes:
+        state: the state whose shadow this bounds.
+        kind: the bounding condition (CATCH, LEFT_SLOPE, RIGHT_SLOPE or DEVICE_LIMIT).
+        side: LOWER or UPPER.
+        phi_start, phi_end: the curve's phi interval.
+        span: the smooth span (rad) of phi the curve's closed form holds in.
+        level: the constant beta of a DEVICE_LIMIT curve.
+    """
+
+    part: Part
+    state: StateId
+    kind: BoundaryKind
+    side: Side
+    phi_start: float
+    phi_end: float
+    span: tuple[float, float]
+    level: float = 0.0
+
+    def beta(self, phi: ArrayLike) -> NDArray[np.float64]:
+        """The boundary's beta at ``phi`` (vectorised).
+
+        Its closed form, which extends past [phi_start, phi_end] within the smooth span.
+        """
+        return _candidate_value(self.part, self.state, self.kind, self.side, phi, self.span, self.level)
+
+    @property
+    def phi_mid(self) -> float:
+        """Middle of the curve's phi interval."""
+        return 0.5 * (self.phi_start + self.phi_end)
+
+    def __repr__(self) -> str:
+        return (f"BoundaryCurve({self.state.label}, {self.kind.name}, {self.side.name}, "
+                f"phi=[{self.phi_start:.6f}, {self.phi_end:.6f}])")
+
+
+@dataclass(frozen=True)
+class PhiBoundary:
+    """A vertical piece of a shadow's boundary: phi = ``phi`` for beta in [beta_start, beta_end].
+
+    ``side`` is PHI_LOW (closing the cone leaves the shadow) or PHI_HIGH (opening leaves it);
+    ``kind`` is the condition that fails just beyond it.
+    """
+
+    state: StateId
+    kind: BoundaryKind
+    side: Side
+    phi: float
+    beta_start: float
+    beta_end: float
+
+    def __repr__(self) -> str:
+        return (f"PhiBoundary({self.state.label}, {self.kind.name}, {self.side.name}, phi={self.phi:.6f}, "
+                f"beta=[{self.beta_start:.6f}, {self.beta_end:.6f}])")
+
+
+def _candidate_value(part: Part, state: StateId, kind: BoundaryKind, side: Side, phi: ArrayLike,
+                     span: tuple[float, float], level: float = 0.0) -> NDArray[np.float64]:
+    """Closed form of one bounding condition's beta at ``phi`` (phi clamped into the span)."""
+    phi = np.asarray(phi, dtype=float)
+    sign = -1.0 if side is Side.LOWER else 1.0
+    if kind is BoundaryKind.CATCH:
+        return sign * np.asarray(catch_limit(phi), dtype=float)
+    if kind is BoundaryKind.DEVICE_LIMIT:
+        return np.full(phi.shape, level)
+    a_left, b_left, a_right, b_right = mechanics.flush_slopes(part, state.edge_index, state.palm, _inside(phi, span))
+    a, b = (a_left, b_left) if kind is BoundaryKind.LEFT_SLOPE else (a_right, b_right)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.arctan(-b / a)        # where the slope vanishes (see slope_bounds)
+
+
+# ----------------------------------------------------------------------------------------------
+# Shadows.
+
+@dataclass(frozen=True, eq=False)
+class ShadowPiece:
+    """The shadow over one phi interval: ``lower(phi) < beta < upper(phi)``.
+
+    ``lower`` and ``upper`` are the boundary curves covering [phi_start, phi_end], in
+    increasing phi.
+    """
+
+    phi_start: float
+    phi_end: float
+    lower: tuple[BoundaryCurve, ...]
+    upper: tuple[BoundaryCurve, ...]
+
+    def bounds(self, phi: ArrayLike) -> tuple[NDArray, NDArray]:
+        """(lower, upper) beta bounds at ``phi`` (vectorised; NaN outside the piece)."""
+        phi = np.asarray(phi, dtype=float)
+        result = []
+        for curves in (self.lower, self.upper):
+            values = np.full(phi.shape, np.nan)
+            for curve in curves:
+                inside = (phi >= curve.phi_start) & (phi <= curve.phi_end)
+                if inside.any():
+                    values[inside] = curve.beta(phi[inside])
+            result.append(values)
+        return result[0], result[1]
+
+
+@dataclass(frozen=True, eq=False)
+class Shadow:
+    """The shadow of one state's equivalence region in (phi, beta), within a joint box.
+
+    Attributes:
+        part: the part.
+        state: the state (edge, palm).
+        palm_length: the palm length of condition 3, m.
+        phi_range, beta_range: the box of joint values the shadow was computed in.
+        pieces: the shadow over disjoint (or touching) phi intervals, in increasing phi.
+        phi_boundaries: the vertical parts of its boundary.
+    """
+
+    part: Part
+    state: StateId
+    palm_length: float
+    phi_range: tuple[float, float]
+    beta_range: tuple[float, float]
+    pieces: tuple[ShadowPiece, ...]
+    phi_boundaries: tuple[PhiBoundary, ...] = field(default=())
+
+    @property
+    def is_empty(self) -> bool:
+        """True when the state is stable nowhere in the box."""
+        return not self.pieces
+
+    @property
+    def curves(self) -> tuple[BoundaryCurve, ...]:
+        """All lower and upper boundary curves, piece by piece."""
+        return tuple(c for piece in self.pieces for c in piece.lower + piece.upper)
+
+    @property
+    def boundaries(self) -> tuple[BoundaryCurve | PhiBoundary, ...]:
+        """The whole boundary: the curves and the vertical segments."""
+        return self.curves + self.phi_boundaries
+
+    @property
+    def phi_extent(self) -> tuple[float, float] | None:
+        """Smallest and largest phi of the shadow, or None when it is empty."""
+        return (self.pieces[0].phi_start, self.pieces[-1].phi_end) if self.pieces else None
+
+    def beta_bounds(self, phi: ArrayLike) -> tuple[NDArray, NDArray]:
+        """(lower, upper) beta bounds of the shadow at ``phi`` (vectorised; NaN where it is empty)."""
+        phi = np.asarray(phi, dtype=float)
+        lower, upper = np.full(phi.shape, np.nan), np.full(phi.shape, np.nan)
+        for piece in self.pieces:
+            inside = (phi >= piece.phi_start) & (phi <= piece.phi_end) & np.isnan(lower)
+            if inside.any():
+                lower[inside], upper[inside] = piece.bounds(phi[inside])
+        return lower, upper
+
+    def contains(self, phi: ArrayLike, beta: ArrayLike) -> NDArray[np.bool_]:
+        """True where (phi, beta) lies strictly inside the shadow (vectorised)."""
+        phi, beta = np.broadcast_arrays(np.asarray(phi, dtype=float), np.asarray(beta, dtype=float))
+        lower, upper = self.beta_bounds(phi)
+        with np.errstate(invalid="ignore"):
+            inside = (beta > lower) & (beta < upper)
+        return inside & ~self._on_vertical_boundary(phi, beta)
+
+    def _on_vertical_boundary(self, phi: NDArray, beta: NDArray) -> NDArray[np.bool_]:
+        on = np.zeros(phi.shape, dtype=bool)
+        for b in self.phi_boundaries:
+            on |= (phi == b.phi) & (beta >= b.beta_start) & (beta <= b.beta_end)
+        return on
+
+    def tilt_clearance(self, phi: ArrayLike, beta: ArrayLike) -> NDArray[np.float64]:
+        """How far beta can change at fixed phi before leaving: min(beta - lower, upper - beta).
+
+        Negative outside the beta interval, NaN where the shadow is empty at phi.
+        """
+        lower, upper = self.beta_bounds(phi)
+        beta = np.asarray(beta, dtype=float)
+        return np.minimum(beta - lower, upper - beta)
+
+    @cached_property
+    def _outline_segments(self) -> NDArray[np.float64]:
+        """The boundary as line segments (K, 2, 2) of (phi, beta) points (polyline through the curves)."""
+        segments = []
+        for curve in self.curves:
+            count = max(2, int(math.ceil((curve.phi_end - curve.phi_start) / OUTLINE_SPACING)) + 1)
+            phi = np.linspace(curve.phi_start, curve.phi_end, count)
+            points = np.stack([phi, curve.beta(phi)], -1)
+            segments.append(np.stack([points[:-1], points[1:]], 1))
+        for b in self.phi_boundaries:
+            segments.append(np.array([[[b.phi, b.beta_start], [b.phi, b.beta_end]]]))
+        return np.concatenate(segments) if segments else np.zeros((0, 2, 2))
+
+    def distance_to_boundary(self, phi: ArrayLike, beta: ArrayLike) -> NDArray[np.float64]:
+        """Euclidean distance (rad, in the (phi, beta) plane) to the shadow's boundary (vectorised).
+
+        The curves are followed by a polyline with vertices :data:`OUTLINE_SPACING` apart,
+        so the distance is accurate to about 1e-6 rad. Infinite when the shadow is empty.
+        """
+        phi, beta = np.broadcast_arrays(np.asarray(phi, dtype=float), np.asarray(beta, dtype=float))
+        segments = self._outline_segments
+        if len(segments) == 0:
+            return np.full(phi.shape, np.inf)
+        points = np.stack([phi.ravel(), beta.ravel()], -1)[:, None, :]
+        start, delta = segments[None, :, 0, :], segments[None, :, 1, :] - segments[None, :, 0, :]
+        length2 = np.maximum(np.sum(delta * delta, -1), 1e-300)
+        t = np.clip(np.sum((points - start) * delta, -1) / length2, 0.0, 1.0)
+        nearest = start + t[..., None] * delta
+        return np.sqrt(np.min(np.sum((points - nearest) ** 2, -1), axis=1)).reshape(phi.shape)
+
+    def clearance(self, phi: ArrayLike, beta: ArrayLike) -> NDArray[np.float64]:
+        """Signed distance to the boundary: positive inside the shadow, negative outside (vectorised)."""
+        distance = self.distance_to_boundary(phi, beta)
+        return np.where(self.contains(phi, beta), distance, -distance)
+
+    def outline_polygons(self, spacing: float = OUTLINE_SPACING) -> list[NDArray[np.float64]]:
+        """Closed (phi, beta) polygons, one per piece, for drawing (lower curve out, upper curve back)."""
+        polygons = []
+        for piece in self.pieces:
+            count = max(2, int(math.ceil((piece.phi_end - piece.phi_start) / spacing)) + 1)
+            phi = np.linspace(piece.phi_start, piece.phi_end, count)
+            lower, upper = piece.bounds(phi)
+            polygons.append(np.concatenate([np.stack([phi, lower], -1), np.stack([phi[::-1], upper[::-1]], -1)]))
+        return polygons
+
+    def __repr__(self) -> str:
+        extent = "empty" if self.is_empty else f"phi in [{self.phi_extent[0]:.4f}, {self.phi_extent[1]:.4f}]"
+        return f"Shadow({self.state.label}, {len(self.pieces)} pieces, {extent})"
+
+
+# ----------------------------------------------------------------------------------------------
+# Computing a shadow.
+
+def support_switch_openings(part: Part, state: StateId) -> NDArray[np.float64]:
+    """Openings phi in (0, pi) at which the other palm's contact vertex of ``state`` changes.
+
+    At the flush orientation the other palm's outward normal -n_Q points, in the part
+    frame, in a direction that turns linearly with phi; the contact vertex changes where
+    that direction crosses an edge normal (an edge lies flush on the other palm too).
+    """
+    other = state.palm.other
+
+    def direction(phi: float) -> float:
+        normal = palm_normal(phi, other)
+        return math.atan2(-normal[1], -normal[0]) - float(flush_psi(state.edge_normal_angle, state.palm, phi))
+
+    start = direction(0.0)
+    rate = float(wrap_angle(direction(1.0) - start))          # +1 or -1 rad per rad of phi
+    openings = np.mod((part.edge_normal_angles - start) / rate, 2.0 * math.pi / abs(rate))
+    return np.sort(openings[(openings > 0.0) & (openings < math.pi)])
+
+
+@dataclass(frozen=True)
+class _Span:
+    """A smooth span of one state's phi and the part of it where condition 3 holds."""
+
+    start: float
+    end: float
+    on_palm: tuple[float, float] | None                               # condition 3's interval, or None
+    end_kinds: tuple[BoundaryKind | None, BoundaryKind | None]        # what ends it; None: a support switch
+
+
+def _on_palm_interval(part: Part, state: StateId, start: float, end: float,
+                      palm_length: float) -> tuple[tuple[float, float] | None, list[BoundaryKind | None]]:
+    """Condition 3's phi interval within a smooth span, in closed form (None when it is empty)."""
+    kinds: list[BoundaryKind | None] = [None, None]
+    if math.isinf(palm_length):
+        return (start, end), kinds
+    middle = 0.5 * (start + end)
+    placement = mechanics.rest_pose(part, state, middle, 0.0).placement
+    first, second, other = placement.s_first, placement.s_second, placement.s_other
+    depth = other * math.sin(middle)                      # s_other = D / sin(phi)
+    if depth > palm_length:
+        return None, kinds
+    cot = math.cos(middle) / math.sin(middle)
+    low, high = start, end
+    reach = math.asin(depth / palm_length)                # D / sin(phi) <= L: reach <= phi <= pi - reach
+    # s = D cot(phi) + c <= L  <=>  phi >= atan2(D, L - c)
+    for bound in (math.atan2(depth, palm_length - (s - depth * cot)) for s in (first, second)):
+        if bound > low:
+            low, kinds[0] = bound, BoundaryKind.PALM_LIMIT
+    if reach > low:
+        low, kinds[0] = reach, BoundaryKind.PALM_LIMIT
+    if math.pi - reach < high:
+        high, kinds[1] = math.pi - reach, BoundaryKind.PALM_LIMIT
+    return ((low, high), kinds) if high - low > MIN_SPAN else (None, [None, None])
+
+
+def _state_spans(part: Part, state: StateId, palm_length: float, phi_range: tuple[float, float]) -> list[_Span]:
+    """The smooth spans of a state within ``phi_range``, with condition 3's interval in each."""
+    switches = support_switch_openings(part, state)
+    low, high = phi_range
+    cuts = np.concatenate([[low], switches[(switches > low) & (switches < high)], [high]]).tolist()
+    spans = []
+    for start, end in zip(cuts[:-1], cuts[1:]):
+        if end - start <= MIN_SPAN:
+            continue
+        on_palm, kinds = _on_palm_interval(part, state, start, end, palm_length)
+        if on_palm is not None:
+            kinds = [kind or (BoundaryKind.DEVICE_LIMIT if phi in (low, high) else None)
+                     for kind, phi in zip(kinds, on_palm)]
+        spans.append(_Span(start, end, on_palm, (kinds[0], kinds[1])))
+    return spans
+
+
+def palm_limit_openings(part: Part, state: StateId, palm_length: float) -> NDArray[np.float64]:
+    """Openings phi in the joint domain at which condition 3 of ``state`` starts or stops holding.
+
+    Closed form (see the module docstring); empty for an infinite palm.
+    """
+    if math.isinf(palm_length):
+        return np.zeros(0)
+    merged: list[list[float]] = []
+    for span in _state_spans(part, state, palm_length, PHI_DOMAIN):
+        if span.on_palm is None:
+            continue
+        if merged and abs(span.on_palm[0] - merged[-1][1]) <= ROOT_TOLERANCE:
+            merged[-1][1] = span.on_palm[1]
+        else:
+            merged.append(list(span.on_palm))
+    ends = [phi for interval in merged for phi in interval if phi not in PHI_DOMAIN]
+    return np.array(ends)
+
+
+class _Envelope:
+    """The candidate bounds of several states, evaluated together (vectorised)."""
+
+    def __init__(self, part: Part, states: list[StateId], beta_range: tuple[float, float]) -> None:
+        self.part, self.states, self.beta_range = part, states, beta_range
+
+    def candidates(self, phi: NDArray, owner: NDArray) -> tuple[NDArray, NDArray]:
+        """Lower and upper candidate bounds, (4, n) each, rows in the order of ``_LOWER_KINDS``.
+
+        ``owner[k]`` is the index (in ``states``) of the state evaluated at ``phi[k]``.
+        """
+        slopes = np.empty((4, len(phi)))
+        order = np.argsort(owner, kind="stable")
+        starts = np.flatnonzero(np.diff(owner[order], prepend=-1))
+        for start, end in zip(starts, [*starts[1:], len(order)]):
+            rows = order[start:end]
+            state = self.states[int(owner[rows[0]])]
+            slopes[:, rows] = mechanics.flush_slopes(self.part, state.edge_index, state.palm, phi[rows])
+        left_lower, left_upper, right_lower, right_upper = slope_bounds(tuple(slopes))
+        catch = np.asarray(catch_limit(phi), dtype=float)
+        lower = np.stack([-catch, left_lower, right_lower, np.full(phi.shape, self.beta_range[0])])
+        upper = np.stack([catch, left_upper, right_upper, np.full(phi.shape, self.beta_range[1])])
+        return lower, upper
+
+    def interval(self, phi: NDArray, owner: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """(lower bound, upper bound, index of the lower condition, index of the upper condition)."""
+        lower, upper = self.candidates(phi, owner)
+        return lower.max(0), upper.min(0), lower.argmax(0), upper.argmin(0)
+
+
+@dataclass(frozen=True)
+class _Segment:
+    """A phi interval of one state, inside one smooth span, where condition 3 holds."""
+
+    owner: int
+    span_index: int
+    start: float
+    end: float
+    span: tuple[float, float]
+    end_kinds: tuple[BoundaryKind | None, BoundaryKind | None]
+
+
+_GAP, _LOWER_SWITCH, _UPPER_SWITCH = 0, 1, 2
+
+
+def _find_corners(envelope: _Envelope, segments: list[_Segment]) -> list[tuple[list, list, list]]:
+    """Per segment: the exact phis where the interval closes or opens, or its bounding conditions change.
+
+    Roots of closed-form functions bracketed on a grid. First the interval's ends (roots
+    of upper - lower), then the changes of bounding condition inside the open parts only:
+    there every candidate bound is continuous (a bound jumps only where its condition
+    holds for no beta, which empties the interval).
+    """
+    grids = [_grid(seg.start, seg.end) for seg in segments]
+    phi = np.concatenate(grids)
+    where = np.concatenate([np.full(len(g), n) for n, g in enumerate(grids)])
+    owner_of_segment = np.array([seg.owner for seg in segments])
+    lower, upper = envelope.candidates(phi, owner_of_segment[where])
+    gap = upper.min(0) - lower.max(0)
+    same = where[:-1] == where[1:]
+    cells = np.flatnonzero(same & (np.sign(gap[:-1]) * np.sign(gap[1:]) < 0))
+    found: list[tuple[list, list, list]] = [([], [], []) for _ in segments]
+
+    def gap_function(x: NDArray, index: NDArray) -> NDArray:
+        lo, hi = envelope.candidates(x, owner_of_segment[where[cells[index]]])
+        return hi.min(0) - lo.max(0)
+
+    gap_roots = solve_brackets(gap_function, phi[cells], phi[cells + 1])
+    for cell, root in zip(cells, gap_roots):
+        found[where[cell]][_GAP].append(float(root))
+
+    # The grid with the interval's ends added, and the cells where the interval is open.
+    phi = np.concatenate([phi, gap_roots])
+    where = np.concatenate([where, where[cells]])
+    order = np.lexsort((phi, where))
+    phi, where = phi[order], where[order]
+    lower, upper = envelope.candidates(phi, owner_of_segment[where])
+    gap = upper.min(0) - lower.max(0)
+    open_cells = (where[:-1] == where[1:]) & (gap[:-1] >= -1e-9) & (gap[1:] >= -1e-9)
+    brackets = []                    # (x0, x1, what, i, j, segment)
+    for what, best in ((_LOWER_SWITCH, lower.argmax(0)), (_UPPER_SWITCH, upper.argmin(0))):
+        brackets += [(phi[k], phi[k + 1], what, int(best[k]), int(best[k + 1]), where[k])
+                     for k in np.flatnonzero(open_cells & (best[:-1] != best[1:]))]
+    while brackets:
+        x0, x1, what, i, j, seg = (np.array(column) for column in zip(*brackets))
+        owners = owner_of_segment[seg]
+
+        def switch_function(x: NDArray, index: NDArray) -> NDArray:
+            lo, hi = envelope.candidates(x, owners[index])
+            rows = np.arange(len(index))
+            ii, jj = i[index], j[index]
+            return np.where(what[index] == _LOWER_SWITCH, lo[ii, rows] - lo[jj, rows], hi[jj, rows] - hi[ii, rows])
+
+        roots = solve_brackets(switch_function, x0, x1)
+        lo, hi = envelope.candidates(roots, owners)
+        split = []
+        for n, (a, b, kind, ci, cj, segment) in enumerate(brackets):
+            r = float(roots[n])
+            table = lo[:, n] if kind == _LOWER_SWITCH else -hi[:, n]
+            best = int(np.argmax(table))
+            if best not in (ci, cj) and table[best] - table[ci] > 1e-12 and b - a > 4 * ROOT_TOLERANCE:
+                # A third condition bounds at the crossing: split the bracket there.
+                split += [(a, r, kind, ci, best, segment), (r, b, kind, best, cj, segment)]
+            else:
+                found[segment][kind].append(r)
+        brackets = split
+    return [(sorted(g), sorted(lo_), sorted(hi_)) for g, lo_, hi_ in found]
+
+
+def _grid(start: float, end: float) -> NDArray[np.float64]:
+    count = max(MIN_SAMPLES, int(math.ceil((end - start) / SAMPLE_SPACING)) + 1)
+    inset = min(SPAN_INSET, 0.25 * (end - start))
+    return np.linspace(start + inset, end - inset, count)
+
+
+def _inside(phi: ArrayLike, span: tuple[float, float]) -> NDArray:
+    """Phi moved just inside a smooth span (where the other palm's contact vertex is unambiguous)."""
+    return np.clip(phi, span[0] + SPAN_INSET, span[1] - SPAN_INSET)
+
+
+@dataclass
+class _PieceDraft:
+    """A piece of a shadow before its curves are tagged."""
+
+    segment: _Segment
+    start: float
+    end: float
+    start_closes: bool          # the beta interval closes to a point at the start
+    end_closes: bool
+    lower_cuts: list[float]
+    upper_cuts: list[float]
+
+
+def compute_shadows(part: Part, palm_length: float = math.inf, phi_range: tuple[float, float] = PHI_DOMAIN,
+                    beta_range: tuple[float, float] = BETA_DOMAIN,
+                    states: list[StateId] | None = None) -> dict[StateId, Shadow]:
+    """The shadows of ``states`` (default: all, in :func:`mechanics.all_states` order).
+
+    Each is computed within ``phi_range`` x ``beta_range`` with that palm length; all
+    states are evaluated together (vectorised).
+
+    Raises:
+        ValueError: an empty range, phi outside (0, pi), or a palm length that is not positive.
+    """
+    phi_lo, phi_hi = float(phi_range[0]), float(phi_range[1])
+    beta_lo, beta_hi = float(beta_range[0]), float(beta_range[1])
+    if not 0.0 < phi_lo < phi_hi < math.pi:
+        raise ValueError(f"phi_range must satisfy 0 < min < max < pi, got {phi_range}")
+    if not beta_lo < beta_hi:
+        raise ValueError(f"beta_range must satisfy min < max, got {beta_range}")
+    if not palm_length > 0.0:
+        raise ValueError(f"palm_length must be positive, got {palm_length}")
+    states = mechanics.all_states(part) if states is None else list(states)
+    envelope = _Envelope(part, states, (beta_lo, beta_hi))
+    spans = [_state_spans(part, state, palm_length, (phi_lo, phi_hi)) for state in states]
+    segments = [_Segment(owner, k, span.on_palm[0], span.on_palm[1], (span.start, span.end), span.end_kinds)
+                for owner, state_spans in enumerate(spans) for k, span in enumerate(state_spans)
+                if span.on_palm is not None]
+    corners = _find_corners(envelope, segments) if segments else []
+
+    # Where the beta interval is open: between consecutive corner phis (tested at the middle).
+    cut_lists = [[seg.start, *gaps, seg.end] for seg, (gaps, _, _) in zip(segments, corners)]
+    middles = np.concatenate([0.5 * (np.array(c[:-1]) + np.array(c[1:])) for c in cut_lists]) if segments \
+        else np.zeros(0)
+    owners = np.concatenate([np.full(len(c) - 1, seg.owner) for c, seg in zip(cut_lists, segments)]) \
+        if segments else np.zeros(0, dtype=int)
+    low, high, _, _ = envelope.interval(middles, owners)
+    drafts: list[_PieceDraft] = []
+    k = 0
+    for seg, cuts, (_, lower_cuts, upper_cuts) in zip(segments, cut_lists, corners):
+        for n in range(len(cuts) - 1):
+            if high[k] > low[k] and cuts[n + 1] - cuts[n] > MIN_SPAN:
+                drafts.append(_PieceDraft(seg, cuts[n], cuts[n + 1], n > 0, n < len(cuts) - 2,
+                                          lower_cuts, upper_cuts))
+            k += 1
+
+    pieces = _tag_pieces(part, states, envelope, drafts)
+    by_state: dict[int, list[tuple[ShadowPiece, _PieceDraft]]] = {owner: [] for owner in range(len(states))}
+    for piece, draft in zip(pieces, drafts):
+        by_state[draft.segment.owner].append((piece, draft))
+    boundaries = _phi_boundaries(states, envelope, by_state, spans)
+    return {state: Shadow(part, state, float(palm_length), (phi_lo, phi_hi), (beta_lo, beta_hi),
+                          tuple(piece for piece, _ in by_state[owner]), tuple(boundaries[owner]))
+            for owner, state in enumerate(states)}
+
+
+def _tag_pieces(part: Part, states: list[StateId], envelope: _Envelope,
+                drafts: list[_PieceDraft]) -> list[ShadowPiece]:
+    """Split each piece's lower and upper boundary where the bounding condition changes, and tag it."""
+    cut_sets = []
+    for draft in drafts:
+        for switches in (draft.lower_cuts, draft.upper_cuts):
+            cuts = [draft.start]
+            for x in switches:      # curves shorter than MIN_CURVE (a switch at a corner) are left out
+                if cuts[-1] + MIN_CURVE < x < draft.end - MIN_CURVE:
+                    cuts.append(x)
+            cut_sets.append([*cuts, draft.end])
+    if not cut_sets:
+        return []
+    middles = np.concatenate([0.5 * (np.array(c[:-1]) + np.array(c[1:])) for c in cut_sets])
+    owners = np.concatenate([np.full(len(c) - 1, drafts[n // 2].segment.owner) for n, c in enumerate(cut_sets)])
+    _, _, lower_index, upper_index = envelope.interval(middles, owners)
+    pieces, k = [], 0
+    for n, draft in enumerate(drafts):
+        state, span = states[draft.segment.owner], draft.segment.span
+        sides = []
+        for side, cuts, index in ((Side.LOWER, cut_sets[2 * n], lower_index),
+                                  (Side.UPPER, cut_sets[2 * n + 1], upper_index)):
+            level = envelope.beta_range[0] if side is Side.LOWER else envelope.beta_range[1]
+            curves: list[BoundaryCurve] = []
+            for a, b in zip(cuts[:-1], cuts[1:]):
+                kind = _LOWER_KINDS[int(index[k])]
+                k += 1
+                if curves and curves[-1].kind is kind:      # a switch between ties of one condition
+                    a = curves.pop().phi_start
+                curves.append(BoundaryCurve(part, state, kind, side, a, b, span, level))
+            sides.append(tuple(curves))
+        pieces.append(ShadowPiece(draft.start, draft.end, sides[0], sides[1]))
+    return pieces
+
+
+#: Vertical boundary segments shorter than this (rad) are left out.
+MIN_BOUNDARY_LENGTH = 1e-9
+
+
+def _phi_boundaries(states: list[StateId], envelope: _Envelope,
+                    by_state: dict[int, list[tuple[ShadowPiece, _PieceDraft]]],
+                    spans: list[list[_Span]]) -> dict[int, list[PhiBoundary]]:
+    """The vertical boundary segments at the ends of the pieces.
+
+    At a limit (palm, device) the whole beta interval there is boundary. At a support
+    switch it is the part of the interval outside the neighbouring span's interval at
+    the same phi, tagged with the condition that bounds the neighbour there.
+    """
+    ends = []           # (owner, phi, side, kind or None, span, neighbour span or None)
+    for owner, pieces in by_state.items():
+        for piece, draft in pieces:
+            seg = draft.segment
+            for closes, phi, side, kind, step in ((draft.start_closes, draft.start, Side.PHI_LOW, seg.end_kinds[0], -1),
+                                                  (draft.end_closes, draft.end, Side.PHI_HIGH, seg.end_kinds[1], +1)):
+                if closes:
+                    continue
+                neighbour = None
+                if kind is None:
+                    candidate = spans[owner][seg.span_index + step]
+                    on = candidate.on_palm
+                    if on is not None and on[0] - ROOT_TOLERANCE <= phi <= on[1] + ROOT_TOLERANCE:
+                        neighbour = candidate
+                    else:
+                        kind = BoundaryKind.PALM_LIMIT
+                ends.append((owner, phi, side, kind, seg.span, neighbour))
+    result: dict[int, list[PhiBoundary]] = {owner: [] for owner in by_state}
+    if not ends:
+        return result
+    owners = np.array([e[0] for e in ends] * 2)
+    phis = np.array([_inside(e[1], e[4]) for e in ends]
+                    + [_inside(e[1], (e[5].start, e[5].end)) if e[5] is not None else _inside(e[1], e[4])
+                       for e in ends])
+    low, high, lower_index, upper_index = envelope.interval(phis, owners)
+    count = len(ends)
+    for n, (owner, phi, side, kind, _, neighbour) in enumerate(ends):
+        lo, hi = float(low[n]), float(high[n])
+        state = states[owner]
+        if hi - lo <= MIN_BOUNDARY_LENGTH:
+            continue
+        if neighbour is None:
+            result[owner].append(PhiBoundary(state, kind, side, phi, lo, hi))
+            continue
+        n_lo, n_hi = float(low[count + n]), float(high[count + n])
+        lower_kind, upper_kind = _LOWER_KINDS[int(lower_index[count + n])], _UPPER_KINDS[int(upper_index[count + n])]
+        if n_lo > n_hi:     # the neighbour's interval is empty: split where its two bounds cross over
+            n_lo = n_hi = 0.5 * (n_lo + n_hi)
+        if min(hi, n_lo) - lo > MIN_BOUNDARY_LENGTH:
+            result[owner].append(PhiBoundary(state, lower_kind, side, phi, lo, min(hi, n_lo)))
+        if hi - max(lo, n_hi) > MIN_BOUNDARY_LENGTH:
+            result[owner].append(PhiBoundary(state, upper_kind, side, phi, max(lo, n_hi), hi))
+    return result
+
+
+def compute_shadow(part: Part, state: StateId, palm_length: float = math.inf,
+                   phi_range: tuple[float, float] = PHI_DOMAIN,
+                   beta_range: tuple[float, float] = BETA_DOMAIN) -> Shadow:
+    """The shadow of one state within ``phi_range`` x ``beta_range`` (see :func:`compute_shadows`)."""
+    return compute_shadows(part, palm_length, phi_range, beta_range, [state])[state]
+
+
+def states_at(shadows: Mapping[StateId, Shadow], phi: float, beta: float) -> list[StateId]:
+    """The states whose shadows contain (phi, beta)."""
+    return [state for state, shadow in shadows.items() if bool(shadow.contains(phi, beta))]

@@ -1,0 +1,262 @@
+"""Transition arcs, device limits, the transition graph, and the figures command."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cone_manipulator import figures
+from cone_manipulator.core import mechanics
+from cone_manipulator.core.conventions import flush_psi
+from cone_manipulator.core.graph import (HINGE_CROSSING_REASON, ArcOutcome, DeviceLimits, Motion,
+                                         build_transition_graph, corner_arcs, fall_crosses_hinge)
+from cone_manipulator.core.mechanics import Condition, check_state
+from cone_manipulator.core.part import load_parts_library, make_part
+from cone_manipulator.core.regions import BoundaryKind
+
+REPO = Path(__file__).resolve().parents[1]
+LIBRARY = load_parts_library()
+CONFORMANCE = Path("/work/shared/conformance/cone_model_v1.json")
+
+
+@pytest.fixture(scope="module")
+def example_graph():
+    return build_transition_graph(LIBRARY["example"])
+
+
+def _interior(arc, fractions=(0.25, 0.5, 0.75)):
+    low, high = arc.interval
+    return [low + f * (high - low) for f in fractions]
+
+
+# ----------------------------------------------------------------------------------------------
+# Motion and limits.
+
+def test_motion_values_match_the_message_constants():
+    text = (REPO / "msg_defs" / "msg" / "TransitionArc.msg").read_text()
+    constants = dict(re.findall(r"^uint8 (\w+)=(\d+)$", text, re.M))
+    assert {m.name: m.value for m in Motion} == {name: int(value) for name, value in constants.items()}
+    assert Motion.TILT_UP.mirrored is Motion.TILT_DOWN and Motion.OPEN.mirrored is Motion.OPEN
+
+
+def test_default_limits():
+    limits = DeviceLimits()
+    assert limits.phi_min == 0.5 and limits.phi_max == pytest.approx(math.pi - 0.2)
+    assert (limits.beta_min, limits.beta_max) == (-1.5, 1.5)
+    assert limits.palm_length == 0.25 and limits.forbid_hinge_crossing is True
+    assert DeviceLimits.from_mapping(limits.to_mapping()) == limits
+    assert "hinge crossing forbidden" in limits.describe()
+
+
+def test_limits_from_a_mapping():
+    limits = DeviceLimits.from_mapping({"phi_min": 0.6, "phi_max": "2.5", "palm_length": 0.3,
+                                        "forbid_hinge_crossing": False})
+    assert (limits.phi_min, limits.phi_max, limits.palm_length) == (0.6, 2.5, 0.3)
+    assert limits.forbid_hinge_crossing is False and limits.beta_max == 1.5
+    assert DeviceLimits.from_mapping({"palm_length": math.inf}).palm_length == math.inf
+
+
+@pytest.mark.parametrize("values, message", [
+    ({"phi_min": 1.0, "phi_max": 0.9}, "phi_min < phi_max"),
+    ({"phi_max": 3.2}, "< pi"),
+    ({"phi_min": 0.0}, "0 < phi_min"),
+    ({"beta_min": -2.0}, "beta_min"),
+    ({"beta_min": 0.5, "beta_max": 0.5}, "beta_min < beta_max"),
+    ({"palm_length": -0.1}, "palm_length must be positive"),
+    ({"phi_min": "wide"}, "phi_min must be a number"),
+    ({"phi_min": math.nan}, "finite"),
+    ({"forbid_hinge_crossing": "yes"}, "true or false"),
+    ({"phi_minimum": 0.5}, "unknown device limit"),
+])
+def test_invalid_limits_are_rejected_with_a_clear_message(values, message):
+    with pytest.raises(ValueError, match=message):
+        DeviceLimits.from_mapping(values)
+
+
+def test_limits_violation_text():
+    limits = DeviceLimits()
+    assert limits.violation(0.4, 0.0) == "phi 0.4000 below phi_min 0.5000"
+    assert limits.violation(1.0, 1.6) == "beta 1.6000 above beta_max 1.5000"
+    assert limits.violation(1.0, 0.0) == "" and limits.contains(1.0, 0.0)
+
+
+# ----------------------------------------------------------------------------------------------
+# The graph.
+
+def test_nodes_are_the_states_with_their_shadows(example_graph):
+    part = example_graph.part
+    assert example_graph.states == mechanics.all_states(part)
+    for state, data in example_graph.graph.nodes(data=True):
+        assert data["shadow"] is example_graph.shadows[state] and data["label"] == state.label
+    assert example_graph.graph.number_of_edges() == len(example_graph.arcs) > 0
+
+
+def test_every_arc_falls_into_a_target_that_is_stable_just_past_the_boundary(example_graph):
+    part, limits = example_graph.part, example_graph.limits
+    for source, target, data in example_graph.graph.edges(data=True):
+        arc = data["arc"]
+        assert (arc.source, arc.target, arc.motion) == (source, target, data["motion"])
+        assert arc.outcome is ArcOutcome.FALL and not arc.removed and not arc.crosses_hinge
+        for q in _interior(arc):
+            phi, beta = arc.release_point(q)
+            assert limits.contains(phi, beta)
+            assert check_state(part, target, phi, beta, limits.palm_length).stable, (arc.describe(), q)
+            fall = arc.fall_at(q)
+            assert fall.outcome == "fall" and fall.target == target
+
+
+def test_arcs_leave_the_shadow_across_their_boundary(example_graph):
+    """Just before the boundary point the source is stable, just past it (the release point) it is not."""
+    part, limits = example_graph.part, example_graph.limits
+    for arc in example_graph.arcs:
+        q = _interior(arc, (0.5,))[0]
+        back = arc.release_point(q, overshoot=-1e-6)
+        assert check_state(part, arc.source, *back, limits.palm_length).stable, arc.describe()
+        assert not check_state(part, arc.source, *arc.release_point(q), limits.palm_length).stable
+
+
+def test_margins_bracket_the_fall_margin(example_graph):
+    for arc in example_graph.arcs:
+        for q in _interior(arc):
+            margin = arc.margin_at(q)
+            spread = arc.margin_max - arc.margin_min
+            assert arc.margin_min - 0.5 * spread - 1e-6 <= margin <= arc.margin_max + 0.5 * spread + 1e-6
+
+
+def test_boundary_value_is_the_moving_joint_at_the_middle(example_graph):
+    for arc in example_graph.all_arcs:
+        middle = 0.5 * (arc.interval[0] + arc.interval[1])
+        phi, beta = arc.boundary_point(middle)
+        assert arc.boundary_value == pytest.approx(beta if arc.motion.is_tilt else phi, abs=1e-9)
+
+
+def test_removed_arcs_carry_their_reason(example_graph):
+    limits = example_graph.limits
+    assert example_graph.removed
+    reasons = set()
+    for arc in example_graph.removed:
+        assert arc.removed and arc.outcome is ArcOutcome.FALL
+        phi, beta = arc.release_point(_interior(arc, (0.5,))[0])
+        if HINGE_CROSSING_REASON in arc.removed_reason:
+            assert arc.crosses_hinge
+            reasons.add("hinge")
+        if not limits.contains(phi, beta):
+            assert limits.violation(phi, beta).split(" ")[0] in arc.removed_reason
+            reasons.add("limits")
+        assert arc.crosses_hinge or not limits.contains(phi, beta)
+    assert reasons == {"hinge", "limits"}
+
+
+def test_failures_are_drops_and_unsupported(example_graph):
+    part, palm = example_graph.part, example_graph.limits.palm_length
+    outcomes = {arc.outcome for arc in example_graph.failures}
+    assert outcomes == {ArcOutcome.DROP, ArcOutcome.UNSUPPORTED}
+    for arc in example_graph.failures:
+        phi, beta = arc.release_point(_interior(arc, (0.5,))[0])
+        if arc.outcome is ArcOutcome.DROP:
+            assert check_state(part, arc.source, phi, beta, palm).condition is Condition.NOT_CAUGHT
+        elif arc.target is None:    # the start placement lies off the palm
+            assert mechanics.rest_pose(part, arc.source, phi, beta).max_palm_coordinate > palm
+        else:   # the fall's target lies off the palm
+            assert check_state(part, arc.target, phi, beta, palm).condition is Condition.OFF_PALM
+    assert any(arc.boundary is BoundaryKind.PALM_LIMIT and arc.target is None for arc in example_graph.failures)
+
+
+def test_allowing_hinge_crossing_keeps_those_arcs():
+    part = LIBRARY["example"]
+    allowed = build_transition_graph(part, DeviceLimits(forbid_hinge_crossing=False))
+    forbidden = build_transition_graph(part)
+    crossing = [arc for arc in allowed.arcs if arc.crosses_hinge]
+    assert crossing
+    assert len(allowed.arcs) == len(forbidden.arcs) + len(crossing)
+
+
+def test_hinge_crossing_means_a_vertex_passes_through_the_hinge(example_graph):
+    """A fall flagged as crossing passes an orientation where one vertex touches both palms; no other does."""
+    part = example_graph.part
+    seen = set()
+    for arc in example_graph.arcs + example_graph.removed:
+        q = _interior(arc, (0.5,))[0]
+        phi, beta = arc.release_point(q)
+        fall = arc.fall_at(q)
+        psi_start = float(flush_psi(arc.source.edge_normal_angle, arc.source.palm, phi))
+        travel = ((fall.target_theta - beta - psi_start) * fall.direction) % (2 * math.pi)
+        psi = psi_start + fall.direction * travel * np.linspace(0.001, 0.999, 4000)
+        left, right = mechanics.support_vertices(part, phi, psi)
+        through_hinge = bool(np.any(left == right))
+        assert through_hinge == fall_crosses_hinge(part, phi, psi_start, fall.target_theta - beta, fall.direction)
+        seen.add(through_hinge)
+    assert seen == {True, False}
+
+
+def test_corner_arcs_exist_only_when_the_cone_is_wider_than_the_vertex():
+    part = LIBRARY["rectangle_2to1"]          # right angles everywhere
+    assert corner_arcs(part, math.pi / 2 - 0.01) == []
+    arcs = corner_arcs(part, math.pi / 2 + 0.2)
+    assert len(arcs) == 4 and all(length == pytest.approx(0.2) for _, _, length in arcs)
+
+
+def test_conformance_exits_match_the_tilt_arcs():
+    """The conformance vectors' exits at fixed phi: outcome and target of the tilt arcs there."""
+    if not CONFORMANCE.exists():
+        pytest.skip("conformance vectors not available")
+    document = json.loads(CONFORMANCE.read_text())
+    checked = 0
+    for entry in document["parts"]:
+        part = make_part(entry["polygon"], name=entry["name"])
+        limits = DeviceLimits(phi_min=0.01, phi_max=math.pi - 0.01, beta_min=-1.5, beta_max=1.5,
+                              palm_length=entry["palm_length"], forbid_hinge_crossing=False)
+        graph = build_transition_graph(part, limits)
+        for boundary in entry["tilt_boundaries"]:
+            state = mechanics.state_id(part, part.edge_index(boundary["edge_normal_angle"]), boundary["palm"])
+            exits = boundary["stable_beta_intervals"][0]["exits"]
+            for motion, key in ((Motion.TILT_UP, "increasing_beta"), (Motion.TILT_DOWN, "decreasing_beta")):
+                (arc,) = [a for a in graph.all_arcs if a.source == state and a.motion is motion
+                          and a.interval[0] <= boundary["phi"] <= a.interval[1]]
+                expected = exits[key]
+                assert arc.outcome.value == expected["outcome"], (arc.describe(), expected)
+                if expected["outcome"] == "fall":
+                    assert arc.target.matches(expected["edge_normal_angle"], expected["palm"])
+                checked += 1
+    assert checked == 48
+
+
+def test_invalid_overshoot_is_rejected():
+    with pytest.raises(ValueError, match="overshoot"):
+        build_transition_graph(LIBRARY["example"], overshoot=0.0)
+
+
+# ----------------------------------------------------------------------------------------------
+# Figures.
+
+def _png_size(path: Path) -> tuple[int, int]:
+    header = path.read_bytes()[:24]
+    assert header[:8] == b"\x89PNG\r\n\x1a\n"
+    return struct.unpack(">II", header[16:24])
+
+
+def test_figures_command_writes_the_pngs(tmp_path):
+    status = figures.cli_main(["--part", "right_triangle", "--out", str(tmp_path), "--phi", "1.1", "--beta", "0.2"])
+    assert status == 0
+    expected = {"energy.png": figures.ENERGY_SIZE, "surface.png": figures.SURFACE_SIZE,
+                "shadows.png": figures.SHADOWS_SIZE, "graph.png": figures.GRAPH_SIZE}
+    for name, (width, height) in expected.items():
+        path = tmp_path / name
+        assert path.stat().st_size > 20_000, name
+        assert _png_size(path) == (round(width * figures.DPI), round(height * figures.DPI)), name
+    rows = math.ceil(6 / figures.BY_STATE_COLUMNS)
+    assert _png_size(tmp_path / "shadows_by_state.png") == (
+        round(figures.BY_STATE_WIDTH * figures.DPI), round((figures.BY_STATE_ROW_HEIGHT * rows + 0.8) * figures.DPI))
+
+
+def test_figures_command_reports_bad_input(tmp_path, capsys):
+    assert figures.cli_main(["--part", "no_such_part", "--out", str(tmp_path)]) == 2
+    assert "unknown part" in capsys.readouterr().out
+    assert figures.cli_main(["--part", "example", "--out", str(tmp_path), "--only", "nonsense"]) == 2
+    assert figures.cli_main(["--part", "example", "--out", str(tmp_path), "--phi", "4"]) == 2

@@ -1,0 +1,240 @@
+"""Shadows of the equivalence regions: exact boundaries, membership, closed forms."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cone_manipulator.core import mechanics
+from cone_manipulator.core.conventions import Palm, flush_psi
+from cone_manipulator.core.mechanics import Condition, check_state
+from cone_manipulator.core.part import load_parts_library, make_part
+from cone_manipulator.core.regions import (BETA_DOMAIN, PHI_DOMAIN, BoundaryCurve, BoundaryKind, PhiBoundary, Side,
+                                           compute_shadow, compute_shadows, palm_limit_openings, slope_bounds,
+                                           solve_brackets, states_at, support_switch_openings)
+
+PALM_LENGTH = 0.25
+#: A boundary is exact when the condition changes within this on either side of it (rad).
+EXACT = 1e-9
+LIBRARY = load_parts_library()
+CONFORMANCE = Path("/work/shared/conformance/cone_model_v1.json")
+
+#: What check_state reports just outside a boundary of each kind.
+OUTSIDE = {BoundaryKind.CATCH: Condition.NOT_CAUGHT, BoundaryKind.LEFT_SLOPE: Condition.NOT_MINIMUM,
+           BoundaryKind.RIGHT_SLOPE: Condition.NOT_MINIMUM, BoundaryKind.PALM_LIMIT: Condition.OFF_PALM}
+
+
+@pytest.fixture(scope="module", params=sorted(LIBRARY))
+def library_shadows(request):
+    part = LIBRARY[request.param]
+    return part, compute_shadows(part, PALM_LENGTH)
+
+
+def _interior_points(start: float, end: float, count: int = 3) -> np.ndarray:
+    return start + (end - start) * np.linspace(0.2, 0.8, count)
+
+
+def test_every_curve_is_exact_to_1e9(library_shadows):
+    """Just inside a lower/upper curve the state is stable, just outside its condition fails."""
+    part, shadows = library_shadows
+    checked = 0
+    for state, shadow in shadows.items():
+        for curve in shadow.curves:
+            outward = -1.0 if curve.side is Side.LOWER else 1.0
+            for phi in _interior_points(curve.phi_start, curve.phi_end):
+                beta = float(curve.beta(np.array([phi]))[0])
+                inside = check_state(part, state, phi, beta - outward * EXACT, PALM_LENGTH)
+                outside = check_state(part, state, phi, beta + outward * EXACT, PALM_LENGTH)
+                assert inside.stable, (curve, phi, beta, inside.condition)
+                if curve.kind is not BoundaryKind.DEVICE_LIMIT:
+                    assert outside.condition is OUTSIDE[curve.kind], (curve, phi, beta, outside.condition)
+                checked += 1
+    assert checked > 20
+
+
+def test_every_vertical_boundary_is_exact_to_1e9(library_shadows):
+    """Across a vertical boundary (constant phi) the state stops being stable within 1e-9 rad."""
+    part, shadows = library_shadows
+    checked = 0
+    for state, shadow in shadows.items():
+        for boundary in shadow.phi_boundaries:
+            if boundary.kind is BoundaryKind.DEVICE_LIMIT:
+                continue
+            outward = 1.0 if boundary.side is Side.PHI_HIGH else -1.0
+            for beta in _interior_points(boundary.beta_start, boundary.beta_end):
+                inside = check_state(part, state, boundary.phi - outward * EXACT, beta, PALM_LENGTH)
+                outside = check_state(part, state, boundary.phi + outward * EXACT, beta, PALM_LENGTH)
+                assert inside.stable, (boundary, beta, inside.condition)
+                assert outside.condition is OUTSIDE[boundary.kind], (boundary, beta, outside.condition)
+                checked += 1
+    assert checked > 0
+
+
+def test_pieces_close_exactly_where_lower_meets_upper(library_shadows):
+    """Where a piece ends without a vertical boundary, its two bounds meet (to 1e-9)."""
+    _, shadows = library_shadows
+    for shadow in shadows.values():
+        vertical = {round(b.phi, 12) for b in shadow.phi_boundaries}
+        for piece in shadow.pieces:
+            for phi in (piece.phi_start, piece.phi_end):
+                lower, upper = piece.bounds(np.array([phi]))
+                touching = [p for p in shadow.pieces if p is not piece and (abs(p.phi_start - phi) < 1e-12
+                                                                            or abs(p.phi_end - phi) < 1e-12)]
+                if round(phi, 12) not in vertical and not touching and phi not in PHI_DOMAIN:
+                    assert upper[0] - lower[0] < 1e-9, (shadow, phi, lower, upper)
+
+
+def test_membership_agrees_with_check_state(library_shadows):
+    """Random (phi, beta) away from the boundary: contains() is check_state's verdict."""
+    part, shadows = library_shadows
+    rng = np.random.default_rng(7)
+    phi = rng.uniform(0.05, math.pi - 0.05, 300)
+    beta = rng.uniform(-1.5, 1.5, 300)
+    for state, shadow in shadows.items():
+        inside = shadow.contains(phi, beta)
+        distance = shadow.distance_to_boundary(phi, beta)
+        for k in np.flatnonzero(distance > 1e-6):
+            assert bool(inside[k]) == check_state(part, state, phi[k], beta[k], PALM_LENGTH).stable
+
+
+def test_beta_bounds_agree_with_stable_beta_intervals(library_shadows):
+    """At fixed phi the shadow's beta interval is mechanics' closed-form stable interval."""
+    part, shadows = library_shadows
+    phis = np.random.default_rng(3).uniform(0.02, math.pi - 0.02, 60)
+    for state, shadow in shadows.items():
+        lower, upper = shadow.beta_bounds(phis)
+        for k, phi in enumerate(phis):
+            intervals = mechanics.stable_beta_intervals(part, state, phi, PALM_LENGTH, BETA_DOMAIN)
+            if not intervals:
+                assert np.isnan(lower[k]), (state, phi)
+                continue
+            assert len(intervals) == 1
+            assert intervals[0][0] == pytest.approx(lower[k], abs=1e-9)
+            assert intervals[0][1] == pytest.approx(upper[k], abs=1e-9)
+
+
+def test_clearance_is_signed_distance(library_shadows):
+    part, shadows = library_shadows
+    shadow = next(s for s in shadows.values() if not s.is_empty)
+    piece = shadow.pieces[0]
+    phi = 0.5 * (piece.phi_start + piece.phi_end)
+    lower, upper = piece.bounds(np.array([phi]))
+    middle = 0.5 * (lower[0] + upper[0])
+    assert shadow.clearance(phi, middle) > 0.0
+    assert shadow.clearance(phi, upper[0] + 0.05) < 0.0
+    assert shadow.clearance(phi, middle) <= 0.5 * (upper[0] - lower[0]) + 1e-6
+    assert float(shadow.tilt_clearance(phi, middle)) == pytest.approx(0.5 * (upper[0] - lower[0]))
+    assert abs(float(shadow.distance_to_boundary(phi, upper[0]))) < 1e-6
+
+
+def test_device_limited_shadows_are_inside_the_limits_and_the_domain_shadows():
+    part = LIBRARY["example"]
+    box = ((0.5, math.pi - 0.2), (-1.0, 1.0))
+    limited = compute_shadows(part, PALM_LENGTH, *box)
+    domain = compute_shadows(part, PALM_LENGTH)
+    rng = np.random.default_rng(11)
+    phi, beta = rng.uniform(0.0, math.pi, 2000), rng.uniform(-1.6, 1.6, 2000)
+    for state in limited:
+        inside = limited[state].contains(phi, beta)
+        assert np.all(domain[state].contains(phi[inside], beta[inside]))
+        assert np.all((phi[inside] >= 0.5) & (phi[inside] <= math.pi - 0.2))
+        assert np.all(np.abs(beta[inside]) <= 1.0)
+        in_box = (phi > 0.5) & (phi < math.pi - 0.2) & (np.abs(beta) < 1.0)
+        assert np.array_equal(inside, domain[state].contains(phi, beta) & in_box & ~np.isclose(phi, 0.5))
+    kinds = {b.kind for s in limited.values() for b in s.boundaries}
+    assert BoundaryKind.DEVICE_LIMIT in kinds
+
+
+def test_support_switch_openings_change_the_other_contact():
+    part = LIBRARY["pentagon"]
+    for state in mechanics.all_states(part):
+        for phi in support_switch_openings(part, state):
+            vertices = []
+            for side in (-1e-7, 1e-7):
+                psi = flush_psi(state.edge_normal_angle, state.palm, phi + side)
+                left, right = mechanics.support_vertices(part, phi + side, psi)
+                vertices.append(int(right if state.palm is Palm.LEFT else left))
+            assert vertices[0] != vertices[1], (state, phi)
+
+
+def test_palm_limit_openings_are_where_a_contact_reaches_the_palm_end():
+    part = LIBRARY["rectangle_2to1"]
+    for state in mechanics.all_states(part):
+        openings = palm_limit_openings(part, state, PALM_LENGTH)
+        assert len(openings) >= 1
+        for phi in openings:
+            longest = [mechanics.rest_pose(part, state, phi + side, 0.0).max_palm_coordinate for side in (-1e-9, 1e-9)]
+            assert min(longest) <= PALM_LENGTH + 1e-9 and max(longest) >= PALM_LENGTH - 1e-9, (state, phi, longest)
+    assert palm_limit_openings(part, mechanics.all_states(part)[0], math.inf).size == 0
+
+
+def test_infinite_palm_shadow_reaches_the_narrow_end_of_the_domain():
+    part = LIBRARY["example"]
+    shadows = compute_shadows(part)
+    assert any(s.phi_extent[0] == PHI_DOMAIN[0] for s in shadows.values() if not s.is_empty)
+    assert not any(b.kind is BoundaryKind.PALM_LIMIT for s in shadows.values() for b in s.boundaries)
+
+
+def test_matches_the_conformance_vectors_stable_intervals():
+    """The independent implementation's stable beta intervals at fixed phi (interval ends to 1e-5)."""
+    if not CONFORMANCE.exists():
+        pytest.skip("conformance vectors not available")
+    document = json.loads(CONFORMANCE.read_text())
+    checked = 0
+    for entry in document["parts"]:
+        part = make_part(entry["polygon"], name=entry["name"])
+        shadows = compute_shadows(part, entry["palm_length"], beta_range=(-1.5, 1.5))
+        for boundary in entry["tilt_boundaries"]:
+            state = mechanics.state_id(part, part.edge_index(boundary["edge_normal_angle"]), boundary["palm"])
+            lower, upper = shadows[state].beta_bounds(np.array([boundary["phi"]]))
+            (expected,) = boundary["stable_beta_intervals"]
+            assert lower[0] == pytest.approx(expected["beta_min"], abs=1e-5)
+            assert upper[0] == pytest.approx(expected["beta_max"], abs=1e-5)
+            checked += 1
+    assert checked == 24
+
+
+def test_states_at_lists_the_stable_states():
+    part = LIBRARY["example"]
+    shadows = compute_shadows(part, PALM_LENGTH)
+    expected = {pose.state for pose in mechanics.stable_states(part, 1.1, 0.2, PALM_LENGTH)}
+    assert set(states_at(shadows, 1.1, 0.2)) == expected
+
+
+def test_slope_bounds_are_where_the_slopes_vanish():
+    a_left, b_left, a_right, b_right = np.array([0.3, -0.2]), np.array([0.1, 0.4]), np.array([-0.5, 0.2]), \
+        np.array([0.2, 0.3])
+    left_lower, left_upper, right_lower, right_upper = slope_bounds((a_left, b_left, a_right, b_right))
+    # a_left > 0: the left slope is negative below atan(-b/a); a_left < 0: above it.
+    assert left_upper[0] == pytest.approx(math.atan(-0.1 / 0.3)) and left_lower[0] == -0.5 * math.pi
+    assert left_lower[1] == pytest.approx(math.atan(0.4 / 0.2)) and left_upper[1] == 0.5 * math.pi
+    assert right_upper[0] == pytest.approx(math.atan(0.2 / 0.5)) and right_lower[1] == pytest.approx(math.atan(-1.5))
+
+
+def test_solve_brackets_finds_roots_and_jumps():
+    roots = solve_brackets(lambda x, k: np.where(k == 0, np.cos(x) - x, np.where(x < 0.3, -1.0, 2.0)),
+                           [0.0, 0.0], [1.0, 1.0])
+    assert roots[0] == pytest.approx(0.7390851332151607, abs=1e-12)
+    assert roots[1] == pytest.approx(0.3, abs=1e-12)
+
+
+def test_invalid_ranges_are_rejected():
+    part = LIBRARY["example"]
+    state = mechanics.all_states(part)[0]
+    with pytest.raises(ValueError, match="phi_range"):
+        compute_shadow(part, state, phi_range=(0.0, 1.0))
+    with pytest.raises(ValueError, match="beta_range"):
+        compute_shadow(part, state, beta_range=(1.0, -1.0))
+    with pytest.raises(ValueError, match="palm_length"):
+        compute_shadow(part, state, palm_length=0.0)
+
+
+def test_boundaries_are_typed():
+    part = LIBRARY["example"]
+    shadow = compute_shadow(part, mechanics.all_states(part)[0], PALM_LENGTH)
+    assert all(isinstance(b, (BoundaryCurve, PhiBoundary)) for b in shadow.boundaries)
+    assert {c.side for c in shadow.curves} == {Side.LOWER, Side.UPPER}
