@@ -32,10 +32,17 @@ boundary) and 1158 placements in stable states:
 - Segment radius ``0.02 * part.radius``: thin next to the part; it rounds the
   palm ends, and the part, being far larger, cannot tunnel through it.
 - Joint rate limit: each joint moves at most ``max_joint_speed * dt`` per
-  step, by default ``SLOP_FRACTION / (3 * dt)`` = 0.2 rad/s at 600 Hz, so a
-  palm point within three part radii of the hinge (where a resting part
-  touches it) moves at most about one slop per step (contacts appear only
-  once shapes overlap). The default is independent of the part's size.
+  step; the default, ``DEFAULT_MAX_JOINT_SPEED`` = 0.5 rad/s, is the
+  planner's default joint speed (``PlannerSettings.max_velocity``), so the
+  rig follows the planner's trajectories without lag (set it from the
+  planner's settings when they differ). Each step of ``dt`` is split into
+  ``substeps = ceil(3 * max_joint_speed * dt / SLOP_FRACTION)`` pymunk steps
+  (3 at the default: 1800 Hz physics), so that at the rate limit a palm
+  point within three part radii of the hinge (where a resting part touches
+  it) moves at most one slop per pymunk step (contacts appear only once
+  shapes overlap). Neither depends on the part's size. The palms' angular
+  velocity is set once per step and is constant over its substeps, so they
+  still land exactly on each step's target.
 - Mass from ``part.area`` times an areal density; the moment of inertia is
   pymunk's ``moment_for_poly`` of the HULL about the CG with that mass (an
   approximation for a non-convex part; the quasi-static model has no
@@ -89,8 +96,10 @@ DEFAULT_REST_HOLD = 0.5
 REST_SPEED_FRACTION = 0.02
 #: Default contact tolerance (vertex to palm line) as a fraction of ``part.radius``.
 CONTACT_TOLERANCE_FRACTION = 5e-3
-#: The default rate limit moves a palm point this many part radii from the hinge by one slop per step.
+#: At the rate limit, a palm point this many part radii from the hinge moves at most one slop per pymunk step.
 RATE_LIMIT_REACH = 3.0
+#: Default joint rate limit, rad/s: the planner's default joint speed.
+DEFAULT_MAX_JOINT_SPEED = 0.5
 
 
 class JointTrajectoryLike(Protocol):
@@ -200,10 +209,7 @@ class ConeRig:
         scale = part.radius
         self.collision_slop = SLOP_FRACTION * scale
         self.segment_radius = SEGMENT_RADIUS_FRACTION * scale
-        self.max_joint_speed = (SLOP_FRACTION / (RATE_LIMIT_REACH * self.dt) if max_joint_speed is None
-                                else float(max_joint_speed))
-        if not self.max_joint_speed > 0.0:
-            raise ValueError(f"max_joint_speed must be positive, got {max_joint_speed!r}")
+        self.max_joint_speed = DEFAULT_MAX_JOINT_SPEED if max_joint_speed is None else max_joint_speed
         self.rest_speed = REST_SPEED_FRACTION * scale if rest_speed is None else float(rest_speed)
         self.rest_hold = float(rest_hold)
         self.contact_tolerance = CONTACT_TOLERANCE_FRACTION * scale if contact_tolerance is None \
@@ -212,6 +218,19 @@ class ConeRig:
         self._reach_squared = (self.palm_length + scale) ** 2
         self._rest_hold_steps = max(1, round(self.rest_hold / self.dt))
         self._space: pymunk.Space | None = None  # built by the first placement
+
+    @property
+    def max_joint_speed(self) -> float:
+        """Rate limit of each joint, rad/s (setting it also sets :attr:`substeps`)."""
+        return self._max_joint_speed
+
+    @max_joint_speed.setter
+    def max_joint_speed(self, value: float) -> None:
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"max_joint_speed must be a finite positive number, got {value!r}")
+        self._max_joint_speed = float(value)
+        per_step_motion = RATE_LIMIT_REACH * self._max_joint_speed * self.dt  # in part radii
+        self.substeps = max(1, math.ceil(per_step_motion / SLOP_FRACTION - 1e-9))
 
     # ----------------------------------------------------------------- scene set-up
 
@@ -443,6 +462,8 @@ class ConeRig:
         """The step loop (kept flat: it is the rig's hot path)."""
         self._require_scene()
         space, body, dt = self._space, self._body, self.dt
+        substeps = self.substeps
+        substep = dt / substeps
         left, right = self._palm_bodies[Palm.LEFT], self._palm_bodies[Palm.RIGHT]
         schedule_phi, schedule_beta = self._schedule_phi, self._schedule_beta
         schedule_left, schedule_right = self._schedule_angles[Palm.LEFT], self._schedule_angles[Palm.RIGHT]
@@ -462,7 +483,8 @@ class ConeRig:
                 self._cursor = cursor + 1
             left.angular_velocity = (target_left - left.angle) / dt
             right.angular_velocity = (target_right - right.angle) / dt
-            space.step(dt)
+            for _ in range(substeps):
+                space.step(substep)
             self._steps += 1
             velocity = body.velocity
             if moving or velocity.x * velocity.x + velocity.y * velocity.y > rest_speed_squared \
