@@ -15,6 +15,7 @@ from typing import Sequence
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "conformance": ("cone_manipulator.core.conformance", "check the model against a conformance vectors file"),
     "figures": ("cone_manipulator.figures", "write PNG figures of a part's energy, shadows and graph"),
+    "plan": ("cone_manipulator.plan_command", "plan a reorientation and print it (optionally JSON, a figure)"),
     "demo": ("cone_manipulator.demo", "bring up the nodes on the simulated cone and reorient the example part"),
 }
 

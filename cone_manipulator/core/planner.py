@@ -1,0 +1,916 @@
+"""Reorientation plans: a region path in the transition graph, then joint motions.
+
+Section 3.1 of the paper: search the transition graph for a sequence of
+regions, move inside each region's shadow along straight segments to where the
+next transition starts, cross the boundary with an overshoot, hold still while
+the part settles, and end at the goal. The result is a time-parameterised
+trajectory of the joints ``hinge`` (phi) and ``tilt`` (beta).
+
+Every plan is replayed through the model (:func:`tracker.replay`) on dense
+samples of its whole joint path before it is returned: a plan whose replay does
+not visit exactly the planned states and end in the goal is never an output.
+
+Choices, and why:
+
+- An arc of the graph holds over an interval of the other joint; the planner
+  tries a few points of it and keeps the most robust crossing: the smallest
+  energy margin of the fall over every point where the part could let go
+  between the boundary and the overshoot (friction holds it past the
+  frictionless boundary), and the clearance of the approach.
+- The overshoot is at least ``min_overshoot``. With a friction bound
+  ``mu_max`` > 0 it is sized by friction statics (``_friction_crossing_at``):
+  the smallest overshoot at which friction ``1.1 * mu_max`` can no longer hold
+  the part in its state, with every let-go point before it falling into the
+  same target without a frictional stop on the way (checked in the pymunk rig:
+  cone_manipulator.core.experiments). Arcs without such an overshoot keep the
+  frictionless rule plus the friction angle, marked unverified; the search
+  takes them only when no verified sequence exists
+  (:meth:`Planner.unverified_transitions` names them in a plan).
+- Inside a shadow, paths keep ``clearance`` (rad of tilt) from its boundary
+  where the shadow is wide enough, else half its local width.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import os
+import time
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Mapping, Sequence
+
+import networkx as nx
+import numpy as np
+from numpy.typing import NDArray
+
+from . import mechanics
+from .conventions import (Palm, StateId, catch_limit, flat_palm_beta, flush_psi, palm_direction, palm_normal,
+                          rotation, world_up_in_cone, wrap_angle)
+from .graph import DeviceLimits, Motion, TransitionArc, TransitionGraph, build_transition_graph
+from .part import Part
+from .regions import Shadow
+from .tracker import ReplayResult, replay
+from .trajectory import JointTrajectory, time_parameterise
+
+if TYPE_CHECKING:
+    from .experiments import VerificationResult
+
+Point = tuple[float, float]
+
+
+class Objective(enum.IntEnum):
+    """What a plan optimises; values match ``srv/Reorient`` (0 there means the default)."""
+
+    MOST_ROBUST = 1
+    FEWEST_TRANSITIONS = 2
+    SHORTEST_MOTION = 3
+
+    @classmethod
+    def parse(cls, text: "str | int | Objective") -> "Objective":
+        """Read ``most_robust`` / ``fewest_transitions`` / ``shortest_motion`` (or their values)."""
+        if isinstance(text, (int, np.integer)):
+            return cls(int(text))
+        try:
+            return cls[str(text).strip().upper().replace("-", "_")]
+        except KeyError:
+            choices = ", ".join(o.name.lower() for o in cls)
+            raise ValueError(f"objective must be one of {choices}, got {text!r}") from None
+
+
+class PlanError(enum.IntEnum):
+    """Why a plan could not be made; values match ``srv/Reorient``'s error codes."""
+
+    OK = 0
+    INVALID_PART = 1
+    INVALID_START = 2
+    INVALID_GOAL = 3
+    UNREACHABLE = 4
+    OUT_OF_LIMITS = 5
+    INVALID_REQUEST = 9
+
+
+class PlanningError(Exception):
+    """A request the planner cannot serve, with the error code and a human reason."""
+
+    def __init__(self, code: PlanError, reason: str) -> None:
+        """Keep the code next to the message."""
+        super().__init__(reason)
+        self.code = code
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Device limits, speeds and the planner's geometric margins (see config/cone_manipulator.yaml).
+
+    Attributes:
+        limits: joint ranges, palm length, hinge-crossing rule.
+        max_velocity: per-joint speed limits (hinge, tilt), rad/s; quasi-static: slow against gravity.
+        max_acceleration: per-joint acceleration limits, rad/s^2.
+        settle_time: hold after each fall, s.
+        clearance: wanted tilt clearance from shadow boundaries along stable moves, rad.
+        min_overshoot: smallest overshoot past a boundary, rad.
+        max_overshoot: largest overshoot tried, rad.
+        replay_step: largest joint step between replay samples, rad.
+        sample_period: spacing of the trajectory's points, s.
+        friction_release_factor: with ``mu_max`` > 0, friction ``factor * mu_max`` must be unable to
+            hold the part in the source state at a crossing's overshoot point.
+        friction_min_margin: with ``mu_max`` > 0, smallest normalised energy margin of the falls from
+            the let-go points up to ``min_overshoot`` past the boundary, where a part with little
+            friction falls (farther on the margin must be positive: friction brakes those falls).
+        friction_catch_clearance: with ``mu_max`` > 0, smallest distance (rad of tilt) from the catch
+            limit of those let-go points (without friction, a part that lands on a nearly level palm
+            slides on).
+        friction_hinge_clearance: with ``mu_max`` > 0, smallest palm coordinate of the target's
+            contacts at the overshoot point, as a fraction of the part's radius (a vertex in the hinge
+            wedges with friction when the cone moves on).
+        simulation_trials: simulated trials that :meth:`Planner.verify_by_simulation` runs (0: off).
+    """
+
+    limits: DeviceLimits = field(default_factory=DeviceLimits)
+    max_velocity: tuple[float, float] = (0.5, 0.5)
+    max_acceleration: tuple[float, float] = (2.0, 2.0)
+    settle_time: float = 0.8
+    clearance: float = 0.05
+    min_overshoot: float = 0.03
+    max_overshoot: float = 0.8
+    replay_step: float = 0.002
+    sample_period: float = 0.02
+    friction_release_factor: float = 1.1
+    friction_min_margin: float = 0.02
+    friction_catch_clearance: float = 0.1
+    friction_hinge_clearance: float = 0.0
+    simulation_trials: int = 0
+
+    def __post_init__(self) -> None:
+        """Check the friction settings; ``simulation_trials`` becomes an int."""
+        trials = self.simulation_trials
+        if isinstance(trials, bool) or not float(trials).is_integer() or trials < 0:
+            raise ValueError(f"simulation_trials must be a whole number >= 0, got {trials!r}")
+        object.__setattr__(self, "simulation_trials", int(trials))
+        if not (math.isfinite(self.friction_release_factor) and self.friction_release_factor >= 1.0):
+            raise ValueError(f"friction_release_factor must be >= 1, got {self.friction_release_factor}")
+        for name in ("friction_min_margin", "friction_catch_clearance", "friction_hinge_clearance"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value}")
+
+    @classmethod
+    def from_mapping(cls, values: Mapping) -> "PlannerSettings":
+        """Settings from a flat mapping (a ROS parameter dict); unknown keys are an error."""
+        values = dict(values)
+        limit_keys = {k: values.pop(k) for k in list(values) if k in DeviceLimits.__dataclass_fields__}
+        known = set(cls.__dataclass_fields__) - {"limits"}
+        unknown = set(values) - known
+        if unknown:
+            raise ValueError(f"unknown planner settings: {', '.join(sorted(unknown))}")
+        kwargs = {k: (tuple(float(x) for x in v) if k in ("max_velocity", "max_acceleration") else float(v))
+                  for k, v in values.items()}
+        settings = cls(limits=DeviceLimits.from_mapping(limit_keys), **kwargs)
+        for name in ("settle_time", "clearance", "min_overshoot", "max_overshoot", "replay_step",
+                     "sample_period"):
+            value = getattr(settings, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value}")
+        for name in ("max_velocity", "max_acceleration"):
+            value = getattr(settings, name)
+            if len(value) != 2 or not all(math.isfinite(v) and v > 0 for v in value):
+                raise ValueError(f"{name} must be two positive numbers (hinge, tilt), got {list(value)}")
+        return settings
+
+    @classmethod
+    def from_params_file(cls, path: str | os.PathLike, node: str = "cone_planner") -> "PlannerSettings":
+        """Settings from a ROS params file (``<node>: ros__parameters: {...}``); other node keys are skipped."""
+        import yaml
+
+        with open(path, encoding="utf-8") as stream:
+            document = yaml.safe_load(stream) or {}
+        try:
+            params = document[node]["ros__parameters"]
+        except (KeyError, TypeError):
+            raise ValueError(f"{path}: no '{node}: ros__parameters:' section") from None
+        wanted = (set(cls.__dataclass_fields__) - {"limits"}) | set(DeviceLimits.__dataclass_fields__)
+        return cls.from_mapping({k: v for k, v in params.items() if k in wanted})
+
+    def with_palm_length(self, palm_length: float) -> "PlannerSettings":
+        """The same settings with another palm length."""
+        return replace(self, limits=DeviceLimits.from_mapping(self.limits.to_mapping() | {"palm_length": palm_length}))
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """What to plan (see ``srv/Reorient``).
+
+    Attributes:
+        start: the start state.
+        start_configuration: (phi, beta) where the part rests at the start; None picks a point
+            well inside the start shadow. With ``flat_start`` only its phi is used (the opening
+            at which the palm lies flat); None lets the planner choose it.
+        flat_start: the paper's start: the part lies on ``start``'s edge on that palm held
+            horizontal, anywhere along it; the first motion brings it into three-point contact.
+        goal: the goal state.
+        goal_theta: exact world orientation wanted at the end, or None.
+        goal_configuration: exact (phi, beta) wanted at the end, or None.
+        objective: what to optimise.
+        mu_max: friction coefficient the plan is meant to tolerate.
+    """
+
+    start: StateId
+    goal: StateId
+    start_configuration: Point | None = None
+    flat_start: bool = False
+    goal_theta: float | None = None
+    goal_configuration: Point | None = None
+    objective: Objective = Objective.MOST_ROBUST
+    mu_max: float = 0.0
+
+
+@dataclass(frozen=True)
+class PlanStep:
+    """One step of a plan: a stable move inside a shadow, or a transition (fall) across a boundary.
+
+    ``configuration`` is where the step ends (for a transition: the overshoot point where the
+    part settles); ``energy_margin`` is the smallest margin of the fall (m), 0 for stable moves.
+    """
+
+    from_state: StateId
+    to_state: StateId
+    motion: Motion
+    configuration: Point
+    energy_margin: float
+    start_time: float = 0.0
+    end_time: float = 0.0
+
+    @property
+    def is_transition(self) -> bool:
+        """True for a fall into another state."""
+        return self.motion is not Motion.STABLE_MOVE
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A verified plan: steps, the joint path, its trajectory, and what the model predicts.
+
+    Attributes:
+        steps: stable moves and transitions, in order.
+        waypoints: the joint path (phi, beta), straight segments between the points.
+        trajectory: the time-parameterised trajectory of (hinge, tilt).
+        final_state, final_theta, final_configuration: where the part ends, by the model.
+        warnings: e.g. that no plan with positive energy margins exists.
+        planning_time: seconds spent planning.
+    """
+
+    request: PlanRequest
+    steps: tuple[PlanStep, ...]
+    waypoints: NDArray[np.float64]
+    trajectory: JointTrajectory
+    final_state: StateId
+    final_theta: float
+    warnings: tuple[str, ...] = ()
+    planning_time: float = 0.0
+
+    @property
+    def duration(self) -> float:
+        """Cycle time of the reorientation, s."""
+        return self.trajectory.duration
+
+    @property
+    def transitions(self) -> tuple[PlanStep, ...]:
+        """Only the steps that are falls."""
+        return tuple(s for s in self.steps if s.is_transition)
+
+    @property
+    def final_configuration(self) -> Point:
+        """The cone configuration at the end."""
+        return float(self.waypoints[-1, 0]), float(self.waypoints[-1, 1])
+
+
+@dataclass(frozen=True)
+class Crossing:
+    """A chosen way to take one arc: approach point, boundary, overshoot point and margins."""
+
+    source: StateId
+    target: StateId
+    motion: Motion
+    approach: Point
+    boundary: Point
+    overshoot: Point
+    margin: float            # smallest energy margin over the crossing points, m
+    score: float             # robustness: smallest normalised margin, tempered by clearance
+
+
+# ---------------------------------------------------------------------------------------------
+# Geometry inside a shadow.
+
+def _segment_samples(p: Point, q: Point, step: float) -> NDArray[np.float64]:
+    count = max(2, int(math.ceil(math.dist(p, q) / step)) + 1)
+    t = np.linspace(0.0, 1.0, count)[:, None]
+    return (1.0 - t) * np.asarray(p) + t * np.asarray(q)
+
+
+def _segment_inside(shadow: Shadow, p: Point, q: Point, threshold: float, step: float = 0.004) -> bool:
+    """True when every sample of p-q (endpoints excluded from the clearance test) is inside with clearance."""
+    samples = _segment_samples(p, q, step)
+    inside = shadow.contains(samples[:, 0], samples[:, 1])
+    if not inside[1:-1].all():
+        return False
+    clearance = shadow.tilt_clearance(samples[1:-1, 0], samples[1:-1, 1])
+    return bool(np.all(clearance >= threshold)) if len(clearance) else True
+
+
+def _half_width(shadow: Shadow, phi: float) -> float:
+    lower, upper = shadow.beta_bounds(np.array([phi]))
+    return float(0.5 * (upper[0] - lower[0])) if np.isfinite(lower[0]) else -math.inf
+
+
+def _centre(shadow: Shadow, phi: float) -> Point:
+    lower, upper = shadow.beta_bounds(np.array([phi]))
+    return phi, float(0.5 * (lower[0] + upper[0]))
+
+
+def stable_path(shadow: Shadow, start: Point, end: Point, clearance: float) -> list[Point] | None:
+    """Straight segments inside ``shadow`` from ``start`` to ``end`` (returned without ``start``).
+
+    Tries the straight line, else follows the shadow's centre line over phi and
+    shortcuts it. None when no such path exists (the points are not connected).
+    """
+    threshold = min(clearance, 0.5 * float(shadow.tilt_clearance(start[0], start[1])),
+                    0.5 * float(shadow.tilt_clearance(end[0], end[1])))
+    if threshold <= 0.0:
+        return None
+    if _segment_inside(shadow, start, end, threshold):
+        return [end]
+    count = max(3, int(math.ceil(abs(end[0] - start[0]) / 0.02)) + 1)
+    route = [start] + [_centre(shadow, phi) for phi in np.linspace(start[0], end[0], count)] + [end]
+    if any(not math.isfinite(p[1]) for p in route):
+        return None
+    path: list[Point] = []
+    current = 0
+    while current < len(route) - 1:
+        for nxt in range(len(route) - 1, current, -1):
+            if _segment_inside(shadow, route[current], route[nxt], threshold):
+                break
+        else:
+            return None
+        path.append(route[nxt])
+        current = nxt
+    return path
+
+
+def _best_interior_point(shadow: Shadow, phi_candidates: NDArray, clearance: float) -> Point | None:
+    """The centre of the widest slice among ``phi_candidates`` (capped at twice the clearance)."""
+    lower, upper = shadow.beta_bounds(phi_candidates)
+    width = np.where(np.isfinite(lower), upper - lower, -np.inf)
+    if not np.any(width > 0):
+        return None
+    # Prefer slices wide enough; among them, the one nearest the middle of the wide phi range.
+    wide = width >= min(4.0 * clearance, float(np.max(width)))
+    index = np.flatnonzero(wide)[len(np.flatnonzero(wide)) // 2]
+    return float(phi_candidates[index]), float(0.5 * (lower[index] + upper[index]))
+
+
+# ---------------------------------------------------------------------------------------------
+# Friction statics, for crossings meant to work up to a friction bound mu_max.
+#
+# A part at rest can stay where frictional contact forces balance gravity: each contact (a hull
+# vertex on a palm line) pushes along n +- mu u (n the palm's inward normal, u along it), and
+# gravity is balanced when (world up, zero torque about the CG) lies in the cone spanned by those
+# wrenches. In R^3 that cone membership is decided by the triples of generators (Caratheodory).
+# Checked against the pymunk rig (tilts and squeezes of three parts, mu 0.1 to 0.25): where the
+# test says friction cannot hold the part, it left its state in all 142 cases; where it says it
+# can, the rig held it in 55 of 71 tilts (squeezes slide the contacts and release more often).
+
+#: Contacts: the two hull vertices nearest each palm line, if within this fraction of the radius.
+_CONTACT_TOLERANCE = 1e-6
+_GENERATOR_TRIPLES = np.array([(a, b, c) for a in range(8) for b in range(a + 1, 8) for c in range(b + 1, 8)])
+#: Spacing of the let-go points along a crossing and of the friction values checked, rad and 1.
+_LETGO_STEP = 0.02
+_MU_STEP = 0.05
+#: A fall is checked for a frictional stop from just after its start to this far (rad) before its target.
+_JAM_END = 0.05
+#: The fall into the target must turn the part by at least this (rad): else both states are one pose.
+_MIN_FALL_ROTATION = 0.05
+#: Crossings without a friction-verified overshoot keep the frictionless rule, scored this much lower.
+_UNVERIFIED_SCORE_OFFSET = 10.0
+#: Search cost of taking a crossing that is not verified for the requested mu_max.
+_UNVERIFIED_COST = 1000.0
+
+
+def _friction_can_hold(part: Part, phi: NDArray, beta: NDArray, psi: NDArray, mu: NDArray) -> NDArray[np.bool_]:
+    """True where friction ``mu`` can hold the part at rest at cone orientation ``psi`` (rows broadcast)."""
+    phi, beta, psi, mu = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, dtype=float)) for a in (phi, beta, psi, mu)))
+    rows = np.arange(psi.size)
+    cg = mechanics.cg_position(part, phi, psi)
+    offsets = np.einsum("nij,vj->nvi", rotation(psi), np.asarray(part.hull_from_cg))      # vertex - CG
+    columns = []
+    for palm in Palm:
+        normal, along = palm_normal(phi, palm), palm_direction(phi, palm)
+        distance = np.einsum("nvi,ni->nv", cg[:, None, :] + offsets, normal)
+        for index in np.argsort(distance, axis=1)[:, :2].T:
+            lever = offsets[rows, index]
+            touching = distance[rows, index] <= _CONTACT_TOLERANCE * part.radius
+            for sign in (1.0, -1.0):
+                force = normal + sign * mu[:, None] * along
+                torque = (lever[:, 0] * force[:, 1] - lever[:, 1] * force[:, 0]) / part.radius
+                columns.append(np.stack([force[:, 0], force[:, 1], torque], -1) * touching[:, None])
+    triples = np.stack(columns, -1)[:, :, _GENERATOR_TRIPLES].transpose(0, 2, 1, 3)        # (N, T, 3, 3)
+    wanted = np.concatenate([world_up_in_cone(beta), np.zeros((psi.size, 1))], -1)
+    solvable = np.abs(np.linalg.det(triples)) > 1e-12
+    weights = np.full(solvable.shape + (3,), -1.0)
+    if solvable.any():
+        right = np.broadcast_to(wanted[:, None, :], weights.shape)[solvable]
+        weights[solvable] = np.linalg.solve(triples[solvable], right[..., None])[..., 0]
+    return np.any(np.all(weights >= -1e-9, axis=-1), axis=-1)
+
+
+def _fall_can_stop(part: Part, phi: float, beta: float, psi_start: float, fall: mechanics.FallResult,
+                   mu: float) -> bool:
+    """True when friction ``mu`` could stop the fall from ``psi_start`` in the valley before its target."""
+    span = (fall.direction * (fall.target_theta - beta - psi_start)) % (2.0 * math.pi)
+    if span <= 2e-3 + _JAM_END:
+        return False
+    psi = psi_start + fall.direction * np.linspace(1e-3, span - _JAM_END, max(3, math.ceil(span / 0.01)))
+    return bool(np.any(_friction_can_hold(part, phi, beta, psi, mu)))
+
+
+def is_friction_verified(crossing: Crossing) -> bool:
+    """True unless the crossing is the frictionless fallback of an arc without a friction-verified one."""
+    return crossing.score > -0.5 * _UNVERIFIED_SCORE_OFFSET
+
+
+# ---------------------------------------------------------------------------------------------
+# The planner.
+
+#: How many times the search may drop an unrealisable edge and search again.
+MAX_SEARCH_ROUNDS = 50
+
+
+class Planner:
+    """Plans reorientations of one part under one set of settings (graph built once, on creation)."""
+
+    def __init__(self, part: Part, settings: PlannerSettings | None = None,
+                 graph: TransitionGraph | None = None) -> None:
+        """Build (or take) the transition graph of ``part`` under the settings' device limits."""
+        self.part = part
+        self.settings = settings or PlannerSettings()
+        self.graph = graph if graph is not None else build_transition_graph(part, self.settings.limits)
+        self._crossings: dict[float, list[Crossing]] = {}
+
+    # -- public API -----------------------------------------------------------------------------
+
+    def plan(self, request: PlanRequest) -> Plan:
+        """A verified plan for ``request``.
+
+        Raises:
+            PlanningError: invalid start or goal, out of limits, or unreachable (with the reason).
+        """
+        began = time.perf_counter()
+        if not (math.isfinite(request.mu_max) and request.mu_max >= 0.0):
+            raise PlanningError(PlanError.INVALID_REQUEST, f"mu_max must be a finite number >= 0, got {request.mu_max}")
+        start_points = self._start_points(request)
+        goal_point = self._goal_point(request)
+        crossings = self.crossings(request.mu_max)
+        warnings: list[str] = []
+        positive = [c for c in crossings if c.margin > 0.0]
+        result = self._search(request, start_points, goal_point, positive)
+        if result is None:
+            result = self._search(request, start_points, goal_point, crossings)
+            if result is not None:
+                warnings.append("no plan with positive energy margins exists: this plan has a fall with a "
+                                "margin <= 0, so the part may roll past its target")
+        if result is None:
+            raise PlanningError(PlanError.UNREACHABLE, self._unreachable_reason(request))
+        steps, waypoints, holds = result
+        trajectory = time_parameterise(np.array(waypoints), holds, max_velocity=self.settings.max_velocity,
+                                       max_acceleration=self.settings.max_acceleration,
+                                       sample_period=self.settings.sample_period, merge_collinear=True)
+        steps = self._timed(steps, trajectory)
+        final_theta = mechanics.rest_pose(self.part, request.goal, *waypoints[-1]).theta
+        return Plan(request, tuple(steps), np.array(waypoints), trajectory, request.goal, final_theta,
+                    tuple(warnings), time.perf_counter() - began)
+
+    def crossings(self, mu_max: float = 0.0) -> list[Crossing]:
+        """The best crossing of every arc of the graph for a friction bound (cached per mu_max)."""
+        key = round(float(mu_max), 6)
+        if key not in self._crossings:
+            found = []
+            for arc in self.graph.arcs:
+                crossing = self._best_crossing(arc, mu_max)
+                if crossing is not None:
+                    found.append(crossing)
+            self._crossings[key] = found
+        return self._crossings[key]
+
+    def replay(self, plan: Plan) -> ReplayResult:
+        """The model's prediction along the plan's whole joint path (dense samples)."""
+        return self._replay_path(plan.request, plan.waypoints)
+
+    def _replay_path(self, request: PlanRequest, waypoints: NDArray[np.float64]) -> ReplayResult:
+        samples = [np.asarray(waypoints[0])[None]]
+        for p, q in zip(waypoints[:-1], waypoints[1:]):
+            samples.append(_segment_samples(tuple(p), tuple(q), self.settings.replay_step)[1:])
+        path = np.concatenate(samples)
+        if request.flat_start:
+            path = path[1:]     # the flat start itself is on the catch boundary
+        return replay(self.part, request.start, path, self.settings.limits.palm_length)
+
+    def unverified_transitions(self, plan: Plan) -> tuple[PlanStep, ...]:
+        """The plan's falls whose crossings are not friction-verified for its ``mu_max`` (none when it is 0)."""
+        if plan.request.mu_max <= 0:
+            return ()
+        unverified = {(c.source, c.target, c.overshoot) for c in self.crossings(plan.request.mu_max)
+                      if not is_friction_verified(c)}
+        return tuple(s for s in plan.transitions if (s.from_state, s.to_state, s.configuration) in unverified)
+
+    def verify_by_simulation(self, plan: Plan, seed: int = 0) -> "VerificationResult | None":
+        """Run ``plan`` ``settings.simulation_trials`` times on the pymunk rig at friction ``mu_max``.
+
+        None when ``simulation_trials`` is 0. See :func:`experiments.verify_plan_by_simulation`.
+        """
+        if self.settings.simulation_trials <= 0:
+            return None
+        from .experiments import verify_plan_by_simulation   # imports pymunk only when asked for
+
+        return verify_plan_by_simulation(self, plan, self.settings.simulation_trials, plan.request.mu_max, seed)
+
+    # -- start and goal -------------------------------------------------------------------------
+
+    def shadow(self, state: StateId) -> Shadow:
+        """The shadow of ``state`` within the device limits."""
+        return self.graph.shadows[state]
+
+    def _within_limits(self, point: Point) -> bool:
+        limits = self.settings.limits
+        return limits.phi_min <= point[0] <= limits.phi_max and limits.beta_min <= point[1] <= limits.beta_max
+
+    def _start_points(self, request: PlanRequest) -> list[Point]:
+        """The configurations the joint path starts with (two for a flat start: flat, then inside)."""
+        shadow = self.shadow(request.start)
+        if shadow.is_empty:
+            raise PlanningError(PlanError.INVALID_START,
+                                f"start state {request.start} is never stable within the device limits")
+        if request.flat_start:
+            return self._flat_start(request.start, shadow, None if request.start_configuration is None
+                                    else request.start_configuration[0])
+        if request.start_configuration is None:
+            point = self._interior(shadow)
+            return [point]
+        point = tuple(map(float, request.start_configuration))
+        if not all(map(math.isfinite, point)):
+            raise PlanningError(PlanError.INVALID_START, "start configuration must be finite numbers")
+        if not self._within_limits(point):
+            raise PlanningError(PlanError.OUT_OF_LIMITS,
+                                f"start configuration phi={point[0]:.4f}, beta={point[1]:.4f} is outside the "
+                                f"device limits {self.settings.limits.describe()}")
+        check = mechanics.check_state(self.part, request.start, point[0], point[1],
+                                      self.settings.limits.palm_length)
+        if not check.stable:
+            raise PlanningError(PlanError.INVALID_START,
+                                f"start state {request.start} is not stable at phi={point[0]:.4f}, "
+                                f"beta={point[1]:.4f}: {check.condition.name.lower().replace('_', ' ')}")
+        return [point]
+
+    def flat_start_configuration(self, state: StateId) -> Point:
+        """Where a flat start of ``state`` begins: its palm horizontal at the planner's choice of phi.
+
+        A device (or simulator) places the part there before executing a flat-start plan.
+        """
+        return self._flat_start(state, self.shadow(state), None)[0]
+
+    def _flat_start(self, state: StateId, shadow: Shadow, phi: float | None) -> list[Point]:
+        """Flat palm at phi0, then a pure tilt into the shadow: no fall wherever the part lay.
+
+        ``phi`` fixes phi0 (the device's opening); None lets the planner choose the widest slice.
+        """
+        extent = shadow.phi_extent
+        phis = np.linspace(extent[0], extent[1], 101) if phi is None else np.array([float(phi)])
+        flat = np.asarray(flat_palm_beta(phis, state.palm), dtype=float)
+        lower, upper = shadow.beta_bounds(phis)
+        edge = upper if state.palm is Palm.LEFT else lower
+        touches = np.isfinite(edge) & (np.abs(edge - flat) < 1e-9)
+        limits = self.settings.limits
+        touches &= (flat >= limits.beta_min) & (flat <= limits.beta_max)
+        if not touches.any():
+            where = "within the device limits" if phi is None else f"at phi={float(phi):.4f}"
+            raise PlanningError(PlanError.INVALID_START,
+                                f"start state {state} cannot be reached from a flat {state.palm.label} palm {where} "
+                                f"(its shadow does not reach the flat-palm tilt there)")
+        width = np.where(touches, upper - lower, -np.inf)
+        index = int(np.argmax(np.minimum(width, 4 * self.settings.clearance)
+                              - 1e-3 * np.abs(phis - phis[touches].mean())))
+        phi0 = float(phis[index])
+        depth = min(2.0 * self.settings.clearance, 0.5 * float(width[index]))
+        inside = float(flat[index]) - depth if state.palm is Palm.LEFT else float(flat[index]) + depth
+        return [(phi0, float(flat[index])), (phi0, inside)]
+
+    def _interior(self, shadow: Shadow) -> Point:
+        extent = shadow.phi_extent
+        point = _best_interior_point(shadow, np.linspace(extent[0], extent[1], 61), self.settings.clearance)
+        if point is None:
+            raise PlanningError(PlanError.INVALID_GOAL, f"state {shadow.state} has an empty shadow")
+        return point
+
+    def _goal_point(self, request: PlanRequest) -> Point:
+        shadow = self.shadow(request.goal)
+        if shadow.is_empty:
+            raise PlanningError(PlanError.INVALID_GOAL,
+                                f"goal state {request.goal} is never stable within the device limits")
+        if request.goal_configuration is not None:
+            point = tuple(map(float, request.goal_configuration))
+            if not all(map(math.isfinite, point)):
+                raise PlanningError(PlanError.INVALID_GOAL, "goal configuration must be finite numbers")
+            if not self._within_limits(point):
+                raise PlanningError(PlanError.OUT_OF_LIMITS,
+                                    f"goal configuration phi={point[0]:.4f}, beta={point[1]:.4f} is outside the "
+                                    f"device limits {self.settings.limits.describe()}")
+            if not bool(shadow.contains(*point)):
+                raise PlanningError(PlanError.INVALID_GOAL,
+                                    f"goal state {request.goal} is not stable at phi={point[0]:.4f}, "
+                                    f"beta={point[1]:.4f}")
+            return point
+        if request.goal_theta is not None:
+            if not math.isfinite(request.goal_theta):
+                raise PlanningError(PlanError.INVALID_GOAL, "goal theta must be a finite number")
+            return self._goal_theta_point(request.goal, shadow, request.goal_theta)
+        return self._interior(shadow)
+
+    def _goal_theta_point(self, goal: StateId, shadow: Shadow, theta: float) -> Point:
+        """The widest point of the shadow on the line theta(phi, beta) = theta of the flush state."""
+        extent = shadow.phi_extent
+        phis = np.linspace(extent[0], extent[1], 401)
+        betas = np.asarray(wrap_angle(theta - np.asarray(flush_psi(goal.edge_normal_angle, goal.palm, phis))))
+        clearance = shadow.tilt_clearance(phis, betas)
+        clearance = np.where(np.isfinite(clearance), clearance, -np.inf)
+        best = int(np.argmax(clearance))
+        if clearance[best] <= 0.0:
+            raise PlanningError(PlanError.INVALID_GOAL,
+                                f"no cone configuration within the limits holds goal state {goal} at "
+                                f"theta={theta:.4f}")
+        return float(phis[best]), float(betas[best])
+
+    # -- crossings ------------------------------------------------------------------------------
+
+    def _overshoots(self, mu_max: float) -> NDArray[np.float64]:
+        first = self.settings.min_overshoot + (math.atan(mu_max) if mu_max > 0 else 0.0)
+        return np.unique(np.clip(first * np.array([1.0, 2.0, 4.0]), first, self.settings.max_overshoot))
+
+    def _best_crossing(self, arc: TransitionArc, mu_max: float) -> Crossing | None:
+        """The most robust crossing of ``arc`` over sample points of its interval.
+
+        With ``mu_max`` > 0 a friction-verified crossing (:meth:`_friction_crossing_at`) when
+        the arc has one; else the frictionless rule's, marked unverified (see
+        :func:`is_friction_verified`) so that the search takes it only when it must.
+        """
+        low, high = arc.interval
+        points = np.linspace(low, high, 7)[1:-1] if high - low > 1e-6 else [0.5 * (low + high)]
+        if mu_max > 0:
+            verified = [self._friction_crossing_at(arc, float(q), mu_max) for q in points]
+            best = max((c for c in verified if c is not None), key=lambda c: c.score, default=None)
+            if best is not None:
+                return best
+        crossings = [self._crossing_at(arc, float(q), mu_max) for q in points]
+        best = max((c for c in crossings if c is not None), key=lambda c: c.score, default=None)
+        if best is None or mu_max <= 0:
+            return best
+        return replace(best, score=best.score - _UNVERIFIED_SCORE_OFFSET)
+
+    def _crossing_at(self, arc: TransitionArc, q: float, mu_max: float) -> Crossing | None:
+        """Crossing of ``arc`` at other-joint value ``q``, or None when no overshoot works there.
+
+        Every point between the boundary and the overshoot must release the part into the
+        arc's target, stable there, with a positive or (at worst) the same-signed margin, and
+        the target must stay stable from the boundary to the overshoot point.
+        """
+        source, target, motion = arc.source, arc.target, arc.motion
+        shadow, target_shadow = self.shadow(source), self.shadow(target)
+        boundary = arc.boundary_point(q)
+        axis = 1 if motion.is_tilt else 0
+        sign = 1.0 if motion in (Motion.TILT_UP, Motion.OPEN) else -1.0
+        depth = min(self.settings.clearance, 0.5 * self._depth_inside(shadow, boundary, axis, sign))
+        if depth <= 1e-4:
+            return None
+        approach = list(boundary)
+        approach[axis] -= sign * depth
+        approach = (float(approach[0]), float(approach[1]))
+        if not bool(shadow.contains(*approach)):
+            return None
+        palm_length = self.settings.limits.palm_length
+        for overshoot in self._overshoots(mu_max):
+            landing = arc.release_point(q, float(overshoot))
+            if not self._within_limits(landing):
+                break
+            lets_go = [arc.release_point(q, float(x)) for x in np.linspace(1e-6, overshoot, 4)]
+            falls = [mechanics.release_from_state(self.part, source, p[0], p[1], palm_length) for p in lets_go]
+            if any(f.outcome != mechanics.OUTCOME_FALL or f.target != target or not f.target_stable for f in falls):
+                continue
+            if not _segment_inside(target_shadow, lets_go[0], landing, 0.0, step=0.002) \
+                    or not bool(target_shadow.contains(*landing)):
+                continue
+            margin = float(min(f.energy_margin for f in falls))
+            landing_clearance = float(target_shadow.tilt_clearance(*landing))
+            score = (min(margin / self.part.radius, 0.2) + 0.05 * min(landing_clearance, self.settings.clearance)
+                     + 0.05 * depth)
+            return Crossing(source, target, motion, approach, boundary, landing, margin, score)
+        return None
+
+    def _friction_crossing_at(self, arc: TransitionArc, q: float, mu_max: float) -> Crossing | None:
+        """A crossing of ``arc`` at ``q`` that works for every friction up to ``mu_max``, or None.
+
+        The overshoot is the smallest (from ``min_overshoot`` in steps of 0.02 rad up to
+        ``max_overshoot``) at which friction ``friction_release_factor * mu_max`` can no longer hold
+        the part in the source state, such that from every let-go point between the boundary and
+        it (where a part with less friction lets go) the fall reaches the target, stable, with a
+        positive margin, and cannot be stopped by that friction on the way; the let-go points of a
+        part with (almost) no friction have margins of at least ``friction_min_margin`` and keep
+        ``friction_catch_clearance`` from the catch limit, the target's contacts keep
+        ``friction_hinge_clearance`` from the hinge at the overshoot, and the part turns by at
+        least 0.05 rad.
+        """
+        settings = self.settings
+        source, target, motion = arc.source, arc.target, arc.motion
+        shadow, target_shadow = self.shadow(source), self.shadow(target)
+        boundary = arc.boundary_point(q)
+        axis = 1 if motion.is_tilt else 0
+        sign = 1.0 if motion in (Motion.TILT_UP, Motion.OPEN) else -1.0
+        depth = min(settings.clearance, 0.5 * self._depth_inside(shadow, boundary, axis, sign))
+        approach = list(boundary)
+        approach[axis] -= sign * depth
+        approach = (float(approach[0]), float(approach[1]))
+        if depth <= 1e-4 or not bool(shadow.contains(*approach)):
+            return None
+        part, palm_length = self.part, settings.limits.palm_length
+        overshoots = 1e-6 + _LETGO_STEP * np.arange(int((settings.max_overshoot - 1e-6) // _LETGO_STEP) + 1)
+        offsets = np.arange(0.002, overshoots[-1] + 1e-9, 0.002)
+        direction = np.zeros(2)
+        direction[axis] = sign
+        line = np.asarray(boundary) + offsets[:, None] * direction
+        in_target = np.logical_and.accumulate(target_shadow.contains(line[:, 0], line[:, 1]))
+        line_index = np.searchsorted(offsets, overshoots, side="right") - 1
+        mus = np.unique(np.round(np.append(np.arange(_MU_STEP, mu_max, _MU_STEP), mu_max), 9))
+        points: list[Point] = []
+        falls: list[mechanics.FallResult] = []
+        flush: list[float] = []
+        for overshoot, index in zip(overshoots, line_index):
+            point = arc.release_point(q, float(overshoot))
+            if not self._within_limits(point) or (index >= 0 and not in_target[index]):
+                return None
+            fall = mechanics.release_from_state(part, source, point[0], point[1], palm_length)
+            frictionless = overshoot <= settings.min_overshoot    # where a part with (almost) no friction falls
+            if fall.outcome != mechanics.OUTCOME_FALL or fall.target != target or not fall.target_stable \
+                    or fall.normalised_margin < (settings.friction_min_margin if frictionless else 1e-9) \
+                    or (frictionless and catch_limit(point[0]) - abs(point[1]) < settings.friction_catch_clearance):
+                return None
+            psi = mechanics.rest_pose(part, source, point[0], point[1]).psi
+            points.append(point)
+            falls.append(fall)
+            flush.append(psi)
+            if overshoot < settings.min_overshoot \
+                    or abs(math.remainder(fall.target_theta - point[1] - psi, 2.0 * math.pi)) < _MIN_FALL_ROTATION \
+                    or min(c.s for c in mechanics.rest_pose(part, target, *point).contacts) \
+                    < settings.friction_hinge_clearance * part.radius - 1e-9 * part.radius \
+                    or _friction_can_hold(part, point[0], point[1], psi, settings.friction_release_factor * mu_max)[0]:
+                continue
+            table = np.array(points)
+            holds = _friction_can_hold(part, np.repeat(table[:, 0], len(mus)), np.repeat(table[:, 1], len(mus)),
+                                       np.repeat(flush, len(mus)), np.tile(mus, len(points))).reshape(-1, len(mus))
+            let_go = np.argmin(holds, axis=0)       # where a part with each friction value lets go
+            if any(_fall_can_stop(part, *points[i], flush[i], falls[i], mu) for i, mu in zip(let_go, mus)):
+                continue
+            margin = float(min(f.energy_margin for f in falls))
+            landing_clearance = float(target_shadow.tilt_clearance(*point))
+            score = (min(margin / part.radius, 0.2) + 0.05 * min(landing_clearance, settings.clearance)
+                     + 0.05 * depth)
+            return Crossing(source, target, motion, approach, boundary, point, margin, score)
+        return None
+
+    @staticmethod
+    def _depth_inside(shadow: Shadow, boundary: Point, axis: int, sign: float) -> float:
+        """How far the shadow extends back from the boundary along the motion's axis."""
+        if axis == 1:
+            lower, upper = shadow.beta_bounds(np.array([boundary[0]]))
+            return float(upper[0] - lower[0])
+        steps = np.linspace(0.0, 0.5, 101)[1:]
+        phis = boundary[0] - sign * steps
+        inside = shadow.contains(phis, np.full_like(phis, boundary[1]))
+        outside = np.flatnonzero(~inside)
+        return float(steps[outside[0] - 1]) if outside.size and outside[0] > 0 else (
+            0.0 if outside.size else float(steps[-1]))
+
+    # -- search ---------------------------------------------------------------------------------
+
+    def _cost(self, objective: Objective, crossing: Crossing, distance: float) -> float:
+        penalty = 0.0 if is_friction_verified(crossing) else _UNVERIFIED_COST
+        if objective is Objective.FEWEST_TRANSITIONS:
+            return 1.0 + 1e-3 * distance + penalty
+        if objective is Objective.SHORTEST_MOTION:
+            return distance + 1e-3 + penalty
+        return 1.0 + 0.02 / max(crossing.score, 1e-3) + 0.05 * distance + penalty
+
+    def _search(self, request: PlanRequest, start_points: list[Point], goal_point: Point,
+                crossings: Sequence[Crossing]):
+        """Cheapest crossing sequence whose in-shadow paths exist; None when there is none."""
+        start_node, goal_node = ("start",), ("goal",)
+        search = nx.DiGraph()
+        entry = start_points[-1]
+        by_source: dict[StateId, list[int]] = {}
+        for i, c in enumerate(crossings):
+            by_source.setdefault(c.source, []).append(i)
+
+        def connect(node, state: StateId, point: Point) -> None:
+            if state == request.goal:
+                search.add_edge(node, goal_node, weight=self._cost(request.objective, _NO_CROSSING,
+                                                                    math.dist(point, goal_point)) - 1.0)
+            for i in by_source.get(state, []):
+                c = crossings[i]
+                distance = math.dist(point, c.approach) + math.dist(c.approach, c.overshoot)
+                search.add_edge(node, i, weight=self._cost(request.objective, c, distance))
+
+        connect(start_node, request.start, entry)
+        for i, c in enumerate(crossings):
+            connect(i, c.target, c.overshoot)
+        for _ in range(MAX_SEARCH_ROUNDS):
+            try:
+                nodes = nx.shortest_path(search, start_node, goal_node, weight="weight")
+            except (nx.NetworkXNoPath, nx.NodeNotFound):   # NodeNotFound: no edge reaches the goal at all
+                return None
+            try:
+                return self._build(request, start_points, goal_point, [crossings[n] for n in nodes[1:-1]])
+            except _BrokenLeg as broken:
+                search.remove_edge(nodes[broken.leg], nodes[broken.leg + 1])
+        return None
+
+    def _build(self, request: PlanRequest, start_points: list[Point], goal_point: Point,
+               chosen: list[Crossing]):
+        """Waypoints, holds and steps for a crossing sequence.
+
+        Raises:
+            _BrokenLeg: leg i (from the i-th node of the search path to the next) cannot be
+                realised inside its shadow, or the model's replay leaves the plan there.
+        """
+        waypoints: list[Point] = list(start_points)
+        holds: list[float] = [0.0] * len(start_points)
+        steps: list[PlanStep] = []
+        state, point = request.start, start_points[-1]
+        if request.flat_start:
+            steps.append(PlanStep(state, state, Motion.STABLE_MOVE, point, 0.0))
+        legs = [(c.approach, c) for c in chosen] + [(goal_point, None)]
+        for leg, (target_point, crossing) in enumerate(legs):
+            path = stable_path(self.shadow(state), point, target_point, self.settings.clearance)
+            if path is None:
+                raise _BrokenLeg(leg)
+            if math.dist(point, target_point) > 1e-9:
+                waypoints += path
+                holds += [0.0] * len(path)
+                steps.append(PlanStep(state, state, Motion.STABLE_MOVE, target_point, 0.0))
+            if crossing is None:
+                break
+            waypoints.append(crossing.overshoot)
+            holds.append(self.settings.settle_time)
+            steps.append(PlanStep(state, crossing.target, crossing.motion, crossing.overshoot, crossing.margin))
+            state, point = crossing.target, crossing.overshoot
+        result = self._replay_path(request, np.array(waypoints))
+        predicted = [(t.from_state, t.to_state) for t in result.transitions]
+        planned = [(s.from_state, s.to_state) for s in steps if s.is_transition]
+        if predicted != planned or result.final_state != request.goal:
+            # The first transition the model does not confirm breaks its leg.
+            raise _BrokenLeg(next((i for i, (p, q) in enumerate(zip(predicted, planned)) if p != q),
+                                  max(len(planned) - 1, 0)))
+        return steps, waypoints, holds
+
+    def _timed(self, steps: list[PlanStep], trajectory: JointTrajectory) -> list[PlanStep]:
+        """Steps with start and end times read off the trajectory."""
+        timed, t = [], 0.0
+        for step in steps:
+            end = _time_at(trajectory, step.configuration, after=t)
+            timed.append(replace(step, start_time=t, end_time=end))
+            t = end
+        return timed
+
+    def _unreachable_reason(self, request: PlanRequest) -> str:
+        reachable = nx.descendants(self.graph.graph, request.start) | {request.start}
+        if request.goal not in reachable:
+            removed = [a for a in self.graph.removed if a.target == request.goal]
+            hint = f" ({len(removed)} arcs into it were removed by device limits)" if removed else ""
+            return (f"goal state {request.goal} cannot be reached from {request.start}: no sequence of "
+                    f"transitions within the device limits leads there{hint}")
+        return (f"goal state {request.goal} is in the graph's reach from {request.start}, but no sequence of "
+                f"transitions could be realised inside the shadows with a verified replay")
+
+
+def _time_at(trajectory: JointTrajectory, point: Point, after: float) -> float:
+    """First trajectory time >= ``after`` at which the joints are at ``point`` and at rest."""
+    distance = np.linalg.norm(trajectory.positions - np.asarray(point), axis=1)
+    candidates = np.flatnonzero((distance < 1e-9) & (trajectory.times >= after - 1e-12))
+    return float(trajectory.times[candidates[0]]) if candidates.size else float(trajectory.duration)
+
+
+class _BrokenLeg(Exception):
+    """Leg ``leg`` of a candidate crossing sequence cannot be realised (search removes that edge)."""
+
+    def __init__(self, leg: int) -> None:
+        super().__init__(f"leg {leg} cannot be realised")
+        self.leg = leg
+
+
+_NO_CROSSING = Crossing(StateId(-1, 0.0, Palm.LEFT), StateId(-1, 0.0, Palm.LEFT), Motion.STABLE_MOVE,
+                        (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), 0.0, 1.0)

@@ -1,0 +1,178 @@
+"""Planner: verified plans between all pairs of states, limits, flat starts, errors."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from cone_manipulator.core import mechanics
+from cone_manipulator.core.conventions import Palm, StateId, flush_theta
+from cone_manipulator.core.part import load_parts_library
+from cone_manipulator.core.planner import (Objective, PlanError, Planner, PlannerSettings, PlanningError,
+                                           PlanRequest)
+
+LIBRARY = load_parts_library()
+SETTINGS = PlannerSettings()
+
+
+@pytest.fixture(scope="module", params=sorted(LIBRARY))
+def planner(request) -> Planner:
+    return Planner(LIBRARY[request.param], SETTINGS)
+
+
+def _check_plan(planner: Planner, plan) -> None:
+    """The plan's own replay visits exactly its states and ends in the goal; limits hold."""
+    replayed = planner.replay(plan)
+    assert replayed.final_state == plan.request.goal
+    planned = [(s.from_state, s.to_state) for s in plan.transitions]
+    assert [(t.from_state, t.to_state) for t in replayed.transitions] == planned
+    limits = planner.settings.limits
+    assert not plan.trajectory.check_limits(
+        planner.settings.max_velocity, planner.settings.max_acceleration,
+        position_bounds=[(limits.phi_min, limits.phi_max), (limits.beta_min, limits.beta_max)])
+    assert np.allclose(plan.trajectory.velocities[[0, -1]], 0.0)
+    assert all(s.energy_margin > 0 for s in plan.transitions) or plan.warnings
+
+
+def test_all_pairs_plan_or_say_why(planner: Planner) -> None:
+    reachable_pairs = 0
+    for start, goal in itertools.permutations(planner.graph.states, 2):
+        request = PlanRequest(start=start, goal=goal)
+        try:
+            plan = planner.plan(request)
+        except PlanningError as exc:
+            assert exc.code in (PlanError.UNREACHABLE, PlanError.INVALID_START, PlanError.INVALID_GOAL)
+            assert str(start.label) in exc.reason or str(goal.label) in exc.reason
+            continue
+        reachable_pairs += 1
+        _check_plan(planner, plan)
+    assert reachable_pairs > 0
+
+
+@pytest.mark.parametrize("objective", list(Objective))
+def test_objectives_give_verified_plans(objective: Objective) -> None:
+    planner = Planner(LIBRARY["example"], SETTINGS)
+    states = planner.graph.states
+    plan = planner.plan(PlanRequest(start=states[1], goal=states[6], objective=objective))
+    _check_plan(planner, plan)
+
+
+def test_fewest_transitions_is_no_longer_than_others() -> None:
+    planner = Planner(LIBRARY["example"], SETTINGS)
+    for start, goal in itertools.permutations(planner.graph.states[:4], 2):
+        counts = {o: len(planner.plan(PlanRequest(start=start, goal=goal, objective=o)).transitions)
+                  for o in Objective}
+        assert counts[Objective.FEWEST_TRANSITIONS] == min(counts.values())
+
+
+def test_goal_theta_and_goal_configuration_are_met() -> None:
+    planner = Planner(LIBRARY["example"], SETTINGS)
+    start, goal = planner.graph.states[0], planner.graph.states[2]
+    base = planner.plan(PlanRequest(start=start, goal=goal))
+    phi, beta = base.final_configuration
+    wanted_theta = float(flush_theta(goal.edge_normal_angle, goal.palm, phi, beta + 0.02))
+    plan = planner.plan(PlanRequest(start=start, goal=goal, goal_theta=wanted_theta))
+    assert math.isclose(plan.final_theta, wanted_theta, abs_tol=1e-9)
+    _check_plan(planner, plan)
+    config = (phi, beta + 0.01)
+    plan = planner.plan(PlanRequest(start=start, goal=goal, goal_configuration=config))
+    assert np.allclose(plan.final_configuration, config)
+
+
+def test_flat_left_start_is_the_papers_start() -> None:
+    """The paper's start: the left palm horizontal, then a pure tilt into three-point contact, no fall."""
+    part = LIBRARY["example"]
+    planner = Planner(part, SETTINGS)
+    start = mechanics.state_id(part, 0, Palm.LEFT)
+    for goal in planner.graph.states:
+        if goal == start:
+            continue
+        plan = planner.plan(PlanRequest(start=start, goal=goal, flat_start=True))
+        _check_plan(planner, plan)
+        (phi0, beta0), (phi1, beta1) = plan.waypoints[:2]
+        assert math.isclose(beta0, math.pi / 2 - phi0 / 2, abs_tol=1e-9)   # the left palm is horizontal
+        assert phi1 == phi0 and beta1 < beta0                              # tilt the cone under the part
+        # Wherever the part lay, it slides flush into the start state, which is stable all the way.
+        betas = np.linspace(beta0, beta1, 200)[1:]
+        assert mechanics.stable_along(part, start, np.full_like(betas, phi0), betas, SETTINGS.limits.palm_length).all()
+
+
+def test_flat_start_at_the_devices_opening() -> None:
+    part = LIBRARY["example"]
+    planner = Planner(part, SETTINGS)
+    start, goal = mechanics.state_id(part, 0, Palm.LEFT), mechanics.state_id(part, 2, Palm.LEFT)
+    phi0, beta0 = planner.flat_start_configuration(start)
+    assert math.isclose(beta0, math.pi / 2 - phi0 / 2)
+    plan = planner.plan(PlanRequest(start=start, goal=goal, flat_start=True, start_configuration=(phi0 - 0.1, 0.0)))
+    assert math.isclose(plan.waypoints[0][0], phi0 - 0.1)
+    _check_plan(planner, plan)
+    with pytest.raises(PlanningError) as info:
+        planner.plan(PlanRequest(start=start, goal=goal, flat_start=True, start_configuration=(0.3, 0.0)))
+    assert info.value.code is PlanError.INVALID_START and "phi=0.3000" in info.value.reason
+
+
+def test_bad_requests_say_what_is_wrong() -> None:
+    part = LIBRARY["example"]
+    planner = Planner(part, SETTINGS)
+    start, goal = planner.graph.states[0], planner.graph.states[2]
+    with pytest.raises(PlanningError) as info:
+        planner.plan(PlanRequest(start=start, goal=goal, start_configuration=(0.2, 0.0)))
+    assert info.value.code is PlanError.OUT_OF_LIMITS and "outside the device limits" in info.value.reason
+    with pytest.raises(PlanningError) as info:
+        planner.plan(PlanRequest(start=start, goal=goal, start_configuration=(1.5, -1.2)))
+    assert info.value.code is PlanError.INVALID_START and "not stable" in info.value.reason
+    with pytest.raises(PlanningError) as info:
+        planner.plan(PlanRequest(start=start, goal=goal, goal_configuration=(1.5, 1.3)))
+    assert info.value.code is PlanError.INVALID_GOAL
+    with pytest.raises(PlanningError) as info:
+        planner.plan(PlanRequest(start=start, goal=goal, mu_max=float("nan")))
+    assert info.value.code is PlanError.INVALID_REQUEST and "mu_max" in info.value.reason
+
+
+def test_limits_that_cut_the_graph_make_goals_unreachable() -> None:
+    part = LIBRARY["example"]
+    tight = PlannerSettings.from_mapping({"phi_min": 1.2, "phi_max": 1.3, "beta_min": -0.1, "beta_max": 0.1})
+    planner = Planner(part, tight)
+    outcomes = set()
+    for start, goal in itertools.permutations(planner.graph.states, 2):
+        try:
+            planner.plan(PlanRequest(start=start, goal=goal))
+            outcomes.add(PlanError.OK)
+        except PlanningError as exc:
+            outcomes.add(exc.code)
+            assert exc.reason
+    assert outcomes - {PlanError.OK}, "tight limits should leave some goals unreachable or never stable"
+
+
+def test_settings_from_params_file_and_errors(tmp_path) -> None:
+    from cone_manipulator.plan_command import default_params_file
+
+    settings = PlannerSettings.from_params_file(default_params_file())
+    assert settings.limits.phi_min == 0.5
+    with pytest.raises(ValueError, match="unknown planner settings"):
+        PlannerSettings.from_mapping({"bogus": 1.0})
+    with pytest.raises(ValueError, match="settle_time"):
+        PlannerSettings.from_mapping({"settle_time": -1.0})
+    bad = tmp_path / "p.yaml"
+    bad.write_text("other: {}\n")
+    with pytest.raises(ValueError, match="ros__parameters"):
+        PlannerSettings.from_params_file(bad)
+
+
+def test_plan_command_json(capsys) -> None:
+    import json
+
+    from cone_manipulator.plan_command import cli_main
+
+    assert cli_main(["--part", "example", "--from", "0/left", "--to", "n=1.3734/left", "--flat-start", "--json"]) == 0
+    document = json.loads(capsys.readouterr().out)
+    assert document["success"] and document["duration"] > 0
+    points = document["trajectory"]["points"]
+    assert document["trajectory"]["joint_names"] == ["hinge", "tilt"]
+    assert points[0]["t"] == 0.0 and points[-1]["velocities"] == [0.0, 0.0]
+    assert cli_main(["--part", "example", "--from", "7/left", "--to", "0/left"]) == 2
+    assert "hull edges 0 to 3" in capsys.readouterr().err
+    assert StateId  # the state type the command parses into
