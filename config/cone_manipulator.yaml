@@ -27,18 +27,47 @@ cone_planner:
     default_mu_max: 0.0
     joint_names: [hinge, tilt]
     execution_timeout: 60.0
+    # Executing: wait this long for joint states (and the driver's trajectory subscription), s.
+    driver_timeout: 2.0
     graph_cache_size: 16
     estimate_rate: 10.0
+    # Topics of the driver (read-only parameters).
+    driver_trajectory_topic: /cone_driver/joint_trajectory
+    driver_object_state_topic: /cone_driver/object_state
+    joint_states_topic: /joint_states
 cone_driver:
   ros__parameters:
+    # sim (the pymunk rig) or ros2_control (a joint_trajectory_controller).
     backend: sim
     joint_names: [hinge, tilt]
+    # Setpoint streaming rate, Hz; rate of joint_states and ~/object_state; of ~/markers (0: none).
     control_rate: 100.0
-    # sim backend
+    publish_rate: 50.0
+    marker_rate: 10.0
+    # Joint limits: keep them equal to cone_planner's above.
+    phi_min: 0.5
+    phi_max: 2.6
+    beta_min: -1.4
+    beta_max: 1.4
+    max_velocity: [0.5, 0.5]
+    palm_length: 0.25
+    # sim backend: the part and friction at start-up (~/reset changes them).
+    parts_library: ""
     part: example
     friction: 0.19
-    palm_length: 0.25
+    # With use_sim_time: sim seconds per wall second; 0: as fast as possible.
     real_time_factor: 1.0
-    # ros2_control backend
+    # Initial placement: "state" (initial_edge_index flush on initial_palm at
+    # initial_phi, initial_beta) or "flat" (lying on the horizontal palm at
+    # initial_flat_position, m; initial_beta is then ignored).
+    initial_placement: state
+    initial_palm: left
+    initial_edge_index: 0
+    initial_phi: 1.5707963267948966
+    initial_beta: 0.0
+    initial_flat_position: 0.1
+    # ros2_control backend: trajectories go to <controller_name>/joint_trajectory;
+    # joint states are relayed from the broadcaster's topic to joint_states
+    # (run the broadcaster with use_local_topics: true, or remap it here).
     controller_name: joint_trajectory_controller
-    publish_rate: 50.0
+    controller_joint_states_topic: joint_state_broadcaster/joint_states

@@ -17,6 +17,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/TransitionArc.msg"
   "srv/Reorient.srv"
   "srv/GetTransitionGraph.srv"
+  "srv/ResetSimulation.srv"
   "action/ReorientPart.action"
   DEPENDENCIES std_msgs geometry_msgs trajectory_msgs
 )

@@ -1,0 +1,752 @@
+"""The ROS 2 planner node of the cone manipulator (``cone_planner``).
+
+Thin: it validates requests, converts them (:mod:`cone_manipulator.ros.conversions`)
+and calls the core (:class:`cone_manipulator.core.planner.Planner`,
+:class:`cone_manipulator.core.tracker.ModelTracker`).
+
+Interface (names relative to the node, node name ``cone_planner``):
+
+- ``~/reorient`` (``srv/Reorient``): plan; with ``execute`` also run the plan on
+  the driver: publish its trajectory on ``driver_trajectory_topic``, follow
+  ``joint_states_topic`` and ``driver_object_state_topic``, and answer once the
+  trajectory's duration has passed (on the node's clock: the simulated time
+  with ``use_sim_time``, as is ``execution_timeout``), the joints are at its end and the part is
+  at rest: success only if the observed rest state is the goal. Without a
+  driver object state (e.g. a ros2_control rig without a part sensor) the
+  model's estimate is the observation.
+- ``~/reorient_part`` (``action/ReorientPart``): the same, always executing,
+  with feedback at each step; a cancel holds the palms at the last measured
+  joint positions and returns CANCELED.
+- ``~/get_transition_graph`` (``srv/GetTransitionGraph``): states and arcs,
+  the arcs removed by device limits included (flagged, with the reason).
+- publishes ``~/object_state_estimate`` (``ObjectState``, source MODEL) at
+  ``estimate_rate``: the state the model predicts from the measured joint
+  angles and the plan last executed (``has_rest_state`` false when nothing is
+  known).
+- parameters: :data:`PARAMETERS` (``cone_planner`` section of
+  ``config/cone_manipulator.yaml``), validated as a whole whenever one changes;
+  a change of limits, speeds or margins empties the planner cache.
+
+Request conventions: ``start_configuration`` (0, 0) means not given (phi = 0
+is no cone): plan-only, the planner picks a point well inside the start
+state's shadow; executing, the measured joints. Executing, a given start
+configuration (and a flat start's first point) must be within
+:data:`START_TOLERANCE` of the measured joints: the trajectory starts where
+the palms are. ``objective`` 0 and ``mu_max`` 0 take the node's defaults.
+
+Concurrency: a :class:`MultiThreadedExecutor`. Services and the action server
+are in one reentrant callback group, so a plan-only request is served while an
+execution waits; the subscriptions and the estimate timer are in a mutually
+exclusive group of their own and feed a :class:`threading.Condition` on which
+an execution waits (no callback spins). One execution at a time (a lock taken
+without blocking: BUSY otherwise). Planners (each with its transition graph)
+are cached by part geometry and settings (LRU, ``graph_cache_size``) under a
+lock; each cached planner has its own lock around ``plan``.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import threading
+import time
+import traceback
+from collections import OrderedDict
+from dataclasses import dataclass, replace
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.action import ActionServer, CancelResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.exceptions import ParameterException
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
+
+from cone_manipulator_msgs.action import ReorientPart
+from cone_manipulator_msgs.msg import ObjectState
+from cone_manipulator_msgs.srv import GetTransitionGraph, Reorient
+
+from cone_manipulator.core import mechanics
+from cone_manipulator.core.conventions import JOINT_NAMES, angle_difference
+from cone_manipulator.core.part import InvalidPartError, Part, load_parts_library
+from cone_manipulator.core.planner import Objective, Plan, Planner, PlannerSettings, PlanningError, PlanRequest
+from cone_manipulator.core.tracker import ModelTracker
+from cone_manipulator.core.trajectory import JointTrajectory
+from cone_manipulator.ros.parameters import ParameterSpec
+from cone_manipulator.ros.conversions import (MessageError, RequestError, fill_plan_response, limits_from_msg,
+                                              nonfinite_fields, object_state_from_msg, object_state_msg,
+                                              part_from_msg, plan_request_from_msg, state_to_msg, trajectory_to_msg,
+                                              transition_graph_to_msgs)
+
+#: The node's default name.
+NODE_NAME = "cone_planner"
+#: Frame of the object state estimate.
+WORLD_FRAME = "world"
+#: Executing, the trajectory must start this close to the measured joints, rad (the driver's own tolerance).
+START_TOLERANCE = 1e-2
+#: The joints count as at the trajectory's end this close to its last point, rad.
+FINAL_TOLERANCE = 1e-3
+#: Joints slower than this are at rest, rad/s.
+REST_SPEED = 1e-3
+#: A cancel holds the palms by a one-point trajectory reached after this long, s.
+HOLD_TIME = 0.2
+#: How often waits re-check timeouts, cancels and shutdown, s.
+POLL_PERIOD = 0.05
+#: Threads of the executor: an execution, the inputs, and concurrent planning requests.
+EXECUTOR_THREADS = 8
+#: Executing with a goal theta, the observed theta must be this close to it, rad.
+GOAL_THETA_TOLERANCE = 0.05
+#: Queue depth of the services (requests waiting, answers not yet acknowledged).
+SERVICE_QUEUE_DEPTH = 100
+#: Executing, the joints planned from are measured at most this long (node clock) before the request, s.
+JOINT_FRESHNESS = 0.1
+#: The model tracker follows the straight joint path between two joint states in steps of at most this, rad:
+#: joint states may come sparse (some dropped) when a simulation runs faster than real time.
+TRACK_STEP = 0.002
+
+_CODES = Reorient.Response
+_LIMIT_NAMES = ("phi_min", "phi_max", "beta_min", "beta_max", "palm_length", "forbid_hinge_crossing")
+#: Parameters that make the planner settings (a change empties the planner cache).
+SETTINGS_NAMES = _LIMIT_NAMES + ("max_velocity", "max_acceleration", "settle_time", "clearance",
+                                 "min_overshoot", "max_overshoot")
+
+
+_DEFAULT_SETTINGS = PlannerSettings()
+_DEFAULT_LIMITS = _DEFAULT_SETTINGS.limits
+
+#: The node's parameters; defaults of the planner settings are the core's.
+PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("parts_library", "", "parts library YAML file; empty: the package's config/parts.yaml"),
+    ParameterSpec("phi_min", _DEFAULT_LIMITS.phi_min, "lower limit of the hinge opening phi, rad", 0.0, math.pi),
+    ParameterSpec("phi_max", _DEFAULT_LIMITS.phi_max, "upper limit of the hinge opening phi, rad", 0.0, math.pi),
+    ParameterSpec("beta_min", _DEFAULT_LIMITS.beta_min, "lower limit of the tilt beta, rad",
+                  -0.5 * math.pi, 0.5 * math.pi),
+    ParameterSpec("beta_max", _DEFAULT_LIMITS.beta_max, "upper limit of the tilt beta, rad",
+                  -0.5 * math.pi, 0.5 * math.pi),
+    ParameterSpec("palm_length", _DEFAULT_LIMITS.palm_length, "length of each palm from the hinge, m", 1e-3, 10.0),
+    ParameterSpec("forbid_hinge_crossing", _DEFAULT_LIMITS.forbid_hinge_crossing,
+                  "forbid falls in which the part slides over the hinge from one palm to the other"),
+    ParameterSpec("max_velocity", list(_DEFAULT_SETTINGS.max_velocity), "speed limits [hinge, tilt], rad/s"),
+    ParameterSpec("max_acceleration", list(_DEFAULT_SETTINGS.max_acceleration),
+                  "acceleration limits [hinge, tilt], rad/s^2"),
+    ParameterSpec("settle_time", _DEFAULT_SETTINGS.settle_time, "hold after each fall while the part settles, s",
+                  0.0, 60.0),
+    ParameterSpec("clearance", _DEFAULT_SETTINGS.clearance,
+                  "wanted tilt clearance of stable moves from shadow boundaries, rad", 0.0, 1.0),
+    ParameterSpec("min_overshoot", _DEFAULT_SETTINGS.min_overshoot, "smallest overshoot past a boundary, rad",
+                  0.0, 1.0),
+    ParameterSpec("max_overshoot", _DEFAULT_SETTINGS.max_overshoot, "largest overshoot past a boundary, rad",
+                  0.0, 1.0),
+    ParameterSpec("default_objective", Objective.MOST_ROBUST.name.lower(),
+                  "objective of requests with objective 0: most_robust, fewest_transitions or shortest_motion"),
+    ParameterSpec("default_mu_max", 0.0, "friction bound of requests with mu_max 0", 0.0, 10.0),
+    ParameterSpec("joint_names", list(JOINT_NAMES), "names of the hinge (phi) and tilt (beta) joints, in that order"),
+    ParameterSpec("execution_timeout", 60.0, "longest execution, from sending the trajectory to rest, s",
+                  0.0, 3600.0),
+    ParameterSpec("driver_timeout", 2.0, "longest wait for joint states (and the driver's trajectory "
+                  "subscription) before an execution times out, s", 0.0, 60.0),
+    ParameterSpec("graph_cache_size", 16, "planners (transition graphs) kept, least recently used dropped", 1, 10_000),
+    ParameterSpec("estimate_rate", 10.0, "rate of ~/object_state_estimate, Hz", 0.0, 1000.0),
+    ParameterSpec("driver_trajectory_topic", "/cone_driver/joint_trajectory",
+                  "where executed trajectories go (the driver's ~/joint_trajectory)", read_only=True),
+    ParameterSpec("driver_object_state_topic", "/cone_driver/object_state",
+                  "the driver's observed object state", read_only=True),
+    ParameterSpec("joint_states_topic", "/joint_states", "measured joint states", read_only=True),
+)
+_SPECS = {spec.name: spec for spec in PARAMETERS}
+
+
+# ---------------------------------------------------------------- configuration
+
+@dataclass(frozen=True)
+class PlannerNodeConfig:
+    """The node's validated configuration (replaced as a whole when a parameter changes)."""
+
+    parts_library: str
+    library: Mapping[str, Part]
+    settings: PlannerSettings
+    default_objective: Objective
+    default_mu_max: float
+    joint_names: tuple[str, str]
+    execution_timeout: float
+    driver_timeout: float
+    graph_cache_size: int
+    estimate_rate: float
+
+    @classmethod
+    def from_values(cls, values: Mapping[str, Any], previous: "PlannerNodeConfig | None" = None
+                    ) -> "PlannerNodeConfig":
+        """Validate parameter values; the library is re-read only when ``parts_library`` changes.
+
+        Raises:
+            ValueError: every problem found, joined.
+        """
+        problems: list[str] = []
+
+        def check(action: Callable[[], Any], what: str) -> Any:
+            try:
+                return action()
+            except (ValueError, InvalidPartError, OSError) as exc:
+                problems.append(f"{what}: {exc}")
+                return None
+
+        path = values["parts_library"]
+        library = previous.library if previous is not None and previous.parts_library == path else check(
+            lambda: load_parts_library(path or None), f"parts_library {path or '(default)'!r}")
+        settings = check(lambda: PlannerSettings.from_mapping({k: values[k] for k in SETTINGS_NAMES}),
+                         "planner settings")
+        objective = check(lambda: Objective.parse(values["default_objective"]), "default_objective")
+        names = list(values["joint_names"])
+        if len(names) != 2 or len(set(names)) != 2 or not all(isinstance(n, str) and n for n in names):
+            problems.append(f"joint_names must be two different non-empty names [hinge, tilt], got {names}")
+        if not (math.isfinite(values["default_mu_max"]) and values["default_mu_max"] >= 0.0):
+            problems.append(f"default_mu_max must be a finite number >= 0, got {values['default_mu_max']}")
+        for name in ("execution_timeout", "driver_timeout", "estimate_rate"):
+            if not (math.isfinite(values[name]) and values[name] > 0.0):
+                problems.append(f"{name} must be a finite positive number, got {values[name]}")
+        if values["graph_cache_size"] < 1:
+            problems.append(f"graph_cache_size must be >= 1, got {values['graph_cache_size']}")
+        if problems:
+            raise ValueError("; ".join(problems))
+        return cls(path, library, settings, objective, float(values["default_mu_max"]), tuple(names),
+                   float(values["execution_timeout"]), float(values["driver_timeout"]),
+                   int(values["graph_cache_size"]), float(values["estimate_rate"]))
+
+
+# ---------------------------------------------------------------- the planner cache
+
+class CachedPlanner:
+    """A planner shared between requests, with a lock around planning."""
+
+    def __init__(self, planner: Planner) -> None:
+        """Wrap ``planner``."""
+        self.planner = planner
+        self._lock = threading.Lock()
+
+    def plan(self, request: PlanRequest) -> Plan:
+        """:meth:`Planner.plan`, one request at a time."""
+        with self._lock:
+            return self.planner.plan(request)
+
+
+class PlannerCache:
+    """Planners by (part geometry, settings), least recently used dropped first; thread-safe."""
+
+    def __init__(self, size: int) -> None:
+        """An empty cache of at most ``size`` planners."""
+        self._size = size
+        self._entries: OrderedDict[tuple, CachedPlanner] = OrderedDict()
+        self._lock = threading.Lock()
+
+    @staticmethod
+    def _key(part: Part, settings: PlannerSettings) -> tuple:
+        return part.hull.tobytes(), np.asarray(part.center_of_gravity, dtype=float).tobytes(), settings
+
+    def get(self, part: Part, settings: PlannerSettings) -> CachedPlanner:
+        """The cached planner, or a new one (its graph is built outside the lock)."""
+        key = self._key(part, settings)
+        with self._lock:
+            entry = self._entries.get(key)
+            if entry is not None:
+                self._entries.move_to_end(key)
+                return entry
+        built = CachedPlanner(Planner(part, settings))
+        with self._lock:
+            entry = self._entries.setdefault(key, built)
+            self._entries.move_to_end(key)
+            self._trim()
+        return entry
+
+    def configure(self, size: int, clear: bool) -> None:
+        """Change the size; with ``clear`` drop every planner."""
+        with self._lock:
+            self._size = size
+            if clear:
+                self._entries.clear()
+            self._trim()
+
+    def _trim(self) -> None:
+        while len(self._entries) > self._size:
+            self._entries.popitem(last=False)
+
+
+# ---------------------------------------------------------------- inputs
+
+@dataclass(frozen=True)
+class JointSample:
+    """Latest measured joints (in ``joint_names`` order), when they came (monotonic) and whether they moved.
+
+    ``stamp`` is the joint state's header stamp: the time of the measurement.
+    """
+
+    positions: tuple[float, float]
+    moving: bool
+    received: float
+    stamp: Any
+
+
+@dataclass(frozen=True)
+class DriverStateSample:
+    """Latest object state of the driver, when it came (monotonic) and its running count."""
+
+    msg: ObjectState
+    received: float
+    count: int
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """How an execution ended: error code, message and the observed object state."""
+
+    code: int
+    message: str
+    observed: ObjectState | None = None
+
+
+def _joint_path(tracker: ModelTracker, positions: Sequence[float]) -> np.ndarray:
+    """Points of the straight joint move from the tracker's last configuration to ``positions`` (that one last)."""
+    target = np.asarray(positions, dtype=float)
+    previous = np.array([tracker.phi, tracker.beta])
+    if not np.all(np.isfinite(previous)):
+        return target[None]
+    count = max(1, int(math.ceil(np.abs(target - previous).max() / TRACK_STEP)))
+    return previous + (target - previous) * (np.arange(1, count + 1) / count)[:, None]
+
+
+def _describe_observed(msg: ObjectState) -> str:
+    source = {ObjectState.SOURCE_MODEL: "model", ObjectState.SOURCE_SIMULATION: "simulation",
+              ObjectState.SOURCE_SENSOR: "sensor"}.get(msg.source, str(msg.source))
+    if msg.lost:
+        return f"the part is lost (dropped or unsupported) ({source})"
+    if not msg.has_rest_state:
+        return f"no rest state, theta={msg.theta:.4f} ({source})"
+    state = object_state_from_msg(msg)
+    return f"state {state}, theta={msg.theta:.4f}{'' if msg.at_rest else ', moving'} ({source})"
+
+
+# ---------------------------------------------------------------- the node
+
+class ConePlannerNode(Node):
+    """The ``cone_planner`` node (see the module docstring for its interface)."""
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
+        """Declare and validate the parameters; create the services, the action, topics and timer."""
+        super().__init__(node_name, **kwargs)
+        for spec in PARAMETERS:
+            self.declare_parameter(spec.name, spec.default, spec.descriptor())
+        self.config = PlannerNodeConfig.from_values(self._values())
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+        self.planners = PlannerCache(self.config.graph_cache_size)
+        self._execution_lock = threading.Lock()
+        self._stopping = threading.Event()
+        self._inputs = threading.Condition()
+        self._joints: JointSample | None = None
+        self._driver_state: DriverStateSample | None = None
+        self._tracker: ModelTracker | None = None
+        # A flat start lies on the catch boundary, where the model has no stable state (as in the planner's
+        # replay): the tracker ignores the joints while they are within START_TOLERANCE of the plan's first point.
+        self._flat_start: np.ndarray | None = None
+
+        requests, inputs = ReentrantCallbackGroup(), MutuallyExclusiveCallbackGroup()
+        self._inputs_group = inputs
+        value = self._value
+        self.trajectory_topic = self.resolve_topic_name(value("driver_trajectory_topic"))
+        self.joint_states_topic = self.resolve_topic_name(value("joint_states_topic"))
+        self._trajectory_publisher = self.create_publisher(JointTrajectoryMsg, self.trajectory_topic, 10)
+        self._estimate_publisher = self.create_publisher(ObjectState, "~/object_state_estimate", 10)
+        self.create_subscription(JointState, self.joint_states_topic, self._on_joint_states, 10,
+                                 callback_group=inputs)
+        self.create_subscription(ObjectState, value("driver_object_state_topic"), self._on_driver_state, 10,
+                                 callback_group=inputs)
+        self._estimate_timer = self.create_timer(1.0 / self.config.estimate_rate, self.publish_estimate,
+                                                 callback_group=inputs)
+        # The services' default queue (10, reliable, volatile) drops requests, and answers, when more
+        # clients call at once: the same profile with a deeper queue.
+        services_qos = QoSProfile(depth=SERVICE_QUEUE_DEPTH)
+        self.create_service(Reorient, "~/reorient", self._on_reorient, qos_profile=services_qos,
+                            callback_group=requests)
+        self.create_service(GetTransitionGraph, "~/get_transition_graph", self._on_get_transition_graph,
+                            qos_profile=services_qos, callback_group=requests)
+        self._action_server = ActionServer(self, ReorientPart, "~/reorient_part", self._on_reorient_part,
+                                           cancel_callback=lambda goal_handle: CancelResponse.ACCEPT,
+                                           callback_group=requests)
+        self.get_logger().info(f"ready: limits {self.config.settings.limits.describe()}; trajectories to "
+                               f"{self.trajectory_topic}")
+
+    # -- parameters
+
+    def _value(self, name: str) -> Any:
+        return self.get_parameter(name).value
+
+    def _values(self) -> dict[str, Any]:
+        return {spec.name: self._value(spec.name) for spec in PARAMETERS}
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        proposed = {p.name: p.value for p in parameters if p.name in _SPECS}
+        try:
+            PlannerNodeConfig.from_values(self._values() | proposed, self.config)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, parameters: list[Parameter]) -> None:
+        previous, self.config = self.config, PlannerNodeConfig.from_values(self._values(), self.config)
+        settings_changed = previous.settings != self.config.settings or previous.library is not self.config.library
+        self.planners.configure(self.config.graph_cache_size, clear=settings_changed)
+        if previous.estimate_rate != self.config.estimate_rate:
+            self.destroy_timer(self._estimate_timer)
+            self._estimate_timer = self.create_timer(1.0 / self.config.estimate_rate, self.publish_estimate,
+                                                     callback_group=self._inputs_group)
+        if settings_changed:
+            self.get_logger().info(f"planner settings changed: cache emptied; limits "
+                                   f"{self.config.settings.limits.describe()}")
+
+    # -- inputs (the inputs callback group)
+
+    def _on_joint_states(self, msg: JointState) -> None:
+        names = list(msg.name)
+        joint_names = self.config.joint_names
+        if any(n not in names for n in joint_names) or len(msg.position) != len(names):
+            self.get_logger().warn(f"ignoring joint states without {list(joint_names)} (got {names} with "
+                                   f"{len(msg.position)} positions)", throttle_duration_sec=5.0)
+            return
+        index = [names.index(n) for n in joint_names]
+        positions = (float(msg.position[index[0]]), float(msg.position[index[1]]))
+        if not all(map(math.isfinite, positions)):
+            self.get_logger().warn("ignoring joint states with NaN or infinite positions", throttle_duration_sec=5.0)
+            return
+        with self._inputs:
+            if len(msg.velocity) == len(names):
+                moving = max(abs(msg.velocity[i]) for i in index) > REST_SPEED
+            else:
+                moving = self._joints is not None and max(
+                    abs(a - b) for a, b in zip(positions, self._joints.positions)) > 1e-6
+            self._joints = JointSample(positions, moving, time.monotonic(), msg.header.stamp)
+            if self._flat_start is not None and np.abs(np.subtract(positions, self._flat_start)).max() > \
+                    START_TOLERANCE:
+                self._flat_start = None   # the palms have left the flat start: the part is in the start state
+            if self._tracker is not None and self._flat_start is None:
+                try:
+                    self._tracker.follow(_joint_path(self._tracker, positions))
+                except Exception:  # e.g. joints outside the model's domain: forget the estimate, keep serving
+                    self.get_logger().error(f"model tracking failed at phi={positions[0]:.4f}, "
+                                            f"beta={positions[1]:.4f}; estimate reset:\n{traceback.format_exc()}")
+                    self._tracker = None
+            self._inputs.notify_all()
+
+    def _on_driver_state(self, msg: ObjectState) -> None:
+        with self._inputs:
+            count = self._driver_state.count + 1 if self._driver_state is not None else 1
+            self._driver_state = DriverStateSample(msg, time.monotonic(), count)
+            self._inputs.notify_all()
+
+    def _estimate(self) -> ObjectState:
+        """The model's object state now (call with the inputs lock held).
+
+        Stamped with the measured joints' stamp when it is based on them (the node's clock may lag a
+        simulation that runs faster than real time), else with the node's clock.
+        """
+        stamp = self.get_clock().now().to_msg()
+        tracker, joints = self._tracker, self._joints
+        pose = None
+        if tracker is not None and joints is not None and tracker.state is not None:
+            try:
+                pose = mechanics.rest_pose(tracker.part, tracker.state, *joints.positions)
+            except Exception:  # e.g. joints outside the model's domain
+                self.get_logger().error(f"no model estimate at {joints.positions}:\n{traceback.format_exc()}",
+                                        throttle_duration_sec=5.0)
+        if pose is None:
+            lost = tracker is not None and tracker.state is None
+            return object_state_msg(ObjectState.SOURCE_MODEL, stamp, WORLD_FRAME, 0.0, 0.0, 0.0, (False, False),
+                                    False, None, lost)
+        if joints.stamp.sec or joints.stamp.nanosec:   # an unstamped joint state: the node's clock
+            stamp = joints.stamp
+        return object_state_msg(ObjectState.SOURCE_MODEL, stamp, WORLD_FRAME, *pose.cg_world, pose.theta,
+                                (True, True), not joints.moving, tracker.state, False)
+
+    def publish_estimate(self) -> None:
+        """Publish ``~/object_state_estimate``."""
+        with self._inputs:
+            msg = self._estimate()
+        self._estimate_publisher.publish(msg)
+
+    def _wait(self, ready: Callable[[], bool], timeout: float, cancelled: Callable[[], bool] = lambda: False
+              ) -> bool:
+        """Wait (no spinning) until ``ready()`` holds, at most ``timeout`` s, unless cancelled or stopping."""
+        deadline = time.monotonic() + timeout
+        with self._inputs:
+            while not ready():
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0 or cancelled() or self._stopping.is_set():
+                    return False
+                self._inputs.wait(min(remaining, POLL_PERIOD))
+        return True
+
+    # -- requests (the requests callback group)
+
+    def _on_reorient(self, request: Reorient.Request, response: Reorient.Response) -> Reorient.Response:
+        return self._serve(request, response, bool(request.execute))
+
+    def _on_reorient_part(self, goal_handle) -> ReorientPart.Result:
+        def feedback(index: int, count: int, predicted, observed: ObjectState) -> None:
+            goal_handle.publish_feedback(ReorientPart.Feedback(step_index=index, step_count=count,
+                                                               predicted_state=predicted, observed_state=observed))
+
+        result = self._serve(goal_handle.request, ReorientPart.Result(), True, feedback,
+                             lambda: goal_handle.is_cancel_requested)
+        if result.error_code == _CODES.CANCELED:
+            goal_handle.canceled()
+        elif result.success:
+            goal_handle.succeed()
+        else:
+            goal_handle.abort()
+        return result
+
+    def _serve(self, request, response, execute: bool, feedback: Callable | None = None,
+               cancelled: Callable[[], bool] = lambda: False):
+        """Answer a Reorient request or ReorientPart goal; never raises."""
+        try:
+            config = self.config
+            part = part_from_msg(request.part, config.library)
+            plan_request = plan_request_from_msg(request, part, config.default_objective, config.default_mu_max)
+            if not execute:
+                plan = self.planners.get(part, config.settings).plan(plan_request)
+                fill_plan_response(response, plan, config.joint_names)
+                return self._succeed(response, self._plan_summary(plan))
+            if not self._execution_lock.acquire(blocking=False):
+                raise RequestError(_CODES.BUSY, "another execution is running; try again when it has ended "
+                                                "(plan-only requests are served meanwhile)")
+            try:
+                outcome = self._execute(part, plan_request, response, config, feedback, cancelled)
+            finally:
+                self._execution_lock.release()
+            if outcome.observed is not None:
+                response.executed = True
+                response.observed_final_state = outcome.observed
+            if outcome.code != _CODES.OK:
+                return self._fail(response, outcome.code, outcome.message)
+            return self._succeed(response, outcome.message)
+        except InvalidPartError as exc:
+            return self._fail(response, _CODES.INVALID_PART, f"invalid part: {exc}")
+        except RequestError as exc:
+            return self._fail(response, exc.code, str(exc))
+        except PlanningError as exc:
+            return self._fail(response, int(exc.code), exc.reason)
+        except Exception as exc:  # never crash on a request, never swallow silently
+            self.get_logger().error(f"internal error serving a reorientation:\n{traceback.format_exc()}")
+            return self._fail(response, _CODES.INVALID_REQUEST, f"internal error: {type(exc).__name__}: {exc}")
+
+    @staticmethod
+    def _plan_summary(plan: Plan) -> str:
+        text = (f"plan: {len(plan.steps)} steps, {len(plan.transitions)} transitions, {plan.duration:.2f} s, "
+                f"planned in {1e3 * plan.planning_time:.1f} ms")
+        return text + "".join(f"; warning: {w}" for w in plan.warnings)
+
+    def _succeed(self, response, message: str):
+        response.success, response.error_code, response.message = True, _CODES.OK, message
+        return response
+
+    def _fail(self, response, code: int, message: str):
+        response.success, response.error_code, response.message = False, int(code), message
+        self.get_logger().warn(f"request refused ({code}): {message}")
+        return response
+
+    def _on_get_transition_graph(self, request: GetTransitionGraph.Request, response: GetTransitionGraph.Response
+                                 ) -> GetTransitionGraph.Response:
+        codes = GetTransitionGraph.Response
+        try:
+            config = self.config
+            part = part_from_msg(request.part, config.library)
+            bad = nonfinite_fields(request.part, "part")
+            if bad:
+                raise InvalidPartError(f"{', '.join(bad)} must be finite numbers (got NaN or infinity)")
+            try:
+                limits = limits_from_msg(request.limits, config.settings.limits)
+            except MessageError as exc:
+                raise RequestError(codes.OUT_OF_LIMITS, f"invalid device limits: {exc}") from None
+            graph = self.planners.get(part, replace(config.settings, limits=limits)).planner.graph
+            response.states, response.arcs = transition_graph_to_msgs(graph)
+            return self._succeed(response, graph.summary())
+        except InvalidPartError as exc:
+            return self._fail(response, codes.INVALID_PART, f"invalid part: {exc}")
+        except RequestError as exc:
+            return self._fail(response, exc.code, str(exc))
+        except Exception as exc:  # never crash on a request, never swallow silently
+            self.get_logger().error(f"internal error computing a transition graph:\n{traceback.format_exc()}")
+            return self._fail(response, codes.INVALID_REQUEST, f"internal error: {type(exc).__name__}: {exc}")
+
+    # -- execution
+
+    def _execute(self, part: Part, request: PlanRequest, response, config: PlannerNodeConfig,
+                 feedback: Callable | None, cancelled: Callable[[], bool]) -> Outcome:
+        """Plan from the measured joints, send the trajectory and follow it to rest (holds the execution lock)."""
+        timeout = config.driver_timeout
+        # Joints measured since the request came (by their stamps; unstamped ones count as fresh): when the
+        # inputs lag (a simulation far faster than real time), the last sample taken may predate e.g. a reset.
+        since = self.get_clock().now().nanoseconds - round(JOINT_FRESHNESS * 1e9)
+
+        def fresh() -> bool:
+            joints = self._joints
+            if joints is None or time.monotonic() - joints.received > timeout:
+                return False
+            stamp = joints.stamp.sec * 1_000_000_000 + joints.stamp.nanosec
+            return stamp == 0 or stamp >= since
+
+        if not self._wait(fresh, timeout, cancelled):
+            if cancelled():
+                return Outcome(_CODES.CANCELED, "canceled before execution")
+            raise RequestError(_CODES.TIMEOUT, f"no joint states on {self.joint_states_topic} within {timeout:g} s: "
+                                               f"is the driver running?")
+        measured = np.array(self._joints.positions)
+        if request.start_configuration is not None and not request.flat_start:
+            phi, beta = request.start_configuration
+            if np.abs(np.array([phi, beta]) - measured).max() > START_TOLERANCE:
+                raise RequestError(_CODES.INVALID_START, f"start configuration (phi={phi:.4f}, beta={beta:.4f}) is not "
+                                   f"where the device is (measured phi={measured[0]:.4f}, beta={measured[1]:.4f}); "
+                                   f"leave it (0, 0) to start there")
+        # Plan from where the device is (a flat start uses the measured opening).
+        request = replace(request, start_configuration=(float(measured[0]), float(measured[1])))
+        plan = self.planners.get(part, config.settings).plan(request)
+        fill_plan_response(response, plan, config.joint_names)
+        start = plan.trajectory.positions[0]
+        if np.abs(start - measured).max() > START_TOLERANCE:
+            raise RequestError(_CODES.INVALID_START, f"the plan starts at phi={start[0]:.4f}, beta={start[1]:.4f} but "
+                               f"the device is at phi={measured[0]:.4f}, beta={measured[1]:.4f}; move it there first")
+        if not self._wait(lambda: self._trajectory_publisher.get_subscription_count() > 0, timeout, cancelled):
+            if cancelled():
+                return Outcome(_CODES.CANCELED, "canceled before execution")
+            raise RequestError(_CODES.TIMEOUT, f"nobody subscribes to {self.trajectory_topic} within {timeout:g} s: "
+                                               f"is the driver running?")
+        with self._inputs:
+            self._tracker = ModelTracker(part, request.start, config.settings.limits.palm_length)
+            self._flat_start = start if request.flat_start else None
+            if self._flat_start is None:
+                self._tracker.update(*self._joints.positions)
+            driver_count = self._driver_state.count if self._driver_state is not None else 0
+        self._trajectory_publisher.publish(trajectory_to_msg(plan.trajectory, config.joint_names))
+        self.get_logger().info(f"executing: {self._plan_summary(plan)}")
+        outcome = self._follow(part, plan, config, driver_count, feedback, cancelled)
+        outcome = replace(outcome, message=f"{outcome.message} ({self._plan_summary(plan)})")
+        self.get_logger().info(f"execution ended ({outcome.code}): {outcome.message}")
+        return outcome
+
+    def _follow(self, part: Part, plan: Plan, config: PlannerNodeConfig, driver_count: int, feedback: Callable | None,
+                cancelled: Callable[[], bool]) -> Outcome:
+        """Wait for the end of the trajectory and the part at rest; feedback at each step."""
+        clock = self.get_clock()     # sim time with use_sim_time: the driver may run faster than real time
+        started = clock.now()
+        final = plan.trajectory.positions[-1]
+        step_starts = np.array([step.start_time for step in plan.steps])
+        step_index = -1
+        settled_count: int | None = None     # driver object states counted when the joints reached the end
+        while True:
+            with self._inputs:
+                self._inputs.wait(POLL_PERIOD)
+                joints, driver, estimate = self._joints, self._driver_state, self._estimate()
+            now = time.monotonic()
+            elapsed = (clock.now() - started).nanoseconds * 1e-9
+            driver_seen = driver is not None and driver.count > driver_count
+            observed = driver.msg if driver_seen else estimate
+            if cancelled():
+                self._hold(joints.positions, config.joint_names)
+                return Outcome(_CODES.CANCELED, f"canceled after {elapsed:.2f} s; palms held at phi="
+                                                f"{joints.positions[0]:.4f}, beta={joints.positions[1]:.4f}", observed)
+            if self._stopping.is_set():
+                self._hold(joints.positions, config.joint_names)
+                return Outcome(_CODES.EXECUTION_FAILED, "the node is shutting down: palms held", observed)
+            if now - joints.received > config.driver_timeout:
+                return Outcome(_CODES.TIMEOUT, f"the driver stopped answering: no joint states on "
+                                               f"{self.joint_states_topic} for {now - joints.received:.1f} s", observed)
+            if elapsed > config.execution_timeout:
+                return Outcome(_CODES.TIMEOUT, f"execution took longer than execution_timeout = "
+                                               f"{config.execution_timeout:g} s; last observed: "
+                                               f"{_describe_observed(observed)}", observed)
+            current_step = max(int(np.searchsorted(step_starts, elapsed, side="right")) - 1, 0)
+            # Every step gets its feedback, also steps a fast simulation passed between two polls.
+            while feedback is not None and step_index < min(current_step, len(plan.steps) - 1):
+                step_index += 1
+                step = plan.steps[step_index]
+                theta = mechanics.rest_pose(part, step.to_state, *step.configuration).theta
+                feedback(step_index, len(plan.steps), state_to_msg(step.to_state, theta), observed)
+            at_end = elapsed >= plan.duration and np.abs(np.asarray(joints.positions) - final).max() <= FINAL_TOLERANCE
+            if not at_end:
+                continue
+            if driver_seen:
+                if settled_count is None:
+                    settled_count = driver.count
+                if driver.count <= settled_count or not (driver.msg.at_rest or driver.msg.lost):
+                    continue
+            elif joints.moving:
+                continue
+            return self._judge(plan, observed)
+
+    @staticmethod
+    def _judge(plan: Plan, observed: ObjectState) -> Outcome:
+        """Success when the observed rest state (and theta, if asked for) is the goal."""
+        goal = plan.request.goal
+        state = object_state_from_msg(observed)
+        if state is None or not goal.matches(state.edge_normal_angle, state.palm):
+            return Outcome(_CODES.EXECUTION_FAILED, f"the part did not reach goal {goal}: observed "
+                                                    f"{_describe_observed(observed)}", observed)
+        theta = plan.request.goal_theta
+        if theta is not None and abs(angle_difference(observed.theta, theta)) > GOAL_THETA_TOLERANCE:
+            return Outcome(_CODES.EXECUTION_FAILED, f"the part reached {goal} but at theta={observed.theta:.4f}, "
+                                                    f"not the goal theta {theta:.4f}", observed)
+        return Outcome(_CODES.OK, f"executed: reached {goal}, observed {_describe_observed(observed)}", observed)
+
+    def _hold(self, positions: Sequence[float], joint_names: Sequence[str]) -> None:
+        """Stop the palms: a one-point trajectory at ``positions``."""
+        hold = JointTrajectory(times=np.array([HOLD_TIME]), positions=np.array([positions], dtype=float),
+                               velocities=np.zeros((1, 2)), accelerations=np.zeros((1, 2)))
+        self._trajectory_publisher.publish(trajectory_to_msg(hold, joint_names))
+
+    def stop(self) -> None:
+        """End every wait (before the executor shuts down)."""
+        self._stopping.set()
+        with self._inputs:
+            self._inputs.notify_all()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the planner node until Ctrl-C or SIGTERM; return the exit status.
+
+    The node handles the signals itself (not rclpy's handler, which shuts the context down under
+    running callbacks): a signal ends the spin loop, then every wait ends, the running callbacks
+    finish, and only then the executor, node and context go.
+    """
+    rclpy.init(args=list(argv) if argv is not None else None, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    try:
+        node = ConePlannerNode()
+    except (ValueError, ParameterException) as exc:
+        print(f"{NODE_NAME}: cannot start: {exc}", file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 1
+    executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
+    executor.add_node(node)
+    try:
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=POLL_PERIOD)
+    finally:
+        node.stop()
+        # Jazzy's Executor.shutdown() does not wait for running callbacks: drain its thread pool first.
+        executor._executor.shutdown(wait=True)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,422 @@
+"""End-to-end tests of the ``cone_driver`` node over real DDS (loopback).
+
+The driver runs in a subprocess with the test's ROS environment (conftest.py);
+this process talks to it as a client would: trajectories on
+``/cone_driver/joint_trajectory``, the ``~/reset`` service, and what it
+publishes. For the ros2_control backend this process also plays the
+controller: it receives the forwarded trajectory and publishes the
+broadcaster's joint states.
+"""
+
+import math
+import os
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
+
+from cone_manipulator.core import mechanics
+from cone_manipulator.core.conventions import Palm, flat_palm_beta
+from cone_manipulator.core.part import load_parts_library
+from cone_manipulator.ros.driver_node import DIAGNOSTICS_PERIOD
+from cone_manipulator_msgs.msg import ObjectState, RestState
+from cone_manipulator_msgs.srv import ResetSimulation
+from conftest import process_output, stop_process
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]
+
+DRIVER = ["python", "-m", "cone_manipulator.ros.driver_node", "--ros-args",
+          "--params-file", "config/cone_manipulator.yaml"]
+PREFIX = "/cone_driver"
+PHI0, BETA0 = 0.5 * math.pi, 0.0  # the initial configuration of config/cone_manipulator.yaml
+PARTS = load_parts_library()
+START_TIMEOUT = 30.0  # start-up and discovery
+MOVE_TIMEOUT = 15.0
+
+
+def start_driver(ros_process, *parameters: str):
+    """The driver in a subprocess, with the project's parameters file and ``name:=value`` overrides."""
+    args = list(DRIVER)
+    for parameter in parameters:
+        args += ["-p", parameter]
+    return ros_process(args)
+
+
+def duration(seconds: float) -> Duration:
+    whole = math.floor(seconds)
+    return Duration(sec=int(whole), nanosec=int(round((seconds - whole) * 1e9)))
+
+
+def trajectory(points, joint_names=("hinge", "tilt")) -> JointTrajectory:
+    """A trajectory from (time, positions) pairs."""
+    msg = JointTrajectory()
+    msg.joint_names = list(joint_names)
+    msg.points = [JointTrajectoryPoint(positions=[float(v) for v in positions], time_from_start=duration(t))
+                  for t, positions in points]
+    return msg
+
+
+def diagnostic_values(array: DiagnosticArray) -> dict[str, str]:
+    return {kv.key: kv.value for status in array.status if status.name.startswith("cone_driver")
+            for kv in status.values}
+
+
+class Client:
+    """A node of this test process (own context) that records what the driver publishes."""
+
+    TOPICS = {"joint_states": ("/joint_states", JointState), "object_state": (PREFIX + "/object_state", ObjectState),
+              "diagnostics": ("/diagnostics", DiagnosticArray), "markers": (PREFIX + "/markers", MarkerArray),
+              "clock": ("/clock", Clock)}
+
+    def __init__(self) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(f"driver_test_{os.getpid()}", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.received: dict[str, list] = {key: [] for key in self.TOPICS}
+        self.wall: dict[str, list] = {key: [] for key in self.TOPICS}
+        for key, (topic, msg_type) in self.TOPICS.items():
+            self.node.create_subscription(msg_type, topic, self._recorder(key), 50)
+        self.trajectory_publisher = self.node.create_publisher(JointTrajectory, PREFIX + "/joint_trajectory", 10)
+
+    def _recorder(self, key: str):
+        def record(msg) -> None:
+            self.received[key].append(msg)
+            self.wall[key].append(time.monotonic())
+        return record
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    def spin_for(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def wait_for(self, predicate, timeout: float, what: str, process=None):
+        """Spin until ``predicate()`` is truthy; return its value."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            value = predicate()
+            if value:
+                return value
+            if process is not None and process.poll() is not None:
+                pytest.fail(f"the driver ended (status {process.returncode}) while waiting for {what}:\n"
+                            f"{process_output(process)}")
+            self.executor.spin_once(timeout_sec=0.02)
+        output = f"\ndriver output:\n{process_output(process)}" if process is not None else ""
+        pytest.fail(f"timed out after {timeout} s waiting for {what}{output}")
+
+    def last(self, key: str):
+        return self.received[key][-1] if self.received[key] else None
+
+    def joints(self) -> np.ndarray | None:
+        msg = self.last("joint_states")
+        return None if msg is None else np.array(msg.position)
+
+    def wait_ready(self, process) -> None:
+        """Wait until the driver publishes and sees our trajectory publisher."""
+        self.wait_for(lambda: self.received["joint_states"] and self.received["diagnostics"]
+                      and self.trajectory_publisher.get_subscription_count() > 0,
+                      START_TIMEOUT, "the driver's first joint_states and diagnostics", process)
+
+    def wait_joints(self, target, timeout: float, process, tol: float = 1e-4) -> None:
+        target = np.asarray(target, dtype=float)
+        self.wait_for(lambda: self.joints() is not None and np.max(np.abs(self.joints() - target)) < tol,
+                      timeout, f"joint_states at {target.tolist()} (last {self.joints()})", process)
+
+    def diagnostics(self) -> dict[str, str]:
+        return diagnostic_values(self.last("diagnostics")) if self.last("diagnostics") else {}
+
+    def wait_diagnostic(self, key: str, value: str, process) -> None:
+        self.wait_for(lambda: self.diagnostics().get(key) == value, 10.0, f"{key} = {value} in /diagnostics", process)
+
+    def wait_rejections(self, count: int, process) -> dict[str, str]:
+        return self.wait_for(lambda: (values := self.diagnostics()) and int(values["trajectories_rejected"]) >= count
+                             and values, 10.0, f"{count} rejected trajectories in /diagnostics", process)
+
+    def call(self, service_type, name: str, request, process, timeout: float = 10.0):
+        client = self.node.create_client(service_type, name)
+        self.wait_for(client.service_is_ready, START_TIMEOUT, f"service {name}", process)
+        future = client.call_async(request)
+        self.wait_for(future.done, timeout, f"an answer of {name}", process)
+        return future.result()
+
+
+@pytest.fixture
+def client():
+    test_client = Client()
+    yield test_client
+    test_client.close()
+
+
+def assert_clean_exit(process) -> None:
+    """Ctrl-C ends the driver with status 0 and no traceback."""
+    status = stop_process(process)
+    output = process_output(process)
+    assert status == 0, output
+    assert "Traceback" not in output, output
+
+
+def rest_state_of(msg: ObjectState) -> tuple[int, Palm] | None:
+    return (msg.rest_state.edge_index, Palm(msg.rest_state.palm)) if msg.has_rest_state else None
+
+
+# ---------------------------------------------------------------- following, replacing, the object state
+
+def test_valid_trajectory_is_followed_and_the_part_rests_in_the_expected_state(ros_process, client):
+    driver = start_driver(ros_process)
+    client.wait_ready(driver)
+    assert np.allclose(client.joints(), [PHI0, BETA0], atol=1e-9)
+    final = (PHI0 - 0.1, BETA0 + 0.15)
+    part, state = PARTS["example"], mechanics.state_id(PARTS["example"], 0, Palm.LEFT)
+    expected = mechanics.check_state(part, state, *final, palm_length=0.25)
+    assert expected.stable  # the move stays inside the state's shadow
+    client.trajectory_publisher.publish(trajectory([(0.5, (PHI0 - 0.05, BETA0 + 0.075)), (1.0, final)]))
+    client.wait_joints(final, MOVE_TIMEOUT, driver)
+    start = len(client.received["object_state"])
+    rest = client.wait_for(lambda: next((m for m in client.received["object_state"][start:] if m.at_rest), None),
+                           MOVE_TIMEOUT, "the part at rest after the move", driver)
+    assert rest.source == ObjectState.SOURCE_SIMULATION and rest.header.frame_id == "world"
+    assert not rest.lost and rest.left_palm_contact and rest.right_palm_contact
+    assert rest_state_of(rest) == (0, Palm.LEFT)
+    assert rest.theta == pytest.approx(expected.pose.theta, abs=0.02)
+    assert (rest.x, rest.y) == pytest.approx(tuple(expected.pose.cg_world), abs=2e-3)
+    velocities = np.array([m.velocity for m in client.received["joint_states"]])
+    assert np.max(np.abs(velocities)) <= 0.5 * (1 + 1e-6)
+    assert client.diagnostics()["trajectories_accepted"] == "1"
+    assert_clean_exit(driver)
+
+
+def test_new_trajectory_replaces_the_running_one_from_the_current_state(ros_process, client):
+    driver = start_driver(ros_process)
+    client.wait_ready(driver)
+    client.trajectory_publisher.publish(trajectory([(2.0, (PHI0, 0.2))]))  # 0.1 rad/s
+    client.wait_for(lambda: client.joints()[1] > 0.05, MOVE_TIMEOUT, "the tilt past 0.05 rad", driver)
+    switch_beta = client.joints()[1]
+    switch_index = len(client.received["joint_states"])
+    client.trajectory_publisher.publish(trajectory([(0.5, (PHI0, 0.0))]))
+    client.wait_joints((PHI0, 0.0), MOVE_TIMEOUT, driver)
+    client.spin_for(2.0)  # past the end of the first trajectory: it must not resume
+    betas = np.array([m.position[1] for m in client.received["joint_states"][switch_index:]])
+    assert np.max(betas) < switch_beta + 0.03  # turned back within a few control periods
+    assert abs(betas[-1]) < 1e-4
+    # Starting from the current position, the second trajectory needs about 0.1 rad/s; a start from
+    # elsewhere would show as a jump (a move at the 0.5 rad/s limit).
+    speeds = np.abs([m.velocity[1] for m in client.received["joint_states"][switch_index:]])
+    assert np.max(speeds) < 0.2
+    assert client.diagnostics()["trajectories_accepted"] == "2"
+
+
+def test_joint_order_swapped_is_accepted(ros_process, client):
+    driver = start_driver(ros_process)
+    client.wait_ready(driver)
+    client.trajectory_publisher.publish(trajectory([(0.5, (0.05, PHI0 + 0.05))], joint_names=("tilt", "hinge")))
+    client.wait_joints((PHI0 + 0.05, 0.05), MOVE_TIMEOUT, driver)
+    assert client.diagnostics()["trajectories_rejected"] == "0"
+
+
+# ---------------------------------------------------------------- what a joint_trajectory_controller rejects
+
+def _bad(points, joint_names=("hinge", "tilt")) -> JointTrajectory:
+    return trajectory(points, joint_names)
+
+
+def _mismatched() -> JointTrajectory:
+    msg = _bad([(1.0, (PHI0, 0.1))])
+    msg.points[0].positions = [PHI0, 0.1, 0.0]
+    return msg
+
+
+BAD_TRAJECTORIES = {
+    "empty points": (lambda: _bad([]), "no points"),
+    "unknown joint": (lambda: _bad([(1.0, (PHI0, 0.1))], ("hinge", "wrist")), "unknown: ['wrist']"),
+    "missing joint": (lambda: _bad([(1.0, (PHI0,))], ("hinge",)), "missing: ['tilt']"),
+    "NaN position": (lambda: _bad([(1.0, (PHI0, math.nan))]), "NaN"),
+    "times not increasing": (lambda: _bad([(1.0, (PHI0, 0.05)), (0.5, (PHI0, 0.1))]), "increase strictly"),
+    "mismatched sizes": (_mismatched, "3 values for 2 joints"),
+    "position out of limits": (lambda: _bad([(10.0, (2.9, 0.0))]), "outside the joint limits"),
+    "speed above limits": (lambda: _bad([(0.1, (PHI0, 0.3))]), "above the limit"),
+}
+
+
+class TestOneDriver:
+    """Cases that share one driver (started once for the class, to keep the file fast)."""
+
+    @pytest.fixture(scope="class")
+    @classmethod
+    def shared(cls):
+        from conftest import start_ros_process
+
+        driver = start_ros_process(DRIVER)
+        test_client = Client()
+        try:
+            test_client.wait_ready(driver)
+            yield driver, test_client
+        finally:
+            test_client.close()
+            stop_process(driver)
+
+    @pytest.mark.parametrize("case", list(BAD_TRAJECTORIES))
+    def test_bad_trajectory_is_rejected_and_the_joints_do_not_move(self, shared, case):
+        driver, client = shared
+        make, reason = BAD_TRAJECTORIES[case]
+        before = int(client.diagnostics()["trajectories_rejected"])
+        client.trajectory_publisher.publish(make())
+        values = client.wait_rejections(before + 1, driver)
+        assert reason in values["last_rejection"]
+        assert values["trajectories_accepted"] == "0"
+        status = [s for s in client.last("diagnostics").status if s.name.startswith("cone_driver")][0]
+        assert status.level == status.WARN and reason in status.message
+        client.spin_for(0.2)
+        assert np.allclose(client.joints(), [PHI0, BETA0], atol=1e-9)
+        assert "trajectory rejected" in process_output(driver)
+
+    def test_markers_show_both_palms_and_the_part(self, shared):
+        driver, client = shared
+        start = len(client.received["markers"])
+        markers = client.wait_for(lambda: client.received["markers"][start:], 10.0, "markers", driver)[-1].markers
+        assert [m.type for m in markers] == [Marker.LINE_STRIP] * 3
+        assert all(m.header.frame_id == "world" for m in markers)
+        left, right, part = markers
+        assert (left.points[0].x, left.points[0].y) == (0.0, 0.0)
+        assert left.points[1].x == pytest.approx(-0.25 * math.sin(PHI0 / 2))
+        assert right.points[1].x == pytest.approx(0.25 * math.sin(PHI0 / 2))
+        assert len(part.points) == PARTS["example"].outline.shape[0] + 1  # closed outline
+
+    def test_parameters_are_validated_at_run_time(self, shared):
+        driver, client = shared
+        request = SetParameters.Request(parameters=[ParameterMsg(name="max_velocity", value=ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[-1.0, 0.5]))])
+        result = client.call(SetParameters, PREFIX + "/set_parameters", request, driver).results[0]
+        assert not result.successful and "max_velocity must be two finite positive speeds" in result.reason
+        request = SetParameters.Request(parameters=[ParameterMsg(name="beta_max", value=ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE, double_value=0.05))])
+        assert client.call(SetParameters, PREFIX + "/set_parameters", request, driver).results[0].successful
+        before = int(client.diagnostics()["trajectories_rejected"])
+        client.trajectory_publisher.publish(trajectory([(1.0, (PHI0, 0.1))]))  # inside the old limits only
+        assert "outside the joint limits" in client.wait_rejections(before + 1, driver)["last_rejection"]
+
+
+# ---------------------------------------------------------------- reset, clock, start-up, ros2_control
+
+def test_reset_places_the_part_and_refuses_bad_requests(ros_process, client):
+    driver = start_driver(ros_process)
+    client.wait_ready(driver)
+    request = ResetSimulation.Request(friction=-1.0)
+    request.part.name = "rectangle_2to1"
+    request.state = RestState(edge_index=0, palm=RestState.RIGHT)
+    request.configuration.phi, request.configuration.beta = 1.2, 0.05  # at pi/2 the rectangle fills the corner
+    answer = client.call(ResetSimulation, PREFIX + "/reset", request, driver)
+    assert answer.success, answer.message
+    client.wait_joints((1.2, 0.05), 5.0, driver, tol=1e-9)
+    start = len(client.received["object_state"])
+    rest = client.wait_for(lambda: next((m for m in client.received["object_state"][start:] if m.at_rest), None),
+                           MOVE_TIMEOUT, "the part at rest after the reset", driver)
+    assert rest_state_of(rest) == (0, Palm.RIGHT)
+    client.wait_diagnostic("part", "rectangle_2to1", driver)
+
+    bad = ResetSimulation.Request(friction=-1.0)
+    bad.state = RestState(edge_index=7, palm=RestState.LEFT)
+    bad.configuration.phi = PHI0
+    answer = client.call(ResetSimulation, PREFIX + "/reset", bad, driver)
+    assert not answer.success and "edge_index 7 does not exist" in answer.message
+    bad.state.edge_index, bad.configuration.phi = 0, 3.0
+    answer = client.call(ResetSimulation, PREFIX + "/reset", bad, driver)
+    assert not answer.success and "outside the joint limits" in answer.message
+
+    flat = ResetSimulation.Request(flat=True, flat_position=0.1, friction=0.3)
+    flat.state = RestState(edge_index=0, palm=RestState.LEFT)
+    flat.configuration.phi = PHI0
+    answer = client.call(ResetSimulation, PREFIX + "/reset", flat, driver)
+    assert answer.success, answer.message
+    client.wait_joints((PHI0, flat_palm_beta(PHI0, Palm.LEFT)), 5.0, driver, tol=1e-9)
+    start = len(client.received["object_state"])
+    state = client.wait_for(lambda: client.received["object_state"][start + 1:], 5.0, "object states", driver)[-1]
+    assert state.left_palm_contact and not state.right_palm_contact and not state.lost
+    client.wait_diagnostic("friction", "0.3", driver)
+
+
+def test_use_sim_time_publishes_clock_faster_than_real_time(ros_process, client):
+    driver = start_driver(ros_process, "use_sim_time:=true", "real_time_factor:=0.0")
+    client.wait_ready(driver)
+    client.wait_for(lambda: len(client.received["clock"]) > 10, 10.0, "/clock", driver)
+    first_sim, first_wall = client.received["clock"][-1].clock, client.wall["clock"][-1]
+    client.trajectory_publisher.publish(trajectory([(4.0, (PHI0, 0.2))]))  # 4 s of sim time
+    client.wait_joints((PHI0, 0.2), MOVE_TIMEOUT, driver)
+    last_sim, last_wall = client.received["clock"][-1].clock, client.wall["clock"][-1]
+    sim_elapsed = (last_sim.sec - first_sim.sec) + 1e-9 * (last_sim.nanosec - first_sim.nanosec)
+    # The joints come within wait_joints' tolerance of the last point up to a control period early.
+    assert sim_elapsed >= 4.0 - 0.05
+    assert sim_elapsed / (last_wall - first_wall) > 2.0  # as fast as the machine allows: well above real time
+    stamp = client.last("joint_states").header.stamp
+    assert abs((stamp.sec + 1e-9 * stamp.nanosec) - (last_sim.sec + 1e-9 * last_sim.nanosec)) < 1.0  # sim-time stamps
+    assert client.diagnostics()["clock_source"] == "true"
+    # The diagnostics timer runs on sim time: about once per simulated second, far more than once per wall second.
+    during = [m for m, t in zip(client.received["diagnostics"], client.wall["diagnostics"])
+              if first_wall <= t <= last_wall]
+    assert len(during) >= 2 and len(during) > (last_wall - first_wall) / DIAGNOSTICS_PERIOD
+    assert all(m.header.stamp.sec < 1000 for m in during)  # sim time starts at 0; wall time is ~1.8e9 s
+
+
+@pytest.mark.parametrize("parameters, reason", [
+    (("phi_min:=2.7",), "phi_min < phi_max"),
+    (("part:=no_such_part",), "known parts"),
+    (("backend:=ros2_control", "controller_joint_states_topic:=/joint_states"), "would loop"),
+    (("initial_placement:=flat", "initial_flat_position:=0.3"), "off the palm"),
+])
+def test_bad_parameters_stop_the_start_with_a_reason(ros_process, parameters, reason):
+    driver = start_driver(ros_process, *parameters)
+    assert driver.wait(timeout=START_TIMEOUT) == 1
+    driver.reader.join(timeout=5.0)
+    output = process_output(driver)
+    assert "cannot start" in output and reason in output and "Traceback" not in output
+
+
+def test_ros2_control_backend_forwards_trajectories_and_relays_joint_states(ros_process, client):
+    driver = start_driver(ros_process, "backend:=ros2_control")
+    forwarded = []
+    client.node.create_subscription(JointTrajectory, "/joint_trajectory_controller/joint_trajectory",
+                                    forwarded.append, 10)
+    broadcaster = client.node.create_publisher(JointState, "/joint_state_broadcaster/joint_states", 10)
+    controller_joints = {"tilt": 0.1, "hinge": 1.2, "other": 7.0}  # the controller's order, and a foreign joint
+
+    def broadcast() -> None:
+        msg = JointState(name=list(controller_joints), position=list(controller_joints.values()),
+                         velocity=[0.0] * len(controller_joints))
+        msg.header.stamp = client.node.get_clock().now().to_msg()
+        broadcaster.publish(msg)
+
+    client.node.create_timer(0.02, broadcast)
+    client.wait_ready(driver)
+    client.wait_joints((1.2, 0.1), 10.0, driver, tol=1e-12)
+    assert list(client.last("joint_states").name) == ["hinge", "tilt"]
+    assert client.received["object_state"] == []  # no part sensing with a real controller
+
+    good = trajectory([(1.0, (0.1, 1.25))], joint_names=("tilt", "hinge"))
+    client.wait_for(lambda: client.node.count_subscribers(PREFIX + "/joint_trajectory") > 0, START_TIMEOUT,
+                    "the driver's trajectory subscription", driver)
+    client.trajectory_publisher.publish(good)
+    client.wait_for(lambda: forwarded, 10.0, "the forwarded trajectory", driver)
+    assert list(forwarded[0].joint_names) == ["tilt", "hinge"]
+    assert list(forwarded[0].points[0].positions) == [0.1, 1.25]
+    client.trajectory_publisher.publish(trajectory([(0.1, (1.2, 1.0))]))  # too fast: not forwarded
+    values = client.wait_rejections(1, driver)
+    assert "above the limit" in values["last_rejection"] and values["trajectories_forwarded"] == "1"
+    client.spin_for(0.2)
+    assert len(forwarded) == 1
+    assert_clean_exit(driver)

@@ -1,0 +1,378 @@
+"""End-to-end tests of the ``cone_planner`` node over real DDS (loopback).
+
+One planner node runs in a subprocess for the whole module (with the
+project's parameters file and a short ``driver_timeout``); this process talks
+to it as a client would. Without a driver running, execution requests must
+time out (and a second one meanwhile be BUSY). The tests at the end of the
+file (``END TO END``) also start the real ``cone_driver`` (sim backend).
+"""
+
+import math
+import os
+import threading
+import time
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from geometry_msgs.msg import Point32
+from rclpy.action import ActionClient
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rcl_interfaces.srv import SetParameters
+from sensor_msgs.msg import JointState
+
+from cone_manipulator.core import mechanics
+from cone_manipulator.core.conventions import Palm
+from cone_manipulator.core.graph import build_transition_graph
+from cone_manipulator.core.part import load_parts_library
+from cone_manipulator.core.planner import PlannerSettings
+from cone_manipulator.core.tracker import replay
+from cone_manipulator_msgs.action import ReorientPart
+from cone_manipulator_msgs.msg import ObjectState, PlanStep, RestState
+from cone_manipulator_msgs.srv import GetTransitionGraph, Reorient
+from conftest import REPO_ROOT, process_output, start_ros_process, stop_process
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(90)]
+
+CONFIG = REPO_ROOT / "config" / "cone_manipulator.yaml"
+PLANNER = ["python", "-m", "cone_manipulator.ros.planner_node", "--ros-args", "--params-file", str(CONFIG)]
+DRIVER = ["python", "-m", "cone_manipulator.ros.driver_node", "--ros-args", "--params-file", str(CONFIG)]
+DRIVER_TIMEOUT = 2.0      # the module's planner: wait this long for joint states
+PARAMETERS = yaml.safe_load(CONFIG.read_text())["cone_planner"]["ros__parameters"]
+SETTINGS = PlannerSettings.from_params_file(CONFIG)
+PARTS = load_parts_library()
+START_TIMEOUT = 30.0
+ANSWER_TIMEOUT = 20.0
+CODES = Reorient.Response
+
+
+class Client:
+    """A node of this test process (own context, spun in a thread) that calls the planner and records topics."""
+
+    def __init__(self) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(f"planner_test_{os.getpid()}", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.reorient = self.node.create_client(Reorient, "/cone_planner/reorient")
+        self.graph = self.node.create_client(GetTransitionGraph, "/cone_planner/get_transition_graph")
+        self.parameters = self.node.create_client(SetParameters, "/cone_planner/set_parameters")
+        self.action = ActionClient(self.node, ReorientPart, "/cone_planner/reorient_part")
+        self.estimates: list[tuple[float, ObjectState]] = []
+        self.joint_states: list[JointState] = []
+        self.node.create_subscription(ObjectState, "/cone_planner/object_state_estimate",
+                                      lambda msg: self.estimates.append((time.monotonic(), msg)), 50)
+        self.node.create_subscription(JointState, "/joint_states", self.joint_states.append, 50)
+        self.thread = threading.Thread(target=self.executor.spin, name="planner test client", daemon=True)
+        self.thread.start()
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.thread.join(timeout=5.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    @staticmethod
+    def wait(future, what: str, timeout: float = ANSWER_TIMEOUT, process=None):
+        deadline = time.monotonic() + timeout
+        while not future.done():
+            if time.monotonic() > deadline:
+                output = f"\nplanner output:\n{process_output(process)}" if process is not None else ""
+                pytest.fail(f"no {what} within {timeout} s{output}")
+            time.sleep(0.01)
+        return future.result()
+
+    def call(self, request: Reorient.Request, timeout: float = ANSWER_TIMEOUT) -> Reorient.Response:
+        return self.wait(self.reorient.call_async(request), "Reorient answer", timeout)
+
+    def get_graph(self, request: GetTransitionGraph.Request) -> GetTransitionGraph.Response:
+        return self.wait(self.graph.call_async(request), "GetTransitionGraph answer")
+
+    def set_parameters(self, **values):
+        request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()
+                                                    for name, value in values.items()])
+        return self.wait(self.parameters.call_async(request), "SetParameters answer").results
+
+
+@pytest.fixture(scope="module")
+def planner():
+    process = start_ros_process(PLANNER + ["-p", f"driver_timeout:={DRIVER_TIMEOUT}"])
+    yield process
+    status = stop_process(process)
+    output = process_output(process)
+    assert status == 0 and "Traceback" not in output and "never retrieved" not in output, output
+
+
+@pytest.fixture(scope="module")
+def client(planner):
+    test_client = Client()
+    for service in (test_client.reorient, test_client.graph, test_client.parameters):
+        if not service.wait_for_service(timeout_sec=START_TIMEOUT):
+            pytest.fail(f"service {service.srv_name} did not appear:\n{process_output(planner)}")
+    yield test_client
+    test_client.close()
+
+
+def reorient_request(part: str = "example", start: int = 0, goal: int = 1, execute: bool = False,
+                     palm: int = RestState.LEFT) -> Reorient.Request:
+    request = Reorient.Request(execute=execute)
+    request.part.name = part
+    request.start = RestState(edge_index=start, palm=palm)
+    request.goal = RestState(edge_index=goal, palm=palm)
+    return request
+
+
+def outline(*points) -> list[Point32]:
+    return [Point32(x=float(x), y=float(y), z=0.0) for x, y in points]
+
+
+def assert_good_plan_is_served(client: Client) -> Reorient.Response:
+    response = client.call(reorient_request())
+    assert response.success and response.error_code == CODES.OK, response.message
+    return response
+
+
+# ---------------------------------------------------------------- planning
+
+def test_plan_only_request_returns_steps_and_a_trajectory_that_satisfies_the_plan(client):
+    response = assert_good_plan_is_served(client)
+    part = PARTS["example"]
+    start, goal = mechanics.state_id(part, 0, Palm.LEFT), mechanics.state_id(part, 1, Palm.LEFT)
+    assert not response.executed
+    assert response.steps and response.steps[0].from_state.edge_index == 0
+    assert (response.predicted_final_state.edge_index, response.predicted_final_state.palm) == (1, RestState.LEFT)
+    assert response.planning_time > 0.0 and "transitions" in response.message
+
+    trajectory = response.trajectory
+    assert list(trajectory.joint_names) == ["hinge", "tilt"]
+    times = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in trajectory.points])
+    positions = np.array([p.positions for p in trajectory.points])
+    velocities = np.array([p.velocities for p in trajectory.points])
+    assert np.all(np.diff(times) > 0) and times[0] == 0.0
+    assert times[-1] == pytest.approx(response.duration, abs=1e-6)
+    assert np.all(np.abs(velocities) <= np.array(PARAMETERS["max_velocity"]) * (1 + 1e-6))
+    limits = SETTINGS.limits
+    assert np.all((positions[:, 0] >= limits.phi_min) & (positions[:, 0] <= limits.phi_max))
+    assert np.all((positions[:, 1] >= limits.beta_min) & (positions[:, 1] <= limits.beta_max))
+    # Each step ends at its configuration, at or after its start time.
+    for step in response.steps:
+        reached = np.flatnonzero(np.max(np.abs(positions - [step.configuration.phi, step.configuration.beta]),
+                                        axis=1) < 1e-9)
+        assert reached.size and times[reached].max() >= step.start_time - 1e-9
+    # The model, following the trajectory (densely resampled), visits the planned states and ends in the goal.
+    dense_times = np.linspace(0.0, times[-1], int(times[-1] / 0.004) + 1)
+    dense = np.column_stack([np.interp(dense_times, times, positions[:, j]) for j in range(2)])
+    predicted = replay(part, start, dense, limits.palm_length)
+    planned = [(s.from_state.edge_index, s.to_state.edge_index) for s in response.steps
+               if s.motion != PlanStep.STABLE_MOVE]
+    assert [(t.from_state.edge_index, t.to_state.edge_index) for t in predicted.transitions] == planned
+    assert predicted.final_state == goal
+
+
+def _set(request, path: str, value) -> None:
+    *parents, last = path.split(".")
+    target = request
+    for name in parents:
+        target = getattr(target, name)
+    setattr(target, last, value)
+
+
+#: (id, changes to the good request, parameter overrides, expected code, words of the message)
+BAD_REQUESTS = [
+    ("unknown part", {"part.name": "no_such_part"}, {}, CODES.INVALID_PART, "unknown part"),
+    ("fewer than 3 vertices", {"part.name": "", "part.outline.points": outline((0, 0), (0.04, 0))}, {},
+     CODES.INVALID_PART, "at least 3 vertices"),
+    ("NaN coordinate", {"part.name": "", "part.outline.points": outline((0, 0), (0.04, math.nan), (0, 0.03))}, {},
+     CODES.INVALID_PART, "finite"),
+    ("zero area", {"part.name": "", "part.outline.points": outline((0, 0), (0.02, 0), (0.04, 0))}, {},
+     CODES.INVALID_PART, "zero area"),
+    ("self-intersecting", {"part.name": "", "part.outline.points": outline((0, 0), (0.04, 0.03), (0.04, 0),
+                                                                          (0, 0.03))}, {},
+     CODES.INVALID_PART, "intersects itself"),
+    ("CG outside", {"part.name": "", "part.outline.points": outline((0, 0), (0.04, 0), (0.04, 0.04), (0, 0.04)),
+                    "part.has_center_of_gravity": True, "part.center_of_gravity.x": 0.1}, {},
+     CODES.INVALID_PART, "centre of gravity"),
+    ("NaN mu_max", {"mu_max": math.nan}, {}, CODES.INVALID_REQUEST, "mu_max"),
+    ("negative mu_max", {"mu_max": -0.1}, {}, CODES.INVALID_REQUEST, "mu_max"),
+    ("infinite start configuration", {"start_configuration.beta": math.inf}, {}, CODES.INVALID_START,
+     "start_configuration.beta"),
+    ("NaN goal theta", {"goal.theta": math.nan, "has_goal_theta": True}, {}, CODES.INVALID_GOAL, "goal.theta"),
+    ("unknown objective", {"objective": 7}, {}, CODES.INVALID_REQUEST, "objective"),
+    ("start edge out of range", {"start.edge_index": 4}, {}, CODES.INVALID_START, "does not exist"),
+    ("goal edge out of range", {"goal.edge_index": 9}, {}, CODES.INVALID_GOAL, "does not exist"),
+    ("no edge with that normal", {"goal.edge_index": RestState.EDGE_BY_NORMAL, "goal.edge_normal_angle": 0.123},
+     {}, CODES.INVALID_GOAL, "no hull edge"),
+    ("bad palm", {"start.palm": 5}, {}, CODES.INVALID_START, "palm"),
+    ("start configuration out of limits", {"start_configuration.phi": 2.9}, {}, CODES.OUT_OF_LIMITS,
+     "outside the device limits"),
+    ("start not stable there", {"start_configuration.phi": 1.5, "start_configuration.beta": 1.3}, {},
+     CODES.INVALID_START, "not stable"),
+    # With palms of 4 cm, e0/right of the example part never has its contacts on the palms.
+    ("goal never stable within the limits", {"goal.palm": RestState.RIGHT, "goal.edge_index": 0},
+     {"palm_length": 0.04}, CODES.INVALID_GOAL, "never stable"),
+    # A narrow joint range leaves e0/left no transition towards e1/left.
+    ("unreachable", {}, {"phi_min": 1.4, "phi_max": 1.7, "beta_min": -0.1, "beta_max": 0.1},
+     CODES.UNREACHABLE, "cannot be reached"),
+]
+
+
+@pytest.mark.parametrize("changes, overrides, code, words", [case[1:] for case in BAD_REQUESTS],
+                         ids=[case[0] for case in BAD_REQUESTS])
+def test_bad_request_gets_its_code_and_a_message_and_the_node_serves_on(client, changes, overrides, code, words):
+    request = reorient_request()
+    for path, value in changes.items():
+        _set(request, path, value)
+    if overrides:
+        assert all(r.successful for r in client.set_parameters(**overrides))
+    try:
+        response = client.call(request)
+    finally:
+        if overrides:
+            assert all(r.successful for r in client.set_parameters(**{k: PARAMETERS[k] for k in overrides}))
+    assert not response.success and not response.executed
+    assert response.error_code == code, response.message
+    assert words in response.message
+    assert_good_plan_is_served(client)
+
+
+def test_invalid_parameters_are_rejected_with_a_reason(client):
+    results = client.set_parameters(phi_min=2.7)
+    assert not results[0].successful and "phi_min" in results[0].reason
+    results = client.set_parameters(default_objective="fastest")
+    assert not results[0].successful and "objective" in results[0].reason
+    results = client.set_parameters(max_velocity=[0.5, -1.0])
+    assert not results[0].successful and "max_velocity" in results[0].reason
+    assert_good_plan_is_served(client)
+
+
+# ---------------------------------------------------------------- the transition graph
+
+def test_get_transition_graph_returns_states_and_arcs_with_consistent_indices(client):
+    request = GetTransitionGraph.Request()
+    request.part.name = "example"
+    request.limits.use_defaults = True
+    response = client.get_graph(request)
+    assert response.success and response.error_code == GetTransitionGraph.Response.OK, response.message
+    part = PARTS["example"]
+    expected = build_transition_graph(part, SETTINGS.limits)
+    assert [(s.edge_index, s.palm) for s in response.states] == [(s.edge_index, int(s.palm)) for s in expected.states]
+    assert all(s.theta == 0.0 for s in response.states)
+    assert len(response.arcs) == len(expected.arcs) + len(expected.removed)
+    for arc in response.arcs:
+        assert 0 <= arc.from_node < len(response.states) and 0 <= arc.to_node < len(response.states)
+        assert arc.other_joint_min <= arc.other_joint_max
+        assert bool(arc.removed_reason) == arc.removed
+    kept = sorted((a.from_node, a.to_node, a.motion) for a in response.arcs if not a.removed)
+    assert kept == sorted((expected.index_of(a.source), expected.index_of(a.target), int(a.motion))
+                          for a in expected.arcs)
+    assert sum(a.removed for a in response.arcs) == len(expected.removed) > 0
+
+
+def test_get_transition_graph_refuses_bad_limits_and_parts(client):
+    codes = GetTransitionGraph.Response
+    request = GetTransitionGraph.Request()
+    request.part.name = "example"
+    request.limits.phi_min, request.limits.phi_max = 2.0, 1.0
+    request.limits.beta_min, request.limits.beta_max, request.limits.palm_length = -1.0, 1.0, 0.25
+    response = client.get_graph(request)
+    assert (response.success, response.error_code) == (False, codes.OUT_OF_LIMITS) and "phi_min" in response.message
+    request.limits.phi_min, request.limits.phi_max = 1.0, math.nan
+    response = client.get_graph(request)
+    assert response.error_code == codes.OUT_OF_LIMITS and "limits.phi_max" in response.message
+    request.part.name = "no_such_part"
+    response = client.get_graph(request)
+    assert response.error_code == codes.INVALID_PART and "unknown part" in response.message
+
+
+# ---------------------------------------------------------------- the estimate, execution without a driver
+
+def test_object_state_estimate_is_published_at_its_rate_while_idle(client):
+    time.sleep(0.5)
+    begin = len(client.estimates)
+    time.sleep(2.0)
+    received = client.estimates[begin:]
+    rate = PARAMETERS["estimate_rate"]
+    assert 0.5 * 2.0 * rate <= len(received) <= 1.5 * 2.0 * rate
+    for _, msg in received:
+        assert msg.source == ObjectState.SOURCE_MODEL and msg.header.frame_id == "world"
+        assert not msg.has_rest_state and not msg.lost
+
+
+def test_execute_while_executing_is_busy_and_planning_goes_on_then_timeout_without_driver(client):
+    assert_good_plan_is_served(client)  # the planner is cached: planning takes milliseconds
+    waiting = client.reorient.call_async(reorient_request(execute=True))
+    time.sleep(0.3 * DRIVER_TIMEOUT)
+    assert not waiting.done()
+    busy = client.call(reorient_request(execute=True))
+    assert (busy.success, busy.error_code, busy.executed) == (False, CODES.BUSY, False) and "another" in busy.message
+    assert_good_plan_is_served(client)
+    assert not waiting.done(), "the plan-only request was answered only after the execution ended"
+    timed_out = client.wait(waiting, "the waiting execution's answer")
+    assert (timed_out.success, timed_out.error_code, timed_out.executed) == (False, CODES.TIMEOUT, False)
+    assert "joint states" in timed_out.message
+
+
+def test_action_without_driver_times_out(client):
+    assert client.action.wait_for_server(timeout_sec=START_TIMEOUT)
+    goal = ReorientPart.Goal()
+    goal.part.name = "example"
+    goal.start, goal.goal = RestState(edge_index=0), RestState(edge_index=1)
+    handle = client.wait(client.action.send_goal_async(goal), "goal acceptance")
+    assert handle.accepted
+    result = client.wait(handle.get_result_async(), "action result").result
+    assert (result.success, result.error_code) == (False, ReorientPart.Result.TIMEOUT) and "joint states" in \
+        result.message
+
+
+# ---------------------------------------------------------------- END TO END: planner and the real driver (sim)
+
+@pytest.fixture
+def driver(client, ros_process):
+    process = ros_process(DRIVER)
+    deadline = time.monotonic() + START_TIMEOUT
+    begin = len(client.joint_states)
+    while len(client.joint_states) <= begin + 5:
+        if time.monotonic() > deadline or process.poll() is not None:
+            pytest.fail(f"the driver did not publish joint states:\n{process_output(process)}")
+        time.sleep(0.05)
+    return process
+
+
+def test_end_to_end_execute_reaches_the_goal_with_the_sim_driver(client, driver):
+    response = client.call(reorient_request(execute=True), timeout=40.0)
+    assert response.success and response.error_code == CODES.OK, response.message
+    observed = response.observed_final_state
+    assert response.executed and observed.source == ObjectState.SOURCE_SIMULATION and observed.at_rest
+    assert (observed.has_rest_state, observed.rest_state.edge_index, observed.rest_state.palm) == (
+        True, 1, RestState.LEFT)
+    assert observed.theta == pytest.approx(response.predicted_final_state.theta, abs=0.05)
+    estimate = client.estimates[-1][1]
+    assert estimate.has_rest_state and estimate.rest_state.edge_index == 1
+
+
+def test_end_to_end_cancel_holds_the_palms_with_the_sim_driver(client, driver):
+    assert client.action.wait_for_server(timeout_sec=START_TIMEOUT)
+    goal = ReorientPart.Goal()
+    goal.part.name = "example"
+    goal.start, goal.goal = RestState(edge_index=0), RestState(edge_index=1)
+    feedback: list[ReorientPart.Feedback] = []
+    handle = client.wait(client.action.send_goal_async(goal, feedback_callback=lambda f: feedback.append(f.feedback)),
+                         "goal acceptance", timeout=40.0)
+    deadline = time.monotonic() + 40.0
+    while len(feedback) < 2:   # the second step has begun: the palms move
+        assert time.monotonic() < deadline, "no feedback of the second step"
+        time.sleep(0.02)
+    assert feedback[0].step_index == 0 and feedback[1].step_index == 1 and feedback[0].step_count >= 3
+    client.wait(handle.cancel_goal_async(), "cancel answer")
+    result = client.wait(handle.get_result_async(), "action result").result
+    assert (result.success, result.error_code) == (False, ReorientPart.Result.CANCELED), result.message
+    time.sleep(0.5)
+    held = np.array(client.joint_states[-1].position)
+    time.sleep(0.5)
+    assert np.allclose(client.joint_states[-1].position, held, atol=1e-6)
+    final = np.array(result.trajectory.points[-1].positions)
+    assert np.max(np.abs(held - final)) > 0.05  # stopped on the way, not at the plan's end
+
