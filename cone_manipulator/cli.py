@@ -16,6 +16,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "conformance": ("cone_manipulator.core.conformance", "check the model against a conformance vectors file"),
     "figures": ("cone_manipulator.figures", "write PNG figures of a part's energy, shadows and graph"),
     "plan": ("cone_manipulator.plan_command", "plan a reorientation and print it (optionally JSON, a figure)"),
+    "bringup": ("cone_manipulator.ros.bringup", "start the planner and driver nodes, stop both on Ctrl-C"),
+    "reorient": ("cone_manipulator.ros.reorient_command", "ask the running planner node to plan (and execute) one"),
     "demo": ("cone_manipulator.demo", "bring up the nodes on the simulated cone and reorient the example part"),
 }
 

@@ -139,7 +139,7 @@ class PlannerSettings:
     friction_release_factor: float = 1.1
     friction_min_margin: float = 0.02
     friction_catch_clearance: float = 0.1
-    friction_hinge_clearance: float = 0.0
+    friction_hinge_clearance: float = 0.1
     simulation_trials: int = 0
 
     def __post_init__(self) -> None:

@@ -848,6 +848,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{NODE_NAME}: cannot start: {exc}", file=sys.stderr, flush=True)
         rclpy.try_shutdown()
         return 1
+    except KeyboardInterrupt:   # Ctrl-C while starting up: a clean stop (the physics thread is a daemon)
+        rclpy.try_shutdown()
+        return 0
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:

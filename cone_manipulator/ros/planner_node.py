@@ -41,7 +41,8 @@ exclusive group of their own and feed a :class:`threading.Condition` on which
 an execution waits (no callback spins). One execution at a time (a lock taken
 without blocking: BUSY otherwise). Planners (each with its transition graph)
 are cached by part geometry and settings (LRU, ``graph_cache_size``) under a
-lock; each cached planner has its own lock around ``plan``.
+lock; each cached planner has its own lock around ``plan`` and remembers its
+latest plan-only answers (a repeated request is answered without planning).
 """
 
 from __future__ import annotations
@@ -104,10 +105,13 @@ POLL_PERIOD = 0.05
 EXECUTOR_THREADS = 8
 #: Executing with a goal theta, the observed theta must be this close to it, rad.
 GOAL_THETA_TOLERANCE = 0.05
+#: Plan-only answers remembered per planner (repeated requests are answered without planning again).
+ANSWER_CACHE_SIZE = 64
 #: Queue depth of the services (requests waiting, answers not yet acknowledged).
 SERVICE_QUEUE_DEPTH = 100
-#: Executing, the joints planned from are measured at most this long (node clock) before the request, s.
-JOINT_FRESHNESS = 0.1
+#: Executing, the joints planned from are measured at most this long (node clock) before the request, s
+#: (more than a lagging real-time driver's stamps and the transport take).
+JOINT_FRESHNESS = 0.5
 #: The model tracker follows the straight joint path between two joint states in steps of at most this, rad:
 #: joint states may come sparse (some dropped) when a simulation runs faster than real time.
 TRACK_STEP = 0.002
@@ -224,17 +228,39 @@ class PlannerNodeConfig:
 # ---------------------------------------------------------------- the planner cache
 
 class CachedPlanner:
-    """A planner shared between requests, with a lock around planning."""
+    """A planner shared between requests, with a lock around planning, and its latest plan-only answers.
+
+    The planner is deterministic, so a plan-only request equal to an earlier one (same core request
+    and joint names) gets the earlier answer: the same, never modified, response message.
+    """
 
     def __init__(self, planner: Planner) -> None:
         """Wrap ``planner``."""
         self.planner = planner
         self._lock = threading.Lock()
+        self._answers: OrderedDict[tuple, Reorient.Response] = OrderedDict()
+        self._answers_lock = threading.Lock()
 
     def plan(self, request: PlanRequest) -> Plan:
         """:meth:`Planner.plan`, one request at a time."""
         with self._lock:
             return self.planner.plan(request)
+
+    def answer(self, key: tuple) -> Reorient.Response | None:
+        """The answer remembered for ``key`` (a request and the joint names), or None."""
+        with self._answers_lock:
+            answer = self._answers.get(key)
+            if answer is not None:
+                self._answers.move_to_end(key)
+            return answer
+
+    def remember(self, key: tuple, answer: Reorient.Response) -> Reorient.Response:
+        """Keep ``answer`` for ``key`` (the ANSWER_CACHE_SIZE latest); returns it."""
+        with self._answers_lock:
+            self._answers[key] = answer
+            while len(self._answers) > ANSWER_CACHE_SIZE:
+                self._answers.popitem(last=False)
+        return answer
 
 
 class PlannerCache:
@@ -519,9 +545,13 @@ class ConePlannerNode(Node):
             part = part_from_msg(request.part, config.library)
             plan_request = plan_request_from_msg(request, part, config.default_objective, config.default_mu_max)
             if not execute:
-                plan = self.planners.get(part, config.settings).plan(plan_request)
+                planner, key = self.planners.get(part, config.settings), (plan_request, config.joint_names)
+                answer = planner.answer(key)
+                if answer is not None:
+                    return answer
+                plan = planner.plan(plan_request)
                 fill_plan_response(response, plan, config.joint_names)
-                return self._succeed(response, self._plan_summary(plan))
+                return planner.remember(key, self._succeed(response, self._plan_summary(plan)))
             if not self._execution_lock.acquire(blocking=False):
                 raise RequestError(_CODES.BUSY, "another execution is running; try again when it has ended "
                                                 "(plan-only requests are served meanwhile)")
@@ -590,20 +620,27 @@ class ConePlannerNode(Node):
                  feedback: Callable | None, cancelled: Callable[[], bool]) -> Outcome:
         """Plan from the measured joints, send the trajectory and follow it to rest (holds the execution lock)."""
         timeout = config.driver_timeout
-        # Joints measured since the request came (by their stamps; unstamped ones count as fresh): when the
-        # inputs lag (a simulation far faster than real time), the last sample taken may predate e.g. a reset.
+        # Joints measured about when the request came (by their stamps; unstamped ones count as fresh): when
+        # the inputs lag (a simulation far faster than real time), the last sample taken may predate e.g. a reset.
         since = self.get_clock().now().nanoseconds - round(JOINT_FRESHNESS * 1e9)
+
+        def stamp_ns(joints: JointSample) -> int:
+            return joints.stamp.sec * 1_000_000_000 + joints.stamp.nanosec
 
         def fresh() -> bool:
             joints = self._joints
             if joints is None or time.monotonic() - joints.received > timeout:
                 return False
-            stamp = joints.stamp.sec * 1_000_000_000 + joints.stamp.nanosec
-            return stamp == 0 or stamp >= since
+            return stamp_ns(joints) == 0 or stamp_ns(joints) >= since
 
         if not self._wait(fresh, timeout, cancelled):
             if cancelled():
                 return Outcome(_CODES.CANCELED, "canceled before execution")
+            joints = self._joints
+            if joints is not None and time.monotonic() - joints.received <= timeout:
+                raise RequestError(_CODES.TIMEOUT, f"the joint states on {self.joint_states_topic} are stamped "
+                                   f"{(since - stamp_ns(joints)) * 1e-9 + JOINT_FRESHNESS:.2f} s before the request "
+                                   f"came (node clock): is the driver's clock (use_sim_time) the node's?")
             raise RequestError(_CODES.TIMEOUT, f"no joint states on {self.joint_states_topic} within {timeout:g} s: "
                                                f"is the driver running?")
         measured = np.array(self._joints.positions)

@@ -1,0 +1,189 @@
+"""Load benchmark of the planner node: concurrent plan-only ``~/reorient`` calls, latency percentiles.
+
+Brings up both nodes (``cone-manipulator bringup``'s supervisor, real time, the package's params file) on this
+machine only and in a ROS domain of its own (unless ROS_DOMAIN_ID is set), warms the planner's caches with one
+call per request, then starts CLIENTS client processes (each its own rclpy context and node). After each
+client's first call (Fast DDS answers a new client's first call late, see the README) all of them call
+``/cone_planner/reorient`` CALLS times each, at once, back to back, cycling over REQUESTS; the latency of a call
+is from the request to its answer. Prints p50 / p90 / p99 / max over all calls of each repetition, and the
+medians over the repetitions.
+
+By default the requests repeat, so the node answers them from its answer cache; ``--distinct`` makes every
+call a new request (its start configuration moved by a few microradians), so that every call is planned.
+
+Run: ``make bench``, or ``.venv/bin/python bench/bench_reorient_load.py [--clients N] [--calls N] [--repeats N]
+[--distinct]`` from the repository root.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from cone_manipulator_msgs.msg import ConeConfiguration
+from cone_manipulator_msgs.srv import Reorient
+from rclpy.qos import QoSProfile
+
+from cone_manipulator.core import mechanics
+from cone_manipulator.core.conventions import Palm
+from cone_manipulator.core.part import load_parts_library
+from cone_manipulator.core.planner import PlanRequest
+from cone_manipulator.plan_command import default_params_file
+from cone_manipulator.ros.bringup import Supervisor, node_commands, use_local_ros_environment
+from cone_manipulator.ros.conversions import part_to_msg, plan_request_to_msg
+
+#: The requests, cycled over the calls: (part, start (edge, palm), goal, flat start, mu_max).
+REQUESTS = (("example", (0, Palm.LEFT), (1, Palm.LEFT), True, 0.25),
+            ("example", (0, Palm.LEFT), (2, Palm.RIGHT), False, 0.0),
+            ("rectangle_2to1", (0, Palm.LEFT), (2, Palm.RIGHT), False, 0.25),
+            ("pentagon", (0, Palm.LEFT), (4, Palm.LEFT), False, 0.25))
+START_TIMEOUT = 60.0
+ANSWER_TIMEOUT = 60.0
+#: Queue depth of each client's answers: every client of a DDS service receives every client's answers.
+RESPONSE_QUEUE_DEPTH = 100
+#: --distinct: the k-th call's start configuration is moved by k times this, rad.
+DISTINCT_STEP = 1e-6
+
+
+def _messages() -> list[Reorient.Request]:
+    parts = load_parts_library()
+    messages = []
+    for name, start, goal, flat, mu_max in REQUESTS:
+        part = parts[name]
+        request = PlanRequest(start=mechanics.state_id(part, *start), goal=mechanics.state_id(part, *goal),
+                              flat_start=flat, mu_max=mu_max)
+        messages.append(plan_request_to_msg(request, part_to_msg(part)))
+    return messages
+
+
+def _distinct(message: Reorient.Request, start: tuple[float, float], offset: float) -> Reorient.Request:
+    """The request with its start configuration given: ``start`` moved by ``offset`` (phi for a flat start)."""
+    phi, beta = start
+    message.start_configuration = (ConeConfiguration(phi=phi + offset, beta=beta) if message.start_flat
+                                   else ConeConfiguration(phi=phi, beta=beta + offset))
+    return message
+
+
+def _call(node, client, request) -> tuple[float, bool, Reorient.Response | None]:
+    began = time.perf_counter()
+    future = client.call_async(request)
+    deadline = time.monotonic() + ANSWER_TIMEOUT
+    while not future.done():
+        rclpy.spin_once(node, timeout_sec=0.01)
+        if time.monotonic() > deadline:
+            return time.perf_counter() - began, False, None
+    return time.perf_counter() - began, bool(future.result().success), future.result()
+
+
+def _client(index: int, calls: int, repeats: int, starts, barrier, results) -> None:
+    """One client process: connect, first call, then per repetition wait for all and call ``calls`` times."""
+    rclpy.init()
+    node = rclpy.create_node(f"load_client_{index}_{os.getpid()}", start_parameter_services=False)
+    client = node.create_client(Reorient, "/cone_planner/reorient", qos_profile=QoSProfile(depth=RESPONSE_QUEUE_DEPTH))
+    messages = _messages()
+
+    def request(repeat: int, k: int) -> Reorient.Request:
+        which = (index + k) % len(messages)
+        if starts is None:
+            return messages[which]
+        serial = 1 + (repeat * calls + k) * 1000 + index     # unique over all calls of the run
+        return _distinct(_messages()[which], starts[which], serial * DISTINCT_STEP)
+
+    try:
+        if not client.wait_for_service(timeout_sec=START_TIMEOUT):
+            raise RuntimeError("no /cone_planner/reorient")
+        _call(node, client, messages[index % len(messages)])       # discovery's first-call delay
+        for repeat in range(repeats):
+            barrier.wait()
+            latencies = [_call(node, client, request(repeat, k))[:2] for k in range(calls)]
+            results.put((repeat, index, latencies))
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _warm_up() -> list[tuple[float, float]] | None:
+    """One call per request (each part's graph and crossings); where each plan starts, None on a failure."""
+    rclpy.init()
+    node = rclpy.create_node(f"load_warm_up_{os.getpid()}")
+    client = node.create_client(Reorient, "/cone_planner/reorient")
+    try:
+        if not client.wait_for_service(timeout_sec=START_TIMEOUT):
+            print("bench_reorient_load: the planner did not come up", file=sys.stderr)
+            return None
+        starts = []
+        for message in _messages():
+            _, ok, response = _call(node, client, message)
+            if not ok:
+                print(f"bench_reorient_load: a warm-up request failed: {response and response.message}",
+                      file=sys.stderr)
+                return None
+            starts.append(tuple(response.trajectory.points[0].positions))
+        return starts
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--clients", type=int, default=20)
+    parser.add_argument("--calls", type=int, default=10)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--distinct", action="store_true", help="every call a new request (no answer cache)")
+    args = parser.parse_args()
+    print(f"bench_reorient_load: {use_local_ros_environment()}")
+    command = " ".join([Path(sys.executable).name, *sys.argv])
+    supervisor = Supervisor(node_commands(default_params_file(), "sim", False, None),
+                            Path("build") / "bench_reorient_load_logs", stop_timeout=10.0, echo=False)
+    supervisor.start()
+    try:
+        began = time.perf_counter()
+        starts = _warm_up()
+        if starts is None:
+            return 1
+        print(f"warm-up ({len(REQUESTS)} requests, 3 parts: graphs and crossings): {time.perf_counter() - began:.1f} s")
+        context = multiprocessing.get_context("spawn")
+        barrier, results = context.Barrier(args.clients), context.Queue()
+        workers = [context.Process(target=_client, args=(i, args.calls, args.repeats,
+                                                         starts if args.distinct else None, barrier, results))
+                   for i in range(args.clients)]
+        for worker in workers:
+            worker.start()
+        collected: dict[int, list[tuple[float, bool]]] = {}
+        for _ in range(args.clients * args.repeats):
+            repeat, _, latencies = results.get(timeout=START_TIMEOUT + ANSWER_TIMEOUT * args.calls)
+            collected.setdefault(repeat, []).extend(latencies)
+        for worker in workers:
+            worker.join(timeout=30.0)
+        summary = []
+        for repeat in sorted(collected):
+            latencies = np.array([1e3 * t for t, _ in collected[repeat]])
+            answered = sum(ok for _, ok in collected[repeat])
+            p50, p90, p99 = np.percentile(latencies, [50, 90, 99])
+            summary.append((p50, p90, p99, latencies.max()))
+            print(f"repetition {repeat + 1}: {answered}/{len(latencies)} answered with success; latency p50 "
+                  f"{p50:.1f} ms, p90 {p90:.1f} ms, p99 {p99:.1f} ms, max {latencies.max():.1f} ms")
+        medians = [statistics.median(column) for column in zip(*summary)]
+        kind = "distinct (all planned)" if args.distinct else "repeated (answer cache)"
+        print(f"{args.clients} clients x {args.calls} plan-only calls, {kind} requests, median of {len(summary)} "
+              f"repetitions: p50 {medians[0]:.1f} ms, p90 {medians[1]:.1f} ms, p99 {medians[2]:.1f} ms, max "
+              f"{medians[3]:.1f} ms (target p99 < 50 ms); load average {os.getloadavg()[0]:.1f} on "
+              f"{os.cpu_count()} CPUs")
+        print(f"command: {command}")
+        return 0
+    finally:
+        problems = supervisor.stop()
+        if problems:
+            print(f"bench_reorient_load: the nodes did not stop cleanly: {'; '.join(problems)}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,125 @@
+"""``cone-manipulator bringup``: it starts both nodes, stops both cleanly on Ctrl-C, and exits naming a node that died.
+
+Bringup runs as a subprocess with the test's ROS environment (conftest.py); a
+client node of this process checks that the nodes' services are there.
+"""
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import rclpy
+from cone_manipulator_msgs.srv import Reorient, ResetSimulation
+
+from conftest import process_output, start_ros_process, stop_process
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(100)]
+
+BRINGUP = ["python", "-m", "cone_manipulator.cli", "bringup"]
+START_TIMEOUT = 40.0
+STOP_TIMEOUT = 20.0
+
+
+def started_pids(process, timeout: float = START_TIMEOUT) -> dict[str, int]:
+    """The node pids bringup reports ("bringup: started NAME (pid N)")."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        found = dict(re.findall(r"bringup: started (\w+) \(pid (\d+)\)", process_output(process)))
+        if len(found) == 2:
+            return {name: int(pid) for name, pid in found.items()}
+        if process.poll() is not None:
+            break
+        time.sleep(0.05)
+    pytest.fail(f"bringup did not start both nodes:\n{process_output(process)}")
+
+
+def running(pid: int) -> bool:
+    """True while ``pid`` is a live (not zombie) process."""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def wait_exit(process, timeout: float = STOP_TIMEOUT) -> int:
+    try:
+        return process.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"bringup did not exit within {timeout} s:\n{process_output(process)}")
+
+
+@pytest.fixture
+def bringup(tmp_path):
+    process = start_ros_process(BRINGUP + ["--sim-time", "--real-time-factor", "2", "--log-dir", str(tmp_path)])
+    yield process
+    stop_process(process)
+
+
+@pytest.fixture
+def client_node():
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node(f"bringup_test_{os.getpid()}", context=context)
+    yield node
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+
+
+def test_bringup_starts_both_nodes_and_ctrl_c_stops_both_cleanly(bringup, client_node, tmp_path):
+    pids = started_pids(bringup)
+    assert set(pids) == {"cone_planner", "cone_driver"}
+    for service_type, name in ((Reorient, "/cone_planner/reorient"), (ResetSimulation, "/cone_driver/reset")):
+        client = client_node.create_client(service_type, name)
+        assert client.wait_for_service(timeout_sec=START_TIMEOUT), f"{name} missing:\n{process_output(bringup)}"
+    assert all(running(pid) for pid in pids.values())
+
+    bringup.send_signal(signal.SIGINT)      # Ctrl-C reaches bringup (the nodes run in sessions of their own)
+    status = wait_exit(bringup)
+    output = process_output(bringup)
+    assert status == 0, output
+    assert "bringup: both nodes stopped" in output and "Traceback" not in output
+    assert not any(running(pid) for pid in pids.values()), output
+    # The nodes' output went to the log folder, and bringup said where.
+    assert str(tmp_path) in output
+    assert "ready" in (tmp_path / "cone_planner.log").read_text()
+    assert "sim backend" in (tmp_path / "cone_driver.log").read_text()
+
+
+def test_a_node_dying_stops_the_other_and_bringup_exits_nonzero_naming_it(bringup):
+    pids = started_pids(bringup)
+    time.sleep(2.0)     # let both get going
+    os.kill(pids["cone_driver"], signal.SIGKILL)
+    status = wait_exit(bringup)
+    output = process_output(bringup)
+    assert status != 0
+    assert re.search(r"bringup: cone_driver exited \(status -9 \(SIGKILL\)\); stopped cone_planner", output), output
+    assert not running(pids["cone_planner"]), output
+
+
+def test_sigterm_stops_both_cleanly(bringup):
+    pids = started_pids(bringup)
+    time.sleep(2.0)
+    bringup.send_signal(signal.SIGTERM)
+    assert wait_exit(bringup) == 0, process_output(bringup)
+    assert not any(running(pid) for pid in pids.values())
+
+
+def test_bad_options_are_refused_before_anything_starts():
+    result = subprocess.run([sys.executable, "-m", "cone_manipulator.cli", "bringup", "--real-time-factor", "0"],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2
+    assert "--real-time-factor needs --sim-time" in result.stderr and "started" not in result.stdout
+
+
+def test_reorient_without_a_planner_says_the_service_is_not_available(ros_env):
+    # Nothing runs in this test process's ROS domain here.
+    result = subprocess.run([sys.executable, "-m", "cone_manipulator.cli", "reorient", "--part", "example",
+                             "--from", "0/left", "--to", "1/left", "--timeout", "1"],
+                            capture_output=True, text=True, timeout=60, env=ros_env)
+    assert result.returncode == 3, result.stderr
+    assert "/cone_planner/reorient is not available after 1 s" in result.stderr

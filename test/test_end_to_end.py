@@ -1,0 +1,344 @@
+"""End to end over real DDS (loopback): bringup's planner and simulated driver, reorienting parts.
+
+One ``cone-manipulator bringup --sim-time`` runs for the whole module. Its
+driver starts in real time while the planner builds each part's graph
+(plan-only warm-up requests), then runs as fast as it can
+(``real_time_factor`` 0) for the executions, except where a cancel must land
+while the palms move. Each test places the part with the driver's
+``~/reset`` at the start of the node's warm-up plan (the flat-start opening,
+or the point the planner picks inside the start state's shadow); the goals
+are ones whose plans the core's simulator reaches at the driver's friction
+(mu = 0.19, checked with ``experiments.verify_plan_by_simulation``).
+"""
+
+import json
+import math
+import os
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from cone_manipulator_msgs.action import ReorientPart
+from cone_manipulator_msgs.msg import ObjectState
+from cone_manipulator_msgs.srv import Reorient, ResetSimulation
+from rcl_interfaces.srv import SetParameters
+from rclpy.action import ActionClient
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+from cone_manipulator.core import mechanics
+from cone_manipulator.core.conventions import Palm, angle_difference, flush_theta
+from cone_manipulator.core.part import load_parts_library
+from cone_manipulator.core.planner import PlanRequest
+from cone_manipulator.ros.conversions import object_state_from_msg, part_to_msg, plan_request_to_msg, state_to_msg
+from conftest import REPO_ROOT, process_output, start_ros_process, stop_process
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(110)]
+
+PARTS = load_parts_library()
+#: The simulated palms' friction (the driver's parameter; the paper's air table).
+FRICTION = yaml.safe_load((REPO_ROOT / "config" / "cone_manipulator.yaml").read_text())["cone_driver"][
+    "ros__parameters"]["friction"]
+START_TIMEOUT = 40.0
+ANSWER_TIMEOUT = 60.0
+#: Friction bound of the plans (the paper's); the simulated palms have mu = 0.19.
+MU_MAX = 0.25
+#: At rest, the simulated part's theta and the model's flush theta differ by the contacts' penetration in the
+#: rigid-body simulation: under 0.1 mm across edges of 30 to 60 mm, a few 1e-3 rad (seen: below 1e-3).
+THETA_TOLERANCE = 0.01
+#: A state held this long counts as at rest (about the simulator's own rest test), s.
+REST_TIME = 0.5
+#: The part is where ~/reset placed it when its theta is this close to the flush theta, rad.
+PLACED_TOLERANCE = 0.02
+
+
+@dataclass(frozen=True)
+class Case:
+    """A part, start and goal states (edge, palm), and whether the part starts lying on the flat start palm."""
+
+    part: str
+    start: tuple[int, Palm]
+    goal: tuple[int, Palm]
+    flat: bool = False
+
+    def states(self):
+        part = PARTS[self.part]
+        return mechanics.state_id(part, *self.start), mechanics.state_id(part, *self.goal)
+
+    def request(self) -> PlanRequest:
+        start, goal = self.states()
+        return PlanRequest(start=start, goal=goal, flat_start=self.flat, mu_max=MU_MAX)
+
+
+CASES = {
+    "example": Case("example", (0, Palm.LEFT), (1, Palm.LEFT), flat=True),   # the paper's trial, 2 transitions
+    "rectangle_2to1": Case("rectangle_2to1", (0, Palm.LEFT), (2, Palm.RIGHT)),   # 1 transition
+    "pentagon": Case("pentagon", (0, Palm.LEFT), (4, Palm.LEFT)),   # 2 transitions, through e1/right
+}
+def stamp_seconds(msg) -> float:
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+class Client:
+    """This process's node (own context, spun in a thread): the services, the action, and recorded topics."""
+
+    def __init__(self) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(f"end_to_end_test_{os.getpid()}", context=self.context)
+        self.reorient = self.node.create_client(Reorient, "/cone_planner/reorient")
+        self.reset = self.node.create_client(ResetSimulation, "/cone_driver/reset")
+        self.driver_parameters = self.node.create_client(SetParameters, "/cone_driver/set_parameters")
+        self.action = ActionClient(self.node, ReorientPart, "/cone_planner/reorient_part")
+        self.lock = threading.Lock()
+        self.simulation: list[ObjectState] = []
+        self.model: list[ObjectState] = []
+        self.joint_states: list[JointState] = []
+        self.starts: dict[Case, tuple[float, float]] = {}   # where each case's plan starts (see the fixture)
+        for topic, kind, store in (("/cone_driver/object_state", ObjectState, self.simulation),
+                                   ("/cone_planner/object_state_estimate", ObjectState, self.model),
+                                   ("/joint_states", JointState, self.joint_states)):
+            self.node.create_subscription(kind, topic, lambda msg, store=store: self._store(store, msg), 2000)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.stopping = threading.Event()
+        self.thread = threading.Thread(target=self._spin, name="end-to-end client", daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while not self.stopping.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def _store(self, store: list, msg) -> None:
+        with self.lock:
+            store.append(msg)
+
+    def close(self) -> None:
+        self.stopping.set()
+        self.thread.join(timeout=5.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    @staticmethod
+    def wait(future, what: str, timeout: float = ANSWER_TIMEOUT):
+        deadline = time.monotonic() + timeout
+        while not future.done():
+            if time.monotonic() > deadline:
+                pytest.fail(f"no {what} within {timeout} s")
+            time.sleep(0.01)
+        return future.result()
+
+    def call(self, client, request, timeout: float = ANSWER_TIMEOUT):
+        return self.wait(client.call_async(request), f"answer of {client.srv_name}", timeout)
+
+    def set_real_time_factor(self, value: float) -> None:
+        request = SetParameters.Request(parameters=[Parameter("real_time_factor", value=float(value))
+                                                    .to_parameter_msg()])
+        assert self.call(self.driver_parameters, request).results[0].successful
+
+    def latest_simulation(self) -> ObjectState | None:
+        with self.lock:
+            return self.simulation[-1] if self.simulation else None
+
+    def place(self, case: Case, friction: float = FRICTION) -> None:
+        """Reset the simulated part into the case's start (with ``friction``) and wait until it rests there."""
+        part = PARTS[case.part]
+        start, _ = case.states()
+        phi, beta = self.starts[case]
+        request = ResetSimulation.Request(part=part_to_msg(part), state=state_to_msg(start), flat=case.flat,
+                                          flat_position=0.08, friction=float(friction))
+        request.configuration.phi, request.configuration.beta = float(phi), float(beta)
+        response = self.call(self.reset, request)
+        assert response.success, response.message
+        theta = float(flush_theta(start.edge_normal_angle, start.palm, phi, beta))
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline:
+            msg = self.latest_simulation()
+            state = object_state_from_msg(msg) if msg is not None and msg.at_rest else None
+            if state is not None and start.matches(state.edge_normal_angle, state.palm) and \
+                    abs(angle_difference(msg.theta, theta)) < PLACED_TOLERANCE:
+                return
+            time.sleep(0.02)
+        pytest.fail(f"the part did not come to rest in {start} after the reset; last: {self.latest_simulation()}")
+
+    def request(self, case: Case, execute: bool) -> Reorient.Request:
+        return plan_request_to_msg(case.request(), part_to_msg(PARTS[case.part]), execute=execute)
+
+
+@pytest.fixture(scope="module")
+def nodes(tmp_path_factory):
+    log_dir = tmp_path_factory.mktemp("bringup_logs")
+    process = start_ros_process(["python", "-m", "cone_manipulator.cli", "bringup", "--sim-time",
+                                 "--real-time-factor", "1", "--log-dir", str(log_dir)])
+    yield process
+    status = stop_process(process, timeout=20.0)
+    output = process_output(process)
+    assert status == 0 and "Traceback" not in output, output
+
+
+@pytest.fixture(scope="module")
+def client(nodes):
+    test_client = Client()
+    for service in (test_client.reorient, test_client.reset, test_client.driver_parameters):
+        if not service.wait_for_service(timeout_sec=START_TIMEOUT):
+            pytest.fail(f"service {service.srv_name} did not appear:\n{process_output(nodes)}")
+    # Warm up the planner's caches (graph and crossings of each part) while the simulation runs in real time;
+    # where the plans start is where the tests place the parts.
+    for case in CASES.values():
+        response = test_client.call(test_client.reorient, test_client.request(case, execute=False))
+        assert response.success, response.message
+        test_client.starts[case] = tuple(response.trajectory.points[0].positions)
+    test_client.set_real_time_factor(0.0)
+    yield test_client
+    test_client.close()
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_execute_reorients_the_simulated_part_to_the_goal(client, name):
+    case = CASES[name]
+    _, goal = case.states()
+    client.place(case)
+    response = client.call(client.reorient, client.request(case, execute=True))
+    assert response.success and response.error_code == Reorient.Response.OK, response.message
+    observed = response.observed_final_state
+    assert response.executed and observed.source == ObjectState.SOURCE_SIMULATION and observed.at_rest
+    state = object_state_from_msg(observed)
+    assert state is not None and goal.matches(state.edge_normal_angle, state.palm), response.message
+    assert abs(angle_difference(observed.theta, response.predicted_final_state.theta)) < THETA_TOLERANCE
+    assert len([s for s in response.steps if s.from_state.edge_index != s.to_state.edge_index
+                or s.from_state.palm != s.to_state.palm]) >= 1
+
+
+def test_both_object_state_topics_publish_and_model_and_simulation_agree_at_rest(client):
+    case = CASES["pentagon"]
+    _, goal = case.states()
+    # Frictionless, as the model: with friction the part may rest for a while past a frictionless boundary
+    # before it falls, and there the two rightly differ.
+    client.place(case, friction=0.0)
+    with client.lock:
+        begin = len(client.simulation), len(client.model), len(client.joint_states)
+    response = client.call(client.reorient, client.request(case, execute=True))
+    assert response.success, response.message
+    time.sleep(1.0)   # a few more states at rest after the end
+    with client.lock:
+        simulation, model = client.simulation[begin[0]:], client.model[begin[1]:]
+        joints = client.joint_states[begin[2]:]
+    assert simulation and all(m.source == ObjectState.SOURCE_SIMULATION for m in simulation)
+    assert model and all(m.source == ObjectState.SOURCE_MODEL for m in model)
+    assert all(m.header.frame_id == "world" for m in simulation + model)
+    # The estimate is stamped with the joint states it follows, the driver's states with the same stamps:
+    # pair them, wherever the simulated part is at rest in a rest state, during the execution and after it
+    # (before the palms move the estimate may still be the last execution's: the model knows nothing of resets).
+    positions = np.array([m.position for m in joints])
+    moving = np.flatnonzero(np.abs(positions - positions[0]).max(axis=1) > 1e-4)
+    assert moving.size, "the palms never moved"
+    motion_start = stamp_seconds(joints[moving[0]])
+    # The simulation calls the part at rest after REST_TIME without motion and still does at the instant the
+    # palms cross a boundary (the fall starts from rest): the model too must have held its state that long.
+    by_stamp = {stamp_seconds(m): m for m in simulation
+                if m.at_rest and object_state_from_msg(m) is not None and stamp_seconds(m) >= motion_start}
+    settled, since, previous = [], -math.inf, None
+    for m in model:
+        state = object_state_from_msg(m) if m.has_rest_state else None
+        since = stamp_seconds(m) if state != previous else since
+        previous = state
+        if state is not None and stamp_seconds(m) - since >= REST_TIME:
+            settled.append(m)
+    pairs = [(by_stamp[stamp_seconds(m)], m) for m in settled if stamp_seconds(m) in by_stamp]
+    end = response.observed_final_state
+    assert any(stamp_seconds(sim) >= stamp_seconds(end) for sim, _ in pairs), "no pair at rest after the end"
+    for sim, estimate in pairs:
+        simulated, modelled = object_state_from_msg(sim), object_state_from_msg(estimate)
+        assert modelled.matches(simulated.edge_normal_angle, simulated.palm), (sim, estimate)
+        assert abs(angle_difference(sim.theta, estimate.theta)) < THETA_TOLERANCE, (sim.theta, estimate.theta)
+    assert goal.matches(object_state_from_msg(pairs[-1][1]).edge_normal_angle, goal.palm)
+    # While the palms move, the estimate goes through the plan's states, in order.
+    tracked = [object_state_from_msg(m) for m in model if m.has_rest_state and stamp_seconds(m) >= motion_start]
+    visited = [state for k, state in enumerate(tracked) if k == 0 or state != tracked[k - 1]]
+    planned = [response.steps[0].from_state] + [s.to_state for s in response.steps]
+    planned = [(p.edge_index, p.palm) for k, p in enumerate(planned)
+               if k == 0 or (p.edge_index, p.palm) != (planned[k - 1].edge_index, planned[k - 1].palm)]
+    assert [(v.edge_index, int(v.palm)) for v in visited] == planned
+
+
+def test_action_reports_feedback_for_every_step_and_its_cancel_holds_the_palms(client):
+    assert client.action.wait_for_server(timeout_sec=START_TIMEOUT)
+    case = CASES["pentagon"]
+    goal = ReorientPart.Goal()
+    plan_request_to_msg(case.request(), part_to_msg(PARTS[case.part]), msg=goal)
+
+    client.place(case)
+    feedback: list[ReorientPart.Feedback] = []
+    handle = client.wait(client.action.send_goal_async(goal, feedback_callback=lambda f: feedback.append(f.feedback)),
+                         "goal acceptance")
+    assert handle.accepted
+    result = client.wait(handle.get_result_async(), "action result").result
+    assert result.success, result.message
+    assert [f.step_index for f in feedback] == list(range(len(result.steps)))
+    assert all(f.step_count == len(result.steps) for f in feedback)
+    assert feedback[-1].predicted_state.edge_index == result.predicted_final_state.edge_index
+
+    client.set_real_time_factor(1.0)   # slow enough to cancel while the palms move
+    try:
+        client.place(case)
+        feedback.clear()
+        handle = client.wait(client.action.send_goal_async(
+            goal, feedback_callback=lambda f: feedback.append(f.feedback)), "goal acceptance")
+        deadline = time.monotonic() + 30.0
+        while not feedback or feedback[-1].step_index < 1:    # the second step has begun: the palms move
+            assert time.monotonic() < deadline, "no feedback of the second step"
+            time.sleep(0.01)
+        with client.lock:
+            before = np.array(client.joint_states[-1].position)
+        time.sleep(0.2)
+        with client.lock:
+            assert np.abs(np.array(client.joint_states[-1].position) - before).max() > 1e-3, "palms not moving"
+        client.wait(handle.cancel_goal_async(), "cancel answer")
+        result = client.wait(handle.get_result_async(), "action result").result
+        assert (result.success, result.error_code) == (False, ReorientPart.Result.CANCELED), result.message
+        time.sleep(0.6)
+        with client.lock:
+            held = np.array(client.joint_states[-1].position)
+        time.sleep(0.6)
+        with client.lock:
+            assert np.allclose(client.joint_states[-1].position, held, atol=1e-6), "the palms still move"
+        assert np.abs(held - np.array(result.trajectory.points[-1].positions)).max() > 0.05  # stopped on the way
+    finally:
+        client.set_real_time_factor(0.0)
+
+
+def reorient_command(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "cone_manipulator.cli", "reorient", *args], capture_output=True,
+                          text=True, timeout=90, env=dict(os.environ))
+
+
+def test_reorient_command_plans_executes_and_refuses_with_a_message(client):
+    planned = reorient_command("--part", "rectangle_2to1", "--from", "0/left", "--to", "2/right", "--mu-max", "0.25")
+    assert planned.returncode == 0, planned.stdout + planned.stderr
+    assert "plan for e0/left" in planned.stdout and "ok: plan:" in planned.stdout
+
+    client.place(CASES["rectangle_2to1"])
+    executed = reorient_command("--part", "rectangle_2to1", "--from", "0/left", "--to", "2/right", "--mu-max",
+                                "0.25", "--execute", "--json")
+    assert executed.returncode == 0, executed.stdout + executed.stderr
+    answer = json.loads(executed.stdout)
+    assert answer["success"] and answer["executed"] and answer["error"] == "OK"
+    assert answer["observed_final_state"]["rest_state"]["edge_index"] == 2
+    assert answer["observed_final_state"]["rest_state"]["palm"] == "right"
+    assert answer["steps"] and answer["trajectory"]["points"]
+
+    no_edge = reorient_command("--part", "example", "--from", "9/left", "--to", "1/left")
+    assert no_edge.returncode == 2 and "part 'example' has hull edges 0 to 3" in no_edge.stderr
+
+    refused = reorient_command("--part", "example", "--from", "0/left", "--to", "3/left", "--goal-theta",
+                               f"{math.pi:.4f}")
+    assert refused.returncode == 1, refused.stdout + refused.stderr
+    assert "failed (INVALID_GOAL)" in refused.stdout and "theta" in refused.stdout
