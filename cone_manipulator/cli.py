@@ -19,6 +19,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "bringup": ("cone_manipulator.ros.bringup", "start the planner and driver nodes, stop both on Ctrl-C"),
     "reorient": ("cone_manipulator.ros.reorient_command", "ask the running planner node to plan (and execute) one"),
     "demo": ("cone_manipulator.demo", "bring up the nodes on the simulated cone and reorient the example part"),
+    "simulate": ("cone_manipulator.simulate_command", "run the paper's experiments on the simulated rig (trial, sweep, "
+                 "agreement)"),
 }
 
 

@@ -20,7 +20,8 @@ boundary) and 1158 placements in stable states:
 
 - ``dt = 1/600 s``: a falling part (up to ~0.5 m/s after a centimetre's
   fall) moves under 1 mm per step; halving dt changed no transition outcome
-  with a clearly positive energy margin, and one rig runs ~250x real time.
+  with a clearly positive energy margin; one rig runs about 130x real time
+  with the default 3 substeps per step (below).
 - ``iterations = 30``: 10, 30 and 60 gave the same transition outcomes; the
   median orientation error at rest fell from 8e-5 rad (10) to 5e-5 (30) and
   2e-5 (60), so 30 is the compromise.

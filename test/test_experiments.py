@@ -1,0 +1,136 @@
+"""The paper's experiments in simulation: determinism, the trial, model agreement, the command's files."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+
+import numpy as np
+import pytest
+
+from cone_manipulator.core import experiments as ex
+from cone_manipulator.core.conventions import Palm
+from cone_manipulator.core.part import load_parts_library
+from cone_manipulator.core.planner import Planner, PlannerSettings
+from cone_manipulator.core.sim import ConeRig
+
+LIBRARY = load_parts_library()
+EXAMPLE = LIBRARY["example"]
+
+
+@pytest.fixture(scope="module")
+def planner() -> Planner:
+    return Planner(EXAMPLE)
+
+
+@pytest.fixture(scope="module")
+def paper_plan(planner):
+    return ex.paper_plan(planner)
+
+
+def _without_timing(results) -> list[dict]:
+    return [{k: v for k, v in asdict(r).items() if k != "wall_time"} for r in results]
+
+
+def test_same_seed_same_results_and_parallel_equals_serial(planner, paper_plan):
+    specs = ex.plan_trial_specs(planner, paper_plan, [0.0, 0.25], 2, seed=3, experiment="test")
+    serial = ex.run_parallel(ex.run_plan_trial, specs, workers=1)
+    again = ex.run_parallel(ex.run_plan_trial, ex.plan_trial_specs(planner, paper_plan, [0.0, 0.25], 2, seed=3,
+                                                                      experiment="test"), workers=1)
+    parallel = ex.run_parallel(ex.run_plan_trial, specs, workers=2)
+    assert _without_timing(serial) == _without_timing(again) == _without_timing(parallel)
+    other = ex.plan_trial_specs(planner, paper_plan, [0.0], 2, seed=4, experiment="test")
+    assert [s.flat_position for s in other] != [s.flat_position for s in specs[:2]]
+    # the same random starts at every friction value
+    assert [s.flat_position for s in specs[:2]] == [s.flat_position for s in specs[2:]]
+
+
+def test_the_paper_trial_at_reduced_size_reaches_the_goal_every_time(planner):
+    progress = []
+    document = ex.paper_trial(trials=6, workers=2, planner=planner, progress=lambda done, total: progress.append(done))
+    assert document["plan"] == "flat:e0/left->e1/left"
+    assert document["successes"] == document["trials"] == 6, [r.final_state for r in document["results"]]
+    assert progress[-1] == 6
+    low, high = ex.flat_start_interval(EXAMPLE, Palm.LEFT, 0, float(ex.paper_plan(planner).waypoints[0][0]), 0.25)
+    assert all(low <= r.start_position <= high for r in document["results"])
+
+
+def test_flat_start_interval_is_where_the_rig_accepts_the_part():
+    phi = 1.7
+    low, high = ex.flat_start_interval(EXAMPLE, Palm.LEFT, 0, phi, 0.25)
+    assert 0.0 < low < high < 0.25
+    rig = ConeRig(EXAMPLE, mu=0.0, palm_length=0.25)
+    for position in (low, 0.5 * (low + high), high):
+        rig.place_on_flat_palm(Palm.LEFT, 0, position, phi)
+    for position in (low - 1e-4, high + 1e-4):
+        with pytest.raises(ValueError):
+            rig.place_on_flat_palm(Palm.LEFT, 0, position, phi)
+
+
+def test_the_model_predicts_clear_frictionless_falls():
+    """The issue's test: >= 95 % agreement on transitions with a clearly positive margin at mu = 0."""
+    specs = ex.transition_specs(["rectangle_2to1", "pentagon", "hex_nut"], 48, seed=0, mu=0.0)
+    results = ex.run_parallel(ex.run_transition, specs, workers=2)
+    clear = [r for r in results if r.normalised_margin >= ex.CLEAR_MARGIN and r.held_at_start]
+    assert len(clear) >= 20
+    agreement = sum(r.agrees for r in clear) / len(clear)
+    assert agreement >= 0.95, [(r.part, r.source, r.motion, r.model_target, r.final_state) for r in clear
+                               if not r.agrees]
+    table = ex.agreement_table(results)
+    assert [row["bin"] for row in table] == ["<0", "0-0.02", "0.02-0.05", ">=0.05"]
+    assert sum(row["transitions"] + row["start_not_held"] for row in table) == len(results)
+    assert sum(row["agree"] for row in table) == sum(r.agrees for r in results if r.held_at_start)
+
+
+def test_margin_bins_and_plan_labels():
+    assert [ex.margin_bin(m) for m in (-0.1, 0.0, 0.01, 0.02, 0.049, 0.05, 1.0)] == \
+        ["<0", "0-0.02", "0-0.02", "0.02-0.05", "0.02-0.05", ">=0.05", ">=0.05"]
+    mus = ex.SWEEP_MUS
+    assert ex.label_plan({m: 1.0 for m in mus}) == "robust"
+    assert ex.label_plan({m: (1.0 if m <= 0.25 else 0.0) for m in mus}) == "robust"
+    assert ex.label_plan({m: (1.0 if m <= 0.02 else 0.2) for m in mus}) == "sensitive"
+    assert ex.label_plan({m: (1.0 if m <= 0.1 else 0.0) for m in mus}) == "sensitive"
+    assert ex.label_plan({m: (0.5 if m == 0.0 else 1.0) for m in mus}) == "other"
+    assert ex.label_plan({m: 0.0 for m in mus}) == "other"
+
+
+def test_verification_by_simulation_and_the_planner_hook(paper_plan):
+    assert Planner(EXAMPLE).verify_by_simulation(paper_plan) is None          # off by default
+    checked = Planner(EXAMPLE, PlannerSettings(simulation_trials=2))
+    result = checked.verify_by_simulation(paper_plan, seed=1)
+    assert result.trials == 2 and result.mu == paper_plan.request.mu_max
+    assert result.successes == sum(r.success for r in result.results) == 2 and result.passed
+    with pytest.raises(ValueError, match="trials"):
+        ex.verify_plan_by_simulation(checked, paper_plan, 0, 0.1)
+
+
+def test_the_simulate_command_writes_json_csv_and_png(tmp_path, capsys):
+    from cone_manipulator.cli import main
+
+    assert main(["simulate", "trial", "--trials", "2", "--out", str(tmp_path)]) == 0
+    assert main(["simulate", "sweep", "--part", "right_triangle", "--trials", "1", "--mu", "0", "0.25",
+                 "--out", str(tmp_path)]) == 0
+    assert main(["simulate", "agreement", "--part", "rectangle_2to1", "--trials", "3", "--out", str(tmp_path)]) == 0
+    output = capsys.readouterr()
+    assert "reached the goal" in output.out and "robust" in output.out and "transitions" in output.out
+    assert "trial [" in output.err                                               # the progress bar
+    for name in ("trial", "sweep_right_triangle", "agreement"):
+        document = json.loads((tmp_path / f"{name}.json").read_text())
+        rows = (tmp_path / f"{name}.csv").read_text().splitlines()
+        assert len(rows) == 1 + len(document["results"]) and len(document["results"]) > 0
+        assert (tmp_path / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    sweep = json.loads((tmp_path / "sweep_right_triangle.json").read_text())
+    assert sweep["plans"] == len(sweep["table"]) and set(sweep["split"]) == {"robust", "sensitive", "other"}
+    assert (tmp_path / "sweep_right_triangle_table.csv").exists()
+    assert main(["simulate", "trial", "--part", "no_such_part"]) == 2
+
+
+def test_the_rig_follows_the_planner_speed_without_lag(paper_plan):
+    rig = ConeRig(EXAMPLE, mu=0.0, palm_length=0.25)
+    assert rig.max_joint_speed >= max(PlannerSettings().max_velocity)
+    # per pymunk step, a palm point three radii out moves at most one slop
+    assert 3.0 * rig.max_joint_speed * rig.dt / rig.substeps <= rig.collision_slop / EXAMPLE.radius + 1e-12
+    sampled = ex.sampled_trajectory(paper_plan, rig.dt)
+    rig.place_on_flat_palm(Palm.LEFT, 0, 0.1, float(paper_plan.waypoints[0][0]))
+    assert rig.follow(sampled) == len(sampled.times) - 1
+    assert np.allclose(paper_plan.trajectory.positions[-1], sampled.positions[-1])
