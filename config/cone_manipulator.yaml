@@ -20,7 +20,8 @@ cone_planner:
     settle_time: 0.8
     # Wanted tilt clearance of stable moves from shadow boundaries, rad.
     clearance: 0.05
-    # Overshoot past a boundary, rad (plus atan(mu_max) with a friction bound).
+    # Overshoot past a boundary, rad: at least min_overshoot; with a friction bound
+    # mu_max, sized (up to max_overshoot) so that friction cannot hold the part.
     min_overshoot: 0.03
     max_overshoot: 0.4
     default_objective: most_robust

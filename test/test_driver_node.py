@@ -29,7 +29,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import Palm, flat_palm_beta
 from cone_manipulator.core.part import load_parts_library
-from cone_manipulator.ros.driver_node import DIAGNOSTICS_PERIOD
+from cone_manipulator.core.trajectory import time_parameterise
+from cone_manipulator.ros.conversions import trajectory_from_msg, trajectory_to_msg
+from cone_manipulator.ros.driver_node import DIAGNOSTICS_PERIOD, ActiveTrajectory
 from cone_manipulator_msgs.msg import ObjectState, RestState
 from cone_manipulator_msgs.srv import ResetSimulation
 from conftest import process_output, stop_process
@@ -177,6 +179,24 @@ def rest_state_of(msg: ObjectState) -> tuple[int, Palm] | None:
 
 
 # ---------------------------------------------------------------- following, replacing, the object state
+
+def test_the_planners_knot_points_played_as_splines_reproduce_its_profile():
+    """The message carries only the profile's knots; the driver's cubic splines through them are the profile."""
+    waypoints = [(1.2, 0.0), (1.2, 0.4), (1.6, 0.1), (1.0, -0.3)]
+    trajectory = time_parameterise(waypoints, {1: 0.3, 2: 0.5}, max_velocity=[0.5, 0.5], max_acceleration=[2.0, 2.0])
+    msg = trajectory_to_msg(trajectory)
+    assert 4 <= len(msg.points) <= len(trajectory.times) // 5
+    arrays = trajectory_from_msg(msg)
+    assert arrays.velocities is not None
+    played = ActiveTrajectory.starting(2.0, waypoints[0], *arrays)
+    times = np.linspace(0.0, trajectory.duration, 2001)
+    exact = trajectory.sample(times)[0]
+    spline = np.array([played.setpoint(2.0 + t) for t in times])
+    assert np.max(np.abs(spline - exact)) < 1e-8
+    linear = ActiveTrajectory(played.times, played.positions)       # positions only: straight between points
+    assert np.max(np.abs(np.array([linear.setpoint(2.0 + t) for t in times]) - exact)) > 1e-3
+    assert np.array_equal(played.setpoint(1.0), waypoints[0]) and np.allclose(played.setpoint(99.0), waypoints[-1])
+
 
 def test_valid_trajectory_is_followed_and_the_part_rests_in_the_expected_state(ros_process, client):
     driver = start_driver(ros_process)
@@ -359,11 +379,13 @@ def test_use_sim_time_publishes_clock_faster_than_real_time(ros_process, client)
     client.trajectory_publisher.publish(trajectory([(4.0, (PHI0, 0.2))]))  # 4 s of sim time
     client.wait_joints((PHI0, 0.2), MOVE_TIMEOUT, driver)
     last_sim, last_wall = client.received["clock"][-1].clock, client.wall["clock"][-1]
+    stamp = client.last("joint_states").header.stamp     # sim time of the joint state that reached the end
+    # The joints come within wait_joints' tolerance of the last point up to a control period early. (The
+    # stamp, not the last /clock received: under load this process can take the clock in late.)
+    reached = (stamp.sec - first_sim.sec) + 1e-9 * (stamp.nanosec - first_sim.nanosec)
+    assert reached >= 4.0 - 0.05
     sim_elapsed = (last_sim.sec - first_sim.sec) + 1e-9 * (last_sim.nanosec - first_sim.nanosec)
-    # The joints come within wait_joints' tolerance of the last point up to a control period early.
-    assert sim_elapsed >= 4.0 - 0.05
     assert sim_elapsed / (last_wall - first_wall) > 2.0  # as fast as the machine allows: well above real time
-    stamp = client.last("joint_states").header.stamp
     assert abs((stamp.sec + 1e-9 * stamp.nanosec) - (last_sim.sec + 1e-9 * last_sim.nanosec)) < 1.0  # sim-time stamps
     assert client.diagnostics()["clock_source"] == "true"
     # The diagnostics timer runs on sim time: about once per simulated second, far more than once per wall second.

@@ -29,6 +29,7 @@ from cone_manipulator.core.graph import build_transition_graph
 from cone_manipulator.core.part import load_parts_library
 from cone_manipulator.core.planner import PlannerSettings
 from cone_manipulator.core.tracker import replay
+from cone_manipulator.ros.conversions import joint_trajectory_from_msg
 from cone_manipulator_msgs.action import ReorientPart
 from cone_manipulator_msgs.msg import ObjectState, PlanStep, RestState
 from cone_manipulator_msgs.srv import GetTransitionGraph, Reorient
@@ -164,7 +165,7 @@ def test_plan_only_request_returns_steps_and_a_trajectory_that_satisfies_the_pla
         assert reached.size and times[reached].max() >= step.start_time - 1e-9
     # The model, following the trajectory (densely resampled), visits the planned states and ends in the goal.
     dense_times = np.linspace(0.0, times[-1], int(times[-1] / 0.004) + 1)
-    dense = np.column_stack([np.interp(dense_times, times, positions[:, j]) for j in range(2)])
+    dense = joint_trajectory_from_msg(trajectory).sample(dense_times)[0]
     predicted = replay(part, start, dense, limits.palm_length)
     planned = [(s.from_state.edge_index, s.to_state.edge_index) for s in response.steps
                if s.motion != PlanStep.STABLE_MOVE]

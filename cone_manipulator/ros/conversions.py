@@ -9,9 +9,10 @@ that says what is wrong, which the nodes put in their answers.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Mapping, Sequence
+from typing import TYPE_CHECKING, Mapping, NamedTuple, Sequence
 
 import numpy as np
+from numpy.typing import NDArray
 from builtin_interfaces.msg import Duration
 from cone_manipulator_msgs.msg import ConeConfiguration, ObjectState, PartGeometry, RestState
 from cone_manipulator_msgs.msg import DeviceLimits as DeviceLimitsMsg
@@ -142,31 +143,57 @@ def duration_to_seconds(duration: Duration) -> float:
     return duration.sec + duration.nanosec * 1e-9
 
 
+def trajectory_knots(trajectory: JointTrajectory) -> NDArray[np.bool_]:
+    """Which points of ``trajectory`` are its profile's knots: the ends, and where the acceleration changes.
+
+    Between two knots the acceleration is constant (the core's representation), so the
+    knots alone give the profile exactly; the points in between are samples of it.
+    """
+    accelerations = trajectory.accelerations
+    knots = np.ones(len(accelerations), dtype=bool)
+    knots[1:-1] = np.any(accelerations[1:-1] != accelerations[:-2], axis=1)
+    return knots
+
+
 def trajectory_to_msg(trajectory: JointTrajectory, joint_names: Sequence[str] = JOINT_NAMES,
                       frame_id: str = "") -> JointTrajectoryMsg:
-    """A ``trajectory_msgs/JointTrajectory`` with positions, velocities and accelerations.
+    """A ``trajectory_msgs/JointTrajectory`` with positions, velocities and accelerations at the profile's knots.
 
-    Times are whole nanoseconds; of points less than a nanosecond apart (a zero-length phase
-    of the profile) only the last is kept, so the times increase strictly, as a
+    Only the knots (:func:`trajectory_knots`) are sent: a follower that interpolates
+    positions and velocities with cubic splines between points (a
+    joint_trajectory_controller, or this package's driver) reproduces the profile
+    exactly from them, and the message is some 20 times smaller than the sampled
+    trajectory. Each point's acceleration is the one that holds from it to the next.
+    Times are whole nanoseconds; of points less than a nanosecond apart (a zero-length
+    phase of the profile) only the last is kept, so the times increase strictly, as a
     joint_trajectory_controller requires.
     """
     msg = JointTrajectoryMsg()
     msg.header.frame_id = frame_id
     msg.joint_names = list(joint_names)
-    nanoseconds = np.round(trajectory.times * 1e9).astype(np.int64)
+    knots = trajectory_knots(trajectory)
+    nanoseconds = np.round(trajectory.times[knots] * 1e9).astype(np.int64)
     keep = np.append(nanoseconds[:-1] < nanoseconds[1:], True)
     msg.points = [
-        JointTrajectoryPoint(positions=[float(v) for v in p], velocities=[float(v) for v in v_],
-                             accelerations=[float(v) for v in a], time_from_start=_duration(int(t)))
-        for t, p, v_, a in zip(nanoseconds[keep], trajectory.positions[keep], trajectory.velocities[keep],
-                               trajectory.accelerations[keep])]
+        JointTrajectoryPoint(positions=p, velocities=v_, accelerations=a, time_from_start=_duration(int(t)))
+        for t, p, v_, a in zip(nanoseconds[keep].tolist(), trajectory.positions[knots][keep].tolist(),
+                               trajectory.velocities[knots][keep].tolist(),
+                               trajectory.accelerations[knots][keep].tolist())]
     return msg
+
+
+class TrajectoryArrays(NamedTuple):
+    """A validated trajectory message as arrays, in the receiver's joint order."""
+
+    times: NDArray[np.float64]                  # (T,) time_from_start, s
+    positions: NDArray[np.float64]              # (T, J) rad
+    velocities: NDArray[np.float64] | None      # (T, J) rad/s, None unless every point has them
 
 
 def trajectory_from_msg(msg: JointTrajectoryMsg, joint_names: Sequence[str] = JOINT_NAMES,
                         position_bounds: Sequence[tuple[float, float]] | None = None,
-                        max_velocity: Sequence[float] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Validate a trajectory message and return (times (T,), positions (T, 2)) in ``joint_names`` order.
+                        max_velocity: Sequence[float] | None = None) -> TrajectoryArrays:
+    """Validate a trajectory message and return its times, positions and velocities in ``joint_names`` order.
 
     Rejects what a joint_trajectory_controller rejects: no points, unknown,
     repeated or missing joints, vectors of the wrong size, non-finite values,
@@ -184,7 +211,7 @@ def trajectory_from_msg(msg: JointTrajectoryMsg, joint_names: Sequence[str] = JO
         raise MessageError(f"trajectory joint_names must be exactly {list(joint_names)} (any order); "
                            f"unknown: {unknown}, missing: {missing}")
     order = [names.index(n) for n in joint_names]
-    times, positions = [], []
+    times, positions, velocities = [], [], []
     for k, point in enumerate(msg.points):
         for field_name in ("positions", "velocities", "accelerations"):
             values = getattr(point, field_name)
@@ -200,6 +227,7 @@ def trajectory_from_msg(msg: JointTrajectoryMsg, joint_names: Sequence[str] = JO
                                f"{times[-1]:.6f} s (times must increase strictly)")
         times.append(t)
         positions.append([point.positions[i] for i in order])
+        velocities.append([point.velocities[i] for i in order] if len(point.velocities) else None)
     positions_array = np.array(positions, dtype=float)
     if position_bounds is not None:
         for j, (low, high) in enumerate(position_bounds):
@@ -209,7 +237,8 @@ def trajectory_from_msg(msg: JointTrajectoryMsg, joint_names: Sequence[str] = JO
                                    f"outside the joint limits [{low:.6f}, {high:.6f}]")
     if max_velocity is not None:
         _check_speeds(msg, order, times, positions_array, joint_names, max_velocity)
-    return np.array(times), positions_array
+    given = None if any(v is None for v in velocities) else np.array(velocities, dtype=float)
+    return TrajectoryArrays(np.array(times), positions_array, given)
 
 
 def _check_speeds(msg: JointTrajectoryMsg, order: list[int], times: list[float], positions: np.ndarray,
@@ -386,7 +415,7 @@ def plan_request_to_msg(request: PlanRequest, part: PartGeometry, msg=None, exec
 def joint_trajectory_from_msg(msg: JointTrajectoryMsg, joint_names: Sequence[str] = JOINT_NAMES
                               ) -> JointTrajectory:
     """The core trajectory (positions, velocities, accelerations) of a trajectory message, validated."""
-    times, positions = trajectory_from_msg(msg, joint_names)
+    times, positions, _ = trajectory_from_msg(msg, joint_names)
     order = [list(msg.joint_names).index(name) for name in joint_names]
 
     def column(field_name: str) -> np.ndarray:

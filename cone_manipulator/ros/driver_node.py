@@ -82,7 +82,8 @@ from cone_manipulator.core.part import InvalidPartError, Part, load_parts_librar
 from cone_manipulator.core.sim import DEFAULT_DT, ConeRig
 from cone_manipulator.ros.parameters import ParameterSpec
 from cone_manipulator.ros.conversions import (MessageError, observation_to_object_state, part_from_msg,
-                                              require_finite, rig_markers, state_from_msg, trajectory_from_msg)
+                                              require_finite, rig_markers, state_from_msg, trajectory_from_msg,
+                                              TrajectoryArrays)
 
 #: The node's default name.
 NODE_NAME = "cone_driver"
@@ -326,19 +327,27 @@ class _Samples(NamedTuple):
 
 @dataclass(frozen=True)
 class ActiveTrajectory:
-    """A trajectory placed on the driver's time axis: absolute times (T,), positions (T, 2)."""
+    """A trajectory placed on the driver's time axis: absolute times (T,), positions (T, 2), velocities or None.
+
+    Played as a joint_trajectory_controller plays it: with velocities, a cubic Hermite
+    spline per joint between points (exact for the planner's profiles, whose acceleration
+    is constant between the knots it sends); without, linear interpolation of positions.
+    """
 
     times: np.ndarray
     positions: np.ndarray
+    velocities: np.ndarray | None = None
 
     @classmethod
-    def starting(cls, now: float, current: Sequence[float], times: np.ndarray,
-                 positions: np.ndarray) -> ActiveTrajectory:
-        """``times`` counted from ``now``, starting from ``current`` unless the first point is at time 0."""
+    def starting(cls, now: float, current: Sequence[float], times: np.ndarray, positions: np.ndarray,
+                 velocities: np.ndarray | None = None) -> ActiveTrajectory:
+        """``times`` counted from ``now``, starting from ``current`` (at rest) unless the first point is at time 0."""
         if times[0] > 0.0:
             times = np.concatenate([[0.0], times])
             positions = np.concatenate([np.asarray(current, dtype=float)[None], positions])
-        return cls(now + times, positions)
+            if velocities is not None:
+                velocities = np.concatenate([np.zeros((1, velocities.shape[1])), velocities])
+        return cls(now + times, positions, velocities)
 
     @property
     def end(self) -> float:
@@ -346,8 +355,20 @@ class ActiveTrajectory:
         return float(self.times[-1])
 
     def setpoint(self, t: float) -> np.ndarray:
-        """Linear interpolation at ``t``; the last point after the end."""
-        return np.array([np.interp(t, self.times, self.positions[:, j]) for j in range(self.positions.shape[1])])
+        """The positions at ``t``: the first point before the start, the last after the end."""
+        times, positions = self.times, self.positions
+        if t <= times[0] or len(times) == 1:
+            return positions[0].copy()
+        if t >= times[-1]:
+            return positions[-1].copy()
+        k = int(np.searchsorted(times, t, side="right")) - 1
+        h = times[k + 1] - times[k]
+        s = (t - times[k]) / h
+        if self.velocities is None:
+            return positions[k] + s * (positions[k + 1] - positions[k])
+        h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+        return (h00 * positions[k] + h10 * h * self.velocities[k] + h01 * positions[k + 1]
+                + h11 * h * self.velocities[k + 1])
 
 
 def check_start(times: np.ndarray, positions: np.ndarray, current: Sequence[float] | None,
@@ -438,10 +459,10 @@ class SimBackend:
         """The joint positions after the last control period."""
         return self.joints
 
-    def execute(self, msg: JointTrajectoryMsg, times: np.ndarray, positions: np.ndarray) -> None:
+    def execute(self, msg: JointTrajectoryMsg, arrays: TrajectoryArrays) -> None:
         """Queue a validated trajectory; it starts at the next control period."""
         def start() -> None:
-            self.trajectory = ActiveTrajectory.starting(self.sim_time, self.rig.joints, times, positions)
+            self.trajectory = ActiveTrajectory.starting(self.sim_time, self.rig.joints, *arrays)
         self._commands.put(start)
 
     def reset(self, rig: ConeRig) -> bool:
@@ -611,7 +632,7 @@ class ControllerBackend:
             return None
         return self.joints
 
-    def execute(self, msg: JointTrajectoryMsg, times: np.ndarray, positions: np.ndarray) -> None:
+    def execute(self, msg: JointTrajectoryMsg, arrays: TrajectoryArrays) -> None:
         """Forward the (validated) message unchanged: the controller interpolates and starts from its state."""
         self._publisher.publish(msg)
         self.forwarded += 1
@@ -748,8 +769,8 @@ class ConeDriverNode(Node):
 
     def _on_trajectory(self, msg: JointTrajectoryMsg) -> None:
         try:
-            times, positions = trajectory_from_msg(msg, self.joint_names, self.limits.bounds,
-                                                   self.limits.max_velocity)
+            arrays = trajectory_from_msg(msg, self.joint_names, self.limits.bounds, self.limits.max_velocity)
+            times, positions = arrays.times, arrays.positions
             if times[0] < 0.0:
                 raise MessageError(f"point 0: time_from_start {times[0]:.6f} s is negative")
             check_start(times, positions, self.backend.current_joints(), self.joint_names, self.limits.max_velocity)
@@ -759,7 +780,7 @@ class ConeDriverNode(Node):
         except Exception as exc:  # never crash on a message
             self._reject(f"internal error reading the trajectory: {type(exc).__name__}: {exc}")
             return
-        self.backend.execute(msg, times, positions)
+        self.backend.execute(msg, arrays)
         self.trajectories_accepted += 1
         self._last_trajectory_rejected = False
         self.get_logger().info(f"trajectory accepted: {len(times)} points, {times[-1]:.3f} s")
