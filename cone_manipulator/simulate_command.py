@@ -7,8 +7,9 @@ Subcommands (see :mod:`cone_manipulator.core.experiments`):
   library part), each plan labelled robust, sensitive or other;
 - ``agreement``: simulated falls against the model's targets, by energy margin.
 
-Each writes ``<name>.json`` (every trial and a summary), ``<name>.csv`` and ``<name>.png`` into
-``--out`` and prints a summary; a progress bar goes to stderr.
+Plans use the planner settings of ``--params`` (default: the package's params file, as the nodes and
+``cone-manipulator plan`` do). Each writes ``<name>.json`` (every trial and a summary), ``<name>.csv``
+and ``<name>.png`` into ``--out`` and prints a summary; a progress bar goes to stderr.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from typing import Any, Sequence, TextIO
 
 from cone_manipulator.core import experiments
 from cone_manipulator.core.part import load_parts_library
+from cone_manipulator.core.planner import PlannerSettings
+from cone_manipulator.plan_command import default_params_file
 
 DEFAULT_OUT = Path("out/simulate")
 
@@ -55,6 +58,8 @@ def _parser() -> argparse.ArgumentParser:
     common.add_argument("--workers", type=int, default=experiments.DEFAULT_WORKERS, help="worker processes")
     common.add_argument("--seed", type=int, default=0, help="seed of the random starts and samples")
     common.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output directory (default out/simulate)")
+    common.add_argument("--params", type=Path, default=None,
+                        help="params file of the planner settings (default config/cone_manipulator.yaml)")
     trial = sub.add_parser("trial", parents=[common], help="the paper's 50-trial experiment")
     trial.add_argument("--part", default="example", help="library part (default example)")
     trial.add_argument("--trials", type=int, default=experiments.PAPER_TRIALS)
@@ -98,6 +103,11 @@ def cli_main(argv: Sequence[str]) -> int:
     if args.workers < 1 or args.trials < 1:
         print("cone-manipulator simulate: --workers and --trials must be at least 1", file=sys.stderr)
         return 2
+    try:
+        settings = PlannerSettings.from_params_file(args.params or default_params_file())
+    except (OSError, ValueError) as exc:
+        print(f"cone-manipulator simulate: cannot read the params file: {exc}", file=sys.stderr)
+        return 2
     library = load_parts_library()
     names = args.part if isinstance(args.part, list) else (sorted(library) if args.part == "all" else [args.part])
     unknown = [n for n in names if n not in library]
@@ -108,14 +118,14 @@ def cli_main(argv: Sequence[str]) -> int:
     documents = []
     if args.experiment == "trial":
         documents.append(experiments.paper_trial(library[names[0]], args.trials, args.mu, args.mu_max, args.seed,
-                                                 args.workers, progress=ProgressBar("trial")))
+                                                 args.workers, settings, progress=ProgressBar("trial")))
     elif args.experiment == "sweep":
         for name in names:
             documents.append(experiments.friction_sweep(library[name], args.mu, args.trials, args.mu_max, args.seed,
-                                                        args.workers, progress=ProgressBar(f"sweep {name}")))
+                                                        args.workers, settings, progress=ProgressBar(f"sweep {name}")))
     else:
         documents.append(experiments.model_agreement(names, args.trials, args.mu, args.seed, args.workers,
-                                                     progress=ProgressBar("agreement")))
+                                                     settings, progress=ProgressBar("agreement")))
     for document in documents:
         paths = experiments.write_results(document, args.out)
         print(_summary(document))
