@@ -30,7 +30,7 @@ from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import Palm, flat_palm_beta
 from cone_manipulator.core.part import load_parts_library
 from cone_manipulator.core.trajectory import time_parameterise
-from cone_manipulator.ros.conversions import trajectory_from_msg, trajectory_to_msg
+from cone_manipulator.ros.conversions import joint_trajectory_from_msg, trajectory_from_msg, trajectory_to_msg
 from cone_manipulator.ros.driver_node import DIAGNOSTICS_PERIOD, ActiveTrajectory
 from cone_manipulator_msgs.msg import ObjectState, RestState
 from cone_manipulator_msgs.srv import ResetSimulation
@@ -196,6 +196,12 @@ def test_the_planners_knot_points_played_as_splines_reproduce_its_profile():
     linear = ActiveTrajectory(played.times, played.positions)       # positions only: straight between points
     assert np.max(np.abs(np.array([linear.setpoint(2.0 + t) for t in times]) - exact)) > 1e-3
     assert np.array_equal(played.setpoint(1.0), waypoints[0]) and np.allclose(played.setpoint(99.0), waypoints[-1])
+    # No accelerations in the message (a joint_trajectory_controller would switch to quintic splines, which
+    # leave the profile at its acceleration jumps); the core trajectory recovers them from the velocities.
+    assert all(len(p.accelerations) == 0 for p in msg.points)
+    recovered = joint_trajectory_from_msg(msg).sample(times)
+    for got, want in zip(recovered, trajectory.sample(times)):
+        assert np.max(np.abs(got - want)) < 1e-8
 
 
 def test_valid_trajectory_is_followed_and_the_part_rests_in_the_expected_state(ros_process, client):

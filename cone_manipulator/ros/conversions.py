@@ -157,16 +157,19 @@ def trajectory_knots(trajectory: JointTrajectory) -> NDArray[np.bool_]:
 
 def trajectory_to_msg(trajectory: JointTrajectory, joint_names: Sequence[str] = JOINT_NAMES,
                       frame_id: str = "") -> JointTrajectoryMsg:
-    """A ``trajectory_msgs/JointTrajectory`` with positions, velocities and accelerations at the profile's knots.
+    """A ``trajectory_msgs/JointTrajectory``: positions and velocities at the profile's knots.
 
-    Only the knots (:func:`trajectory_knots`) are sent: a follower that interpolates
-    positions and velocities with cubic splines between points (a
-    joint_trajectory_controller, or this package's driver) reproduces the profile
-    exactly from them, and the message is some 20 times smaller than the sampled
-    trajectory. Each point's acceleration is the one that holds from it to the next.
-    Times are whole nanoseconds; of points less than a nanosecond apart (a zero-length
-    phase of the profile) only the last is kept, so the times increase strictly, as a
-    joint_trajectory_controller requires.
+    Only the knots (:func:`trajectory_knots`) are sent, and no accelerations: between
+    two knots the acceleration is constant, so positions are quadratic in time and a
+    cubic spline through positions and velocities (what a joint_trajectory_controller,
+    and this package's driver, interpolate when points have no accelerations) is the
+    profile itself. With accelerations a joint_trajectory_controller switches to
+    quintic splines, which at the acceleration jumps of a trapezoidal profile bend the
+    motion away from it (by up to 0.14 rad over a two-second cruise). The message is
+    some 20 times smaller than the sampled trajectory; :func:`joint_trajectory_from_msg`
+    recovers the accelerations. Times are whole nanoseconds; of points less than a
+    nanosecond apart (a zero-length phase) only the last is kept, so the times
+    increase strictly, as a joint_trajectory_controller requires.
     """
     msg = JointTrajectoryMsg()
     msg.header.frame_id = frame_id
@@ -175,10 +178,9 @@ def trajectory_to_msg(trajectory: JointTrajectory, joint_names: Sequence[str] = 
     nanoseconds = np.round(trajectory.times[knots] * 1e9).astype(np.int64)
     keep = np.append(nanoseconds[:-1] < nanoseconds[1:], True)
     msg.points = [
-        JointTrajectoryPoint(positions=p, velocities=v_, accelerations=a, time_from_start=_duration(int(t)))
-        for t, p, v_, a in zip(nanoseconds[keep].tolist(), trajectory.positions[knots][keep].tolist(),
-                               trajectory.velocities[knots][keep].tolist(),
-                               trajectory.accelerations[knots][keep].tolist())]
+        JointTrajectoryPoint(positions=p, velocities=v, time_from_start=_duration(int(t)))
+        for t, p, v in zip(nanoseconds[keep].tolist(), trajectory.positions[knots][keep].tolist(),
+                           trajectory.velocities[knots][keep].tolist())]
     return msg
 
 
@@ -414,18 +416,18 @@ def plan_request_to_msg(request: PlanRequest, part: PartGeometry, msg=None, exec
 
 def joint_trajectory_from_msg(msg: JointTrajectoryMsg, joint_names: Sequence[str] = JOINT_NAMES
                               ) -> JointTrajectory:
-    """The core trajectory (positions, velocities, accelerations) of a trajectory message, validated."""
-    times, positions, _ = trajectory_from_msg(msg, joint_names)
-    order = [list(msg.joint_names).index(name) for name in joint_names]
+    """The core trajectory of a trajectory message of knots (:func:`trajectory_to_msg`), validated.
 
-    def column(field_name: str) -> np.ndarray:
-        values = [getattr(point, field_name) for point in msg.points]
-        if any(len(v) == 0 for v in values):
-            raise MessageError(f"trajectory points need {field_name} (a planner's trajectory has them)")
-        return np.array(values, dtype=float)[:, order]
-
-    return JointTrajectory(times=times, positions=positions, velocities=column("velocities"),
-                           accelerations=column("accelerations"))
+    The points need positions and velocities; the acceleration from each point to the next
+    is the constant one that joins their velocities (zero at the last point).
+    """
+    times, positions, velocities = trajectory_from_msg(msg, joint_names)
+    if velocities is None:
+        raise MessageError("trajectory points need velocities (a planner's trajectory has them)")
+    accelerations = np.zeros_like(velocities)
+    if len(times) > 1:
+        accelerations[:-1] = np.diff(velocities, axis=0) / np.diff(times)[:, None]
+    return JointTrajectory(times=times, positions=positions, velocities=velocities, accelerations=accelerations)
 
 
 def plan_from_response(response, request: PlanRequest, part: Part) -> Plan:
