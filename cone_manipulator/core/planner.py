@@ -299,6 +299,27 @@ class Crossing:
     score: float             # robustness: smallest normalised margin, tempered by clearance
 
 
+@dataclass(frozen=True)
+class _Side:
+    """Where a crossing meets its boundary: the point, the moved joint (0 phi, 1 beta), its direction, the depth."""
+
+    boundary: Point
+    axis: int
+    sign: float
+    depth: float
+
+    @property
+    def approach(self) -> Point:
+        """The point ``depth`` back from the boundary, inside the source shadow."""
+        return self.past(-self.depth)
+
+    def past(self, overshoot: float) -> Point:
+        """The point ``overshoot`` past the boundary in the motion's direction."""
+        moved = list(self.boundary)
+        moved[self.axis] += self.sign * overshoot
+        return float(moved[0]), float(moved[1])
+
+
 # ---------------------------------------------------------------------------------------------
 # Geometry inside a shadow.
 
@@ -308,49 +329,49 @@ def _segment_samples(p: Point, q: Point, step: float) -> NDArray[np.float64]:
     return (1.0 - t) * np.asarray(p) + t * np.asarray(q)
 
 
-def _segment_inside(shadow: Shadow, p: Point, q: Point, threshold: float, step: float = 0.004) -> bool:
-    """True when every sample of p-q (endpoints excluded from the clearance test) is inside with clearance."""
-    samples = _segment_samples(p, q, step)
-    inside = shadow.contains(samples[:, 0], samples[:, 1])
-    if not inside[1:-1].all():
-        return False
-    clearance = shadow.tilt_clearance(samples[1:-1, 0], samples[1:-1, 1])
-    return bool(np.all(clearance >= threshold)) if len(clearance) else True
+def _segments_inside(shadow: Shadow, p: Point, ends: Sequence[Point], threshold: float,
+                     step: float = 0.004) -> NDArray[np.bool_]:
+    """For each q of ``ends``: True when every sample of p-q but its endpoints is inside with clearance.
 
-
-def _half_width(shadow: Shadow, phi: float) -> float:
-    lower, upper = shadow.beta_bounds(np.array([phi]))
-    return float(0.5 * (upper[0] - lower[0])) if np.isfinite(lower[0]) else -math.inf
-
-
-def _centre(shadow: Shadow, phi: float) -> Point:
-    lower, upper = shadow.beta_bounds(np.array([phi]))
-    return phi, float(0.5 * (lower[0] + upper[0]))
+    All segments are sampled at once and the shadow is evaluated once for all of them.
+    """
+    interiors = [_segment_samples(p, q, step)[1:-1] for q in ends]
+    samples = np.concatenate(interiors)
+    good = shadow.contains(samples[:, 0], samples[:, 1]) \
+        & (shadow.tilt_clearance(samples[:, 0], samples[:, 1]) >= threshold)
+    failures = np.concatenate([[0], np.cumsum(~good)])
+    offsets = np.cumsum([0] + [len(s) for s in interiors])
+    return failures[offsets[1:]] == failures[offsets[:-1]]
 
 
 def stable_path(shadow: Shadow, start: Point, end: Point, clearance: float) -> list[Point] | None:
     """Straight segments inside ``shadow`` from ``start`` to ``end`` (returned without ``start``).
 
     Tries the straight line, else follows the shadow's centre line over phi and
-    shortcuts it. None when no such path exists (the points are not connected).
+    shortcuts it greedily (from each route point, to the farthest route point it
+    sees; candidates are tested in blocks of doubling size, farthest first). None
+    when no such path exists (the points are not connected).
     """
     threshold = min(clearance, 0.5 * float(shadow.tilt_clearance(start[0], start[1])),
                     0.5 * float(shadow.tilt_clearance(end[0], end[1])))
     if threshold <= 0.0:
         return None
-    if _segment_inside(shadow, start, end, threshold):
+    if _segments_inside(shadow, start, [end], threshold)[0]:
         return [end]
-    count = max(3, int(math.ceil(abs(end[0] - start[0]) / 0.02)) + 1)
-    route = [start] + [_centre(shadow, phi) for phi in np.linspace(start[0], end[0], count)] + [end]
+    phis = np.linspace(start[0], end[0], max(3, int(math.ceil(abs(end[0] - start[0]) / 0.02)) + 1))
+    lower, upper = shadow.beta_bounds(phis)
+    route = [start] + list(zip(phis.tolist(), (0.5 * (lower + upper)).tolist())) + [end]
     if any(not math.isfinite(p[1]) for p in route):
         return None
     path: list[Point] = []
     current = 0
     while current < len(route) - 1:
-        for nxt in range(len(route) - 1, current, -1):
-            if _segment_inside(shadow, route[current], route[nxt], threshold):
-                break
-        else:
+        candidates, size, nxt = list(range(len(route) - 1, current, -1)), 1, None
+        while candidates and nxt is None:
+            block, candidates, size = candidates[:size], candidates[size:], 2 * size
+            seen = _segments_inside(shadow, route[current], [route[k] for k in block], threshold)
+            nxt = block[int(np.argmax(seen))] if seen.any() else None
+        if nxt is None:
             return None
         path.append(route[nxt])
         current = nxt
@@ -674,6 +695,32 @@ class Planner:
             return best
         return replace(best, score=best.score - _UNVERIFIED_SCORE_OFFSET)
 
+    def _approach(self, arc: TransitionArc, q: float) -> "_Side | None":
+        """The boundary point of ``arc`` at ``q`` and the approach point inside the source shadow, or None.
+
+        The approach lies ``min(clearance, half the shadow's depth there)`` back from the boundary
+        along the motion's axis; None when that is under 1e-4 rad or outside the shadow.
+        """
+        shadow = self.shadow(arc.source)
+        boundary = arc.boundary_point(q)
+        axis = 1 if arc.motion.is_tilt else 0
+        sign = 1.0 if arc.motion in (Motion.TILT_UP, Motion.OPEN) else -1.0
+        depth = min(self.settings.clearance, 0.5 * self._depth_inside(shadow, boundary, axis, sign))
+        side = _Side(boundary, axis, sign, depth)
+        if depth <= 1e-4 or not bool(shadow.contains(*side.approach)):
+            return None
+        return side
+
+    def _falls_into(self, arc: TransitionArc, points: Sequence[Point]) -> list[mechanics.FallResult] | None:
+        """The falls from ``points`` when all of them reach the arc's target, stable there; else None."""
+        falls = []
+        for phi, beta in points:        # stops at the first fall that misses
+            fall = mechanics.release_from_state(self.part, arc.source, phi, beta, self.settings.limits.palm_length)
+            if fall.outcome != mechanics.OUTCOME_FALL or fall.target != arc.target or not fall.target_stable:
+                return None
+            falls.append(fall)
+        return falls
+
     def _crossing_at(self, arc: TransitionArc, q: float, mu_max: float) -> Crossing | None:
         """Crossing of ``arc`` at other-joint value ``q``, or None when no overshoot works there.
 
@@ -681,37 +728,32 @@ class Planner:
         arc's target, stable there, with a positive or (at worst) the same-signed margin, and
         the target must stay stable from the boundary to the overshoot point.
         """
-        source, target, motion = arc.source, arc.target, arc.motion
-        shadow, target_shadow = self.shadow(source), self.shadow(target)
-        boundary = arc.boundary_point(q)
-        axis = 1 if motion.is_tilt else 0
-        sign = 1.0 if motion in (Motion.TILT_UP, Motion.OPEN) else -1.0
-        depth = min(self.settings.clearance, 0.5 * self._depth_inside(shadow, boundary, axis, sign))
-        if depth <= 1e-4:
+        side = self._approach(arc, q)
+        if side is None:
             return None
-        approach = list(boundary)
-        approach[axis] -= sign * depth
-        approach = (float(approach[0]), float(approach[1]))
-        if not bool(shadow.contains(*approach)):
-            return None
-        palm_length = self.settings.limits.palm_length
+        target_shadow = self.shadow(arc.target)
         for overshoot in self._overshoots(mu_max):
-            landing = arc.release_point(q, float(overshoot))
+            landing = side.past(float(overshoot))
             if not self._within_limits(landing):
                 break
-            lets_go = [arc.release_point(q, float(x)) for x in np.linspace(1e-6, overshoot, 4)]
-            falls = [mechanics.release_from_state(self.part, source, p[0], p[1], palm_length) for p in lets_go]
-            if any(f.outcome != mechanics.OUTCOME_FALL or f.target != target or not f.target_stable for f in falls):
-                continue
-            if not _segment_inside(target_shadow, lets_go[0], landing, 0.0, step=0.002) \
+            lets_go = [side.past(float(x)) for x in np.linspace(1e-6, overshoot, 4)]
+            if not _segments_inside(target_shadow, lets_go[0], [landing], 0.0, step=0.002)[0] \
                     or not bool(target_shadow.contains(*landing)):
                 continue
-            margin = float(min(f.energy_margin for f in falls))
-            landing_clearance = float(target_shadow.tilt_clearance(*landing))
-            score = (min(margin / self.part.radius, 0.2) + 0.05 * min(landing_clearance, self.settings.clearance)
-                     + 0.05 * depth)
-            return Crossing(source, target, motion, approach, boundary, landing, margin, score)
+            falls = self._falls_into(arc, lets_go)
+            if falls is None:
+                continue
+            return self._scored(arc, side, landing, falls)
         return None
+
+    def _scored(self, arc: TransitionArc, side: "_Side", landing: Point,
+                falls: Sequence[mechanics.FallResult]) -> Crossing:
+        """The crossing landing at ``landing``, scored by its smallest margin and its clearances."""
+        margin = float(min(f.energy_margin for f in falls))
+        landing_clearance = float(self.shadow(arc.target).tilt_clearance(*landing))
+        score = (min(margin / self.part.radius, 0.2) + 0.05 * min(landing_clearance, self.settings.clearance)
+                 + 0.05 * side.depth)
+        return Crossing(arc.source, arc.target, arc.motion, side.approach, side.boundary, landing, margin, score)
 
     def _friction_crossing_at(self, arc: TransitionArc, q: float, mu_max: float) -> Crossing | None:
         """A crossing of ``arc`` at ``q`` that works for every friction up to ``mu_max``, or None.
@@ -726,32 +768,34 @@ class Planner:
         ``friction_hinge_clearance`` from the hinge at the overshoot, and the part turns by at
         least 0.05 rad.
         """
-        settings = self.settings
-        source, target, motion = arc.source, arc.target, arc.motion
-        shadow, target_shadow = self.shadow(source), self.shadow(target)
-        boundary = arc.boundary_point(q)
-        axis = 1 if motion.is_tilt else 0
-        sign = 1.0 if motion in (Motion.TILT_UP, Motion.OPEN) else -1.0
-        depth = min(settings.clearance, 0.5 * self._depth_inside(shadow, boundary, axis, sign))
-        approach = list(boundary)
-        approach[axis] -= sign * depth
-        approach = (float(approach[0]), float(approach[1]))
-        if depth <= 1e-4 or not bool(shadow.contains(*approach)):
+        side = self._approach(arc, q)
+        if side is None:
             return None
+        settings = self.settings
+        source, target, target_shadow = arc.source, arc.target, self.shadow(arc.target)
         part, palm_length = self.part, settings.limits.palm_length
         overshoots = 1e-6 + _LETGO_STEP * np.arange(int((settings.max_overshoot - 1e-6) // _LETGO_STEP) + 1)
         offsets = np.arange(0.002, overshoots[-1] + 1e-9, 0.002)
         direction = np.zeros(2)
-        direction[axis] = sign
-        line = np.asarray(boundary) + offsets[:, None] * direction
+        direction[side.axis] = side.sign
+        line = np.asarray(side.boundary) + offsets[:, None] * direction
         in_target = np.logical_and.accumulate(target_shadow.contains(line[:, 0], line[:, 1]))
         line_index = np.searchsorted(offsets, overshoots, side="right") - 1
         mus = np.unique(np.round(np.append(np.arange(_MU_STEP, mu_max, _MU_STEP), mu_max), 9))
         points: list[Point] = []
         falls: list[mechanics.FallResult] = []
         flush: list[float] = []
+        holds: list[NDArray[np.bool_]] = []       # per let-go point: can each friction value of mus hold it
+        can_stop: dict[tuple[int, int], bool] = {}
+
+        def stops(i: int, j: int) -> bool:
+            """True when friction ``mus[j]`` can stop the fall from let-go point ``i`` (memoised)."""
+            if (i, j) not in can_stop:
+                can_stop[i, j] = _fall_can_stop(part, *points[i], flush[i], falls[i], float(mus[j]))
+            return can_stop[i, j]
+
         for overshoot, index in zip(overshoots, line_index):
-            point = arc.release_point(q, float(overshoot))
+            point = side.past(float(overshoot))
             if not self._within_limits(point) or (index >= 0 and not in_target[index]):
                 return None
             fall = mechanics.release_from_state(part, source, point[0], point[1], palm_length)
@@ -770,17 +814,15 @@ class Planner:
                     < settings.friction_hinge_clearance * part.radius - 1e-9 * part.radius \
                     or _friction_can_hold(part, point[0], point[1], psi, settings.friction_release_factor * mu_max)[0]:
                 continue
-            table = np.array(points)
-            holds = _friction_can_hold(part, np.repeat(table[:, 0], len(mus)), np.repeat(table[:, 1], len(mus)),
-                                       np.repeat(flush, len(mus)), np.tile(mus, len(points))).reshape(-1, len(mus))
-            let_go = np.argmin(holds, axis=0)       # where a part with each friction value lets go
-            if any(_fall_can_stop(part, *points[i], flush[i], falls[i], mu) for i, mu in zip(let_go, mus)):
+            table = np.array(points[len(holds):])
+            count = len(table)
+            holds += list(_friction_can_hold(part, np.repeat(table[:, 0], len(mus)), np.repeat(table[:, 1], len(mus)),
+                                             np.repeat(flush[len(holds):], len(mus)),
+                                             np.tile(mus, count)).reshape(count, len(mus)))
+            let_go = np.argmin(np.array(holds), axis=0)       # where a part with each friction value lets go
+            if any(stops(i, j) for j, i in enumerate(let_go.tolist())):
                 continue
-            margin = float(min(f.energy_margin for f in falls))
-            landing_clearance = float(target_shadow.tilt_clearance(*point))
-            score = (min(margin / part.radius, 0.2) + 0.05 * min(landing_clearance, settings.clearance)
-                     + 0.05 * depth)
-            return Crossing(source, target, motion, approach, boundary, point, margin, score)
+            return self._scored(arc, side, point, falls)
         return None
 
     @staticmethod
