@@ -33,11 +33,13 @@ Choices, and why:
 from __future__ import annotations
 
 import enum
+import heapq
+import itertools
 import math
 import os
 import time
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Mapping, Sequence
+from typing import TYPE_CHECKING, Callable, Mapping, Sequence
 
 import networkx as nx
 import numpy as np
@@ -464,6 +466,11 @@ def is_friction_verified(crossing: Crossing) -> bool:
 
 #: How many times the search may drop an unrealisable edge and search again.
 MAX_SEARCH_ROUNDS = 50
+#: How many in-shadow paths and segment replays a planner keeps (legs recur from plan to plan).
+_CACHE_SIZE = 20000
+
+#: Edges out of one search node: (next node, cost).
+_Edges = list[tuple[int, float]]
 
 
 class Planner:
@@ -476,6 +483,10 @@ class Planner:
         self.settings = settings or PlannerSettings()
         self.graph = graph if graph is not None else build_transition_graph(part, self.settings.limits)
         self._crossings: dict[float, list[Crossing]] = {}
+        self._candidate_lists: dict[tuple[float, bool], list[Crossing]] = {}
+        self._edges: dict[tuple[float, bool, Objective], list[_Edges]] = {}
+        self._paths: dict[tuple[StateId, Point, Point], tuple[Point, ...] | None] = {}
+        self._replays: dict[tuple[StateId, Point, Point], tuple[ReplayResult, int]] = {}
 
     # -- public API -----------------------------------------------------------------------------
 
@@ -490,12 +501,10 @@ class Planner:
             raise PlanningError(PlanError.INVALID_REQUEST, f"mu_max must be a finite number >= 0, got {request.mu_max}")
         start_points = self._start_points(request)
         goal_point = self._goal_point(request)
-        crossings = self.crossings(request.mu_max)
         warnings: list[str] = []
-        positive = [c for c in crossings if c.margin > 0.0]
-        result = self._search(request, start_points, goal_point, positive)
+        result = self._search(request, start_points, goal_point, positive_only=True)
         if result is None:
-            result = self._search(request, start_points, goal_point, crossings)
+            result = self._search(request, start_points, goal_point, positive_only=False)
             if result is not None:
                 warnings.append("no plan with positive energy margins exists: this plan has a fall with a "
                                 "margin <= 0, so the part may roll past its target")
@@ -527,13 +536,32 @@ class Planner:
         return self._replay_path(plan.request, plan.waypoints)
 
     def _replay_path(self, request: PlanRequest, waypoints: NDArray[np.float64]) -> ReplayResult:
-        samples = [np.asarray(waypoints[0])[None]]
-        for p, q in zip(waypoints[:-1], waypoints[1:]):
-            samples.append(_segment_samples(tuple(p), tuple(q), self.settings.replay_step)[1:])
-        path = np.concatenate(samples)
-        if request.flat_start:
-            path = path[1:]     # the flat start itself is on the catch boundary
-        return replay(self.part, request.start, path, self.settings.limits.palm_length)
+        """:func:`tracker.replay` of the joint path through ``waypoints``, samples ``replay_step`` apart.
+
+        The samples are the first waypoint (left out for a flat start: it lies on the catch
+        boundary), then each segment's samples after its start. Segment by segment, the replay
+        from a state is memoised (the model is deterministic and the legs between crossings
+        recur from plan to plan); chained, the pieces give the replay of the whole sample path.
+        """
+        points = [tuple(map(float, w)) for w in waypoints]
+        segments = list(zip(points[:-1], points[1:]))
+        if not request.flat_start:
+            segments.insert(0, (points[0], points[0]))     # a zero-length segment: the first sample alone
+        state, offset, transitions = request.start, 0, []
+        for p, q in segments:
+            if state is None:
+                break
+            key = (state, p, q)
+            if key not in self._replays:
+                if len(self._replays) >= _CACHE_SIZE:
+                    self._replays.clear()
+                samples = _segment_samples(p, q, self.settings.replay_step)[1:]
+                self._replays[key] = (replay(self.part, state, samples, self.settings.limits.palm_length),
+                                      len(samples))
+            piece, count = self._replays[key]
+            transitions += [replace(t, index=t.index + offset) for t in piece.transitions]
+            state, offset = piece.final_state, offset + count
+        return ReplayResult(tuple(transitions), state)
 
     def unverified_transitions(self, plan: Plan) -> tuple[PlanStep, ...]:
         """The plan's falls whose crossings are not friction-verified for its ``mu_max`` (none when it is 0)."""
@@ -848,38 +876,64 @@ class Planner:
             return distance + 1e-3 + penalty
         return 1.0 + 0.02 / max(crossing.score, 1e-3) + 0.05 * distance + penalty
 
-    def _search(self, request: PlanRequest, start_points: list[Point], goal_point: Point,
-                crossings: Sequence[Crossing]):
-        """Cheapest crossing sequence whose in-shadow paths exist; None when there is none."""
-        start_node, goal_node = ("start",), ("goal",)
-        search = nx.DiGraph()
+    def _search(self, request: PlanRequest, start_points: list[Point], goal_point: Point, positive_only: bool):
+        """Cheapest crossing sequence whose in-shadow paths exist; None when there is none.
+
+        Dijkstra over the crossings (nodes) from a start node to a goal node; the edges between
+        crossings and their costs are the same for every request and cached per crossing list
+        and objective (:meth:`_crossing_edges`); ``positive_only`` keeps the crossings with positive
+        energy margins. Each edge that a leg cannot realise is dropped
+        and the search repeated.
+        """
+        crossings = self._candidates(request.mu_max, positive_only)
+        successors = self._crossing_edges(request.mu_max, positive_only, request.objective)
         entry = start_points[-1]
-        by_source: dict[StateId, list[int]] = {}
-        for i, c in enumerate(crossings):
-            by_source.setdefault(c.source, []).append(i)
 
-        def connect(node, state: StateId, point: Point) -> None:
-            if state == request.goal:
-                search.add_edge(node, goal_node, weight=self._cost(request.objective, _NO_CROSSING,
-                                                                    math.dist(point, goal_point)) - 1.0)
-            for i in by_source.get(state, []):
-                c = crossings[i]
-                distance = math.dist(point, c.approach) + math.dist(c.approach, c.overshoot)
-                search.add_edge(node, i, weight=self._cost(request.objective, c, distance))
+        def goal_cost(point: Point) -> float:
+            return self._cost(request.objective, _NO_CROSSING, math.dist(point, goal_point)) - 1.0
 
-        connect(start_node, request.start, entry)
-        for i, c in enumerate(crossings):
-            connect(i, c.target, c.overshoot)
+        start_edges = [(_GOAL_NODE, goal_cost(entry))] if request.start == request.goal else []
+        start_edges += [(i, self._cost(request.objective, c, math.dist(entry, c.approach)
+                                       + math.dist(c.approach, c.overshoot)))
+                        for i, c in enumerate(crossings) if c.source == request.start]
+        goal_edges = {i: goal_cost(c.overshoot) for i, c in enumerate(crossings) if c.target == request.goal}
+
+        def edges(node: int) -> list[tuple[int, float]]:
+            if node == _START_NODE:
+                return start_edges
+            return ([(_GOAL_NODE, goal_edges[node])] if node in goal_edges else []) + successors[node]
+
+        removed: set[tuple[int, int]] = set()
         for _ in range(MAX_SEARCH_ROUNDS):
-            try:
-                nodes = nx.shortest_path(search, start_node, goal_node, weight="weight")
-            except (nx.NetworkXNoPath, nx.NodeNotFound):   # NodeNotFound: no edge reaches the goal at all
+            nodes = _shortest_path(edges, removed)
+            if nodes is None:
                 return None
             try:
                 return self._build(request, start_points, goal_point, [crossings[n] for n in nodes[1:-1]])
             except _BrokenLeg as broken:
-                search.remove_edge(nodes[broken.leg], nodes[broken.leg + 1])
+                removed.add((nodes[broken.leg], nodes[broken.leg + 1]))
         return None
+
+    def _candidates(self, mu_max: float, positive_only: bool) -> list[Crossing]:
+        """The crossings for ``mu_max``, or only those with positive energy margins (cached)."""
+        key = (round(float(mu_max), 6), positive_only)
+        if key not in self._candidate_lists:
+            crossings = self.crossings(mu_max)
+            self._candidate_lists[key] = [c for c in crossings if c.margin > 0.0] if positive_only else crossings
+        return self._candidate_lists[key]
+
+    def _crossing_edges(self, mu_max: float, positive_only: bool, objective: Objective) -> list[_Edges]:
+        """Per crossing of :meth:`_candidates`, the (next crossing, cost) edges out of its overshoot (cached)."""
+        key = (round(float(mu_max), 6), positive_only, objective)
+        if key not in self._edges:
+            crossings = self._candidates(mu_max, positive_only)
+            by_source: dict[StateId, list[int]] = {}
+            for i, c in enumerate(crossings):
+                by_source.setdefault(c.source, []).append(i)
+            self._edges[key] = [[(j, self._cost(objective, crossings[j], math.dist(c.overshoot, crossings[j].approach)
+                                                + math.dist(crossings[j].approach, crossings[j].overshoot)))
+                                 for j in by_source.get(c.target, [])] for c in crossings]
+        return self._edges[key]
 
     def _build(self, request: PlanRequest, start_points: list[Point], goal_point: Point,
                chosen: list[Crossing]):
@@ -897,7 +951,7 @@ class Planner:
             steps.append(PlanStep(state, state, Motion.STABLE_MOVE, point, 0.0))
         legs = [(c.approach, c) for c in chosen] + [(goal_point, None)]
         for leg, (target_point, crossing) in enumerate(legs):
-            path = stable_path(self.shadow(state), point, target_point, self.settings.clearance)
+            path = self._stable_path(state, point, target_point)
             if path is None:
                 raise _BrokenLeg(leg)
             if math.dist(point, target_point) > 1e-9:
@@ -919,6 +973,17 @@ class Planner:
                                   max(len(planned) - 1, 0)))
         return steps, waypoints, holds
 
+    def _stable_path(self, state: StateId, start: Point, end: Point) -> list[Point] | None:
+        """:func:`stable_path` in ``state``'s shadow with the planner's clearance (cached)."""
+        key = (state, start, end)
+        if key not in self._paths:
+            if len(self._paths) >= _CACHE_SIZE:
+                self._paths.clear()
+            path = stable_path(self.shadow(state), start, end, self.settings.clearance)
+            self._paths[key] = None if path is None else tuple(path)
+        cached = self._paths[key]
+        return None if cached is None else list(cached)
+
     def _timed(self, steps: list[PlanStep], trajectory: JointTrajectory) -> list[PlanStep]:
         """Steps with start and end times read off the trajectory."""
         timed, t = [], 0.0
@@ -937,6 +1002,41 @@ class Planner:
                     f"transitions within the device limits leads there{hint}")
         return (f"goal state {request.goal} is in the graph's reach from {request.start}, but no sequence of "
                 f"transitions could be realised inside the shadows with a verified replay")
+
+
+_START_NODE, _GOAL_NODE = -1, -2
+
+
+def _shortest_path(edges: Callable[[int], Sequence[tuple[int, float]]],
+                   removed: set[tuple[int, int]]) -> list[int] | None:
+    """Dijkstra from the start node to the goal node over ``edges(node)`` without the ``removed`` edges.
+
+    Ties go to the node pushed first, in edge order, as in networkx's Dijkstra.
+    """
+    done: set[int] = set()
+    best: dict[int, float] = {_START_NODE: 0.0}
+    previous: dict[int, int] = {}
+    order = itertools.count(1)
+    fringe: list[tuple[float, int, int]] = [(0.0, 0, _START_NODE)]
+    while fringe:
+        distance, _, node = heapq.heappop(fringe)
+        if node in done:
+            continue
+        done.add(node)
+        if node == _GOAL_NODE:
+            path = [node]
+            while path[-1] in previous:
+                path.append(previous[path[-1]])
+            return path[::-1]
+        for successor, cost in edges(node):
+            if successor in done or (node, successor) in removed:
+                continue
+            total = distance + cost
+            if successor not in best or total < best[successor]:
+                best[successor] = total
+                previous[successor] = node
+                heapq.heappush(fringe, (total, next(order), successor))
+    return None
 
 
 def _time_at(trajectory: JointTrajectory, point: Point, after: float) -> float:
