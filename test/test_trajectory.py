@@ -11,7 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cone_manipulator.core.conventions import JOINT_NAMES
-from cone_manipulator.core.trajectory import ZERO_LENGTH_TOLERANCE, JointTrajectory, time_parameterise
+from cone_manipulator.core.trajectory import (MIN_TIME_STEP, ZERO_LENGTH_TOLERANCE, JointTrajectory,
+                                              time_parameterise)
 
 SAMPLE_PERIOD = 0.05
 coordinate = st.floats(-2.0, 2.0, allow_nan=False)
@@ -328,3 +329,37 @@ def test_check_limits_sees_the_velocity_reached_just_before_a_point():
     ramp = JointTrajectory(times=[0.0, 1.0], positions=[[0.0, 0.0], [0.0, 0.0]],
                            velocities=[[0.0, 0.0], [0.0, 0.0]], accelerations=[[0.0, 2.0], [0.0, 0.0]])
     assert ramp.check_limits((1.0, 1.0), (3.0, 3.0)) == ["tilt velocity 2 rad/s exceeds the limit 1 rad/s at t=1 s"]
+
+
+def _assert_spaced_and_continuous(trajectory: JointTrajectory, v, a) -> None:
+    """Points at least MIN_TIME_STEP apart; limits hold; the stored points integrate into each other."""
+    assert np.min(np.diff(trajectory.times)) >= MIN_TIME_STEP
+    assert trajectory.check_limits(v, a) == []
+    step = np.diff(trajectory.times)[:, None]
+    np.testing.assert_allclose(trajectory.positions[:-1] + trajectory.velocities[:-1] * step
+                               + 0.5 * trajectory.accelerations[:-1] * step**2, trajectory.positions[1:], atol=1e-12)
+    np.testing.assert_allclose(trajectory.velocities[:-1] + trajectory.accelerations[:-1] * step,
+                               trajectory.velocities[1:], atol=1e-12)
+
+
+def test_a_segment_on_the_triangle_trapezoid_edge_has_no_near_duplicate_points():
+    """A tilt of 0.1 rad at 0.5 rad/s and 2 rad/s^2 (the planner's flat start) once had a 3e-17 s cruise."""
+    v, a = (0.5, 0.5), (2.0, 2.0)
+    trajectory = time_parameterise([(1.2, 0.5), (1.2, 0.4)], max_velocity=v, max_acceleration=a, sample_period=0.02)
+    _assert_spaced_and_continuous(trajectory, v, a)
+    assert trajectory.duration == pytest.approx(2.0 * math.sqrt(0.1 / 2.0), abs=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-1e-8, 1e-8), limit, limit, st.floats(-math.pi, math.pi), st.sampled_from([0.0, 1e-10, 0.5]))
+def test_profiles_near_the_triangle_edge_keep_points_apart(relative, v, a, angle, hold):
+    """Lengths within 1e-8 of where the cruise phase vanishes, tiny holds: every point step is sane."""
+    direction = np.array([math.cos(angle), math.sin(angle)])
+    with np.errstate(divide="ignore", over="ignore"):
+        speed = float(np.min(v / np.abs(direction)))
+        acceleration = float(np.min(a / np.abs(direction)))
+    length = speed * speed / acceleration * (1.0 + relative)
+    waypoints = [(0.0, 0.0), tuple(length * direction), tuple(length * direction)]
+    trajectory = parameterise(waypoints, [hold, hold, 0.0], (v, v), (a, a))
+    _assert_spaced_and_continuous(trajectory, (v, v), (a, a))
+    np.testing.assert_allclose(trajectory.positions[-1], waypoints[-1], atol=1e-12)

@@ -258,7 +258,8 @@ class Plan:
         waypoints: the joint path (phi, beta), straight segments between the points.
         trajectory: the time-parameterised trajectory of (hinge, tilt).
         final_state, final_theta, final_configuration: where the part ends, by the model.
-        warnings: e.g. that no plan with positive energy margins exists.
+        warnings: e.g. that no plan with positive energy margins exists, or which transitions are
+            not friction-verified for ``mu_max`` (:meth:`Planner.unverified_transitions`).
         planning_time: seconds spent planning.
     """
 
@@ -487,6 +488,7 @@ class Planner:
         self._edges: dict[tuple[float, bool, Objective], list[_Edges]] = {}
         self._paths: dict[tuple[StateId, Point, Point], tuple[Point, ...] | None] = {}
         self._replays: dict[tuple[StateId, Point, Point], tuple[ReplayResult, int]] = {}
+        self._interiors: dict[StateId, Point] = {}
 
     # -- public API -----------------------------------------------------------------------------
 
@@ -511,6 +513,12 @@ class Planner:
         if result is None:
             raise PlanningError(PlanError.UNREACHABLE, self._unreachable_reason(request))
         steps, waypoints, holds = result
+        unverified = self._unverified_steps(request.mu_max, steps)
+        if unverified:
+            names = ", ".join(f"{s.from_state.label} -> {s.to_state.label}" for s in unverified)
+            warnings.append(f"no sequence of friction-verified crossings was found for mu_max={request.mu_max:g}: "
+                            f"the transitions {names} are not friction-verified and may fail at friction up to "
+                            f"mu_max (the part may stay in its state or stop short of the target)")
         trajectory = time_parameterise(np.array(waypoints), holds, max_velocity=self.settings.max_velocity,
                                        max_acceleration=self.settings.max_acceleration,
                                        sample_period=self.settings.sample_period, merge_collinear=True)
@@ -565,11 +573,14 @@ class Planner:
 
     def unverified_transitions(self, plan: Plan) -> tuple[PlanStep, ...]:
         """The plan's falls whose crossings are not friction-verified for its ``mu_max`` (none when it is 0)."""
-        if plan.request.mu_max <= 0:
+        return self._unverified_steps(plan.request.mu_max, plan.steps)
+
+    def _unverified_steps(self, mu_max: float, steps: Sequence[PlanStep]) -> tuple[PlanStep, ...]:
+        """The falls among ``steps`` whose crossings are not friction-verified for ``mu_max``."""
+        if mu_max <= 0:
             return ()
-        unverified = {(c.source, c.target, c.overshoot) for c in self.crossings(plan.request.mu_max)
-                      if not is_friction_verified(c)}
-        return tuple(s for s in plan.transitions if (s.from_state, s.to_state, s.configuration) in unverified)
+        unverified = {(c.source, c.target, c.overshoot) for c in self.crossings(mu_max) if not is_friction_verified(c)}
+        return tuple(s for s in steps if s.is_transition and (s.from_state, s.to_state, s.configuration) in unverified)
 
     def verify_by_simulation(self, plan: Plan, seed: int = 0) -> "VerificationResult | None":
         """Run ``plan`` ``settings.simulation_trials`` times on the pymunk rig at friction ``mu_max``.
@@ -592,25 +603,34 @@ class Planner:
         limits = self.settings.limits
         return limits.phi_min <= point[0] <= limits.phi_max and limits.beta_min <= point[1] <= limits.beta_max
 
+    def _endpoint_shadow(self, state: StateId, which: str, code: PlanError) -> Shadow:
+        """The shadow of the ``which`` ("start" or "goal") state; error ``code`` when it is empty."""
+        shadow = self.shadow(state)
+        if shadow.is_empty:
+            raise PlanningError(code, f"{which} state {state} is never stable within the device limits")
+        return shadow
+
+    def _requested_point(self, configuration: Sequence[float], which: str, code: PlanError) -> Point:
+        """A requested ``which`` ("start" or "goal") configuration: finite (else ``code``) and within the limits."""
+        point = tuple(map(float, configuration))
+        if not all(map(math.isfinite, point)):
+            raise PlanningError(code, f"{which} configuration must be finite numbers")
+        if not self._within_limits(point):
+            raise PlanningError(PlanError.OUT_OF_LIMITS,
+                                f"{which} configuration phi={point[0]:.4f}, beta={point[1]:.4f} is outside the "
+                                f"device limits {self.settings.limits.describe()}")
+        return point
+
     def _start_points(self, request: PlanRequest) -> list[Point]:
         """The configurations the joint path starts with (two for a flat start: flat, then inside)."""
-        shadow = self.shadow(request.start)
-        if shadow.is_empty:
-            raise PlanningError(PlanError.INVALID_START,
-                                f"start state {request.start} is never stable within the device limits")
+        shadow = self._endpoint_shadow(request.start, "start", PlanError.INVALID_START)
         if request.flat_start:
             return self._flat_start(request.start, shadow, None if request.start_configuration is None
                                     else request.start_configuration[0])
         if request.start_configuration is None:
             point = self._interior(shadow)
             return [point]
-        point = tuple(map(float, request.start_configuration))
-        if not all(map(math.isfinite, point)):
-            raise PlanningError(PlanError.INVALID_START, "start configuration must be finite numbers")
-        if not self._within_limits(point):
-            raise PlanningError(PlanError.OUT_OF_LIMITS,
-                                f"start configuration phi={point[0]:.4f}, beta={point[1]:.4f} is outside the "
-                                f"device limits {self.settings.limits.describe()}")
+        point = self._requested_point(request.start_configuration, "start", PlanError.INVALID_START)
         check = mechanics.check_state(self.part, request.start, point[0], point[1],
                                       self.settings.limits.palm_length)
         if not check.stable:
@@ -653,25 +673,19 @@ class Planner:
         return [(phi0, float(flat[index])), (phi0, inside)]
 
     def _interior(self, shadow: Shadow) -> Point:
-        extent = shadow.phi_extent
-        point = _best_interior_point(shadow, np.linspace(extent[0], extent[1], 61), self.settings.clearance)
-        if point is None:
-            raise PlanningError(PlanError.INVALID_GOAL, f"state {shadow.state} has an empty shadow")
-        return point
+        """A point well inside ``shadow`` (the default start or goal; cached per state)."""
+        if shadow.state not in self._interiors:
+            extent = shadow.phi_extent
+            point = _best_interior_point(shadow, np.linspace(extent[0], extent[1], 61), self.settings.clearance)
+            if point is None:
+                raise PlanningError(PlanError.INVALID_GOAL, f"state {shadow.state} has an empty shadow")
+            self._interiors[shadow.state] = point
+        return self._interiors[shadow.state]
 
     def _goal_point(self, request: PlanRequest) -> Point:
-        shadow = self.shadow(request.goal)
-        if shadow.is_empty:
-            raise PlanningError(PlanError.INVALID_GOAL,
-                                f"goal state {request.goal} is never stable within the device limits")
+        shadow = self._endpoint_shadow(request.goal, "goal", PlanError.INVALID_GOAL)
         if request.goal_configuration is not None:
-            point = tuple(map(float, request.goal_configuration))
-            if not all(map(math.isfinite, point)):
-                raise PlanningError(PlanError.INVALID_GOAL, "goal configuration must be finite numbers")
-            if not self._within_limits(point):
-                raise PlanningError(PlanError.OUT_OF_LIMITS,
-                                    f"goal configuration phi={point[0]:.4f}, beta={point[1]:.4f} is outside the "
-                                    f"device limits {self.settings.limits.describe()}")
+            point = self._requested_point(request.goal_configuration, "goal", PlanError.INVALID_GOAL)
             if not bool(shadow.contains(*point)):
                 raise PlanningError(PlanError.INVALID_GOAL,
                                     f"goal state {request.goal} is not stable at phi={point[0]:.4f}, "

@@ -37,8 +37,9 @@ ZERO_LENGTH_TOLERANCE = 1e-12
 #: Sine of the largest angle between two joint-space directions still treated as collinear.
 COLLINEAR_TOLERANCE = 1e-9
 
-#: A waypoint time this close (s) to a knot is that knot.
-_TIME_TOLERANCE = 1e-12
+#: Smallest time step between consecutive points, s: shorter cruise phases and holds are left out,
+#: and a waypoint time this close to a knot is that knot.
+MIN_TIME_STEP = 1e-9
 
 _JOINT_COUNT = len(JOINT_NAMES)
 
@@ -219,13 +220,18 @@ class JointTrajectory:
 
 @dataclass(frozen=True)
 class _Profile:
-    """A rest-to-rest trapezoidal motion of path length ``length`` along unit joint-space ``direction``."""
+    """A rest-to-rest trapezoidal motion of path length ``length`` along unit joint-space ``direction``.
+
+    ``cruise_time`` is the duration of the constant-speed phase: 0 (a triangular profile) or at
+    least :data:`MIN_TIME_STEP`.
+    """
 
     start: NDArray[np.float64]
     direction: NDArray[np.float64]
     length: float
     peak_speed: float
     acceleration: float
+    cruise_time: float
 
     @classmethod
     def fastest(cls, start: NDArray[np.float64], end: NDArray[np.float64],
@@ -238,7 +244,12 @@ class _Profile:
             speed_limit = float(np.min(max_velocity / np.abs(direction)))
             acceleration = float(np.min(max_acceleration / np.abs(direction)))
         peak_speed = min(speed_limit, math.sqrt(acceleration * length))
-        return cls(start, direction, length, peak_speed, acceleration)
+        cruise_time = (length - peak_speed * peak_speed / acceleration) / peak_speed
+        if cruise_time < MIN_TIME_STEP:
+            # No cruise phase (it would put two knots closer than MIN_TIME_STEP): ramps that meet
+            # at the peak speed, at most the same acceleration and at most MIN_TIME_STEP slower.
+            acceleration, cruise_time = min(acceleration, peak_speed * peak_speed / length), 0.0
+        return cls(start, direction, length, peak_speed, acceleration, cruise_time)
 
     @property
     def ramp_time(self) -> float:
@@ -249,11 +260,6 @@ class _Profile:
     def ramp_length(self) -> float:
         """Path length covered while accelerating, rad."""
         return 0.5 * self.peak_speed * self.ramp_time
-
-    @property
-    def cruise_time(self) -> float:
-        """Duration of the constant-speed phase (0 for a triangular profile), s."""
-        return max(0.0, (self.length - 2.0 * self.ramp_length) / self.peak_speed)
 
     @property
     def duration(self) -> float:
@@ -353,7 +359,7 @@ def time_parameterise(
 
     def hold(index: int) -> None:
         nonlocal clock
-        if hold_times[index] > 0.0:
+        if hold_times[index] >= MIN_TIME_STEP:
             knot_times.append(clock)
             knot_states.append((here, rest, rest))
             clock += float(hold_times[index])
@@ -388,7 +394,7 @@ def _sampled_trajectory(
 ) -> JointTrajectory:
     """Sample the knot profile at every knot, every waypoint time and at most ``sample_period`` apart."""
     positions, velocities, accelerations = (np.array(column) for column in zip(*knot_states))
-    extra = waypoint_times[np.min(np.abs(waypoint_times[:, None] - knot_times[None, :]), axis=1) > _TIME_TOLERANCE]
+    extra = waypoint_times[np.min(np.abs(waypoint_times[:, None] - knot_times[None, :]), axis=1) > MIN_TIME_STEP]
     anchors = np.unique(np.concatenate([knot_times, extra]))
     gaps = np.diff(anchors)
     steps = np.maximum(1, np.ceil(gaps / sample_period - 1e-9)).astype(int)
