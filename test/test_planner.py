@@ -176,3 +176,46 @@ def test_plan_command_json(capsys) -> None:
     assert cli_main(["--part", "example", "--from", "7/left", "--to", "0/left"]) == 2
     assert "hull edges 0 to 3" in capsys.readouterr().err
     assert StateId  # the state type the command parses into
+
+
+def test_unverified_transitions_are_named_in_a_warning() -> None:
+    """With mu_max > 0, a plan that has to use crossings not verified for friction says which and why."""
+    planner = Planner(LIBRARY["example"], SETTINGS)
+    states = planner.graph.states
+    warned = quiet = 0
+    for start, goal in itertools.permutations(states[:4], 2):
+        plan = planner.plan(PlanRequest(start=start, goal=goal, mu_max=0.25))
+        unverified = planner.unverified_transitions(plan)
+        notes = [w for w in plan.warnings if "not friction-verified" in w]
+        if unverified:
+            warned += 1
+            assert len(notes) == 1 and "mu_max=0.25" in notes[0]
+            assert all(f"{s.from_state.label} -> {s.to_state.label}" in notes[0] for s in unverified)
+        else:
+            quiet += 1
+            assert not notes
+    assert warned > 0
+    frictionless = planner.plan(PlanRequest(start=states[0], goal=states[1]))
+    assert not planner.unverified_transitions(frictionless) and not frictionless.warnings
+
+
+def test_segment_replay_memo_matches_one_replay_of_all_samples() -> None:
+    """The planner's memoised segment-by-segment replay is the tracker's replay of the whole sample path."""
+    from cone_manipulator.core.planner import _segment_samples
+    from cone_manipulator.core.tracker import replay
+
+    planner = Planner(LIBRARY["l_bracket"], SETTINGS)
+    checked = 0
+    for (start, goal), flat in itertools.product(itertools.permutations(planner.graph.states[:4], 2), (False, True)):
+        try:
+            plan = planner.plan(PlanRequest(start=start, goal=goal, flat_start=flat))
+        except PlanningError:
+            continue
+        points = plan.waypoints
+        samples = np.concatenate([points[:1]] + [_segment_samples(tuple(p), tuple(q), SETTINGS.replay_step)[1:]
+                                                 for p, q in zip(points[:-1], points[1:])])
+        whole = replay(planner.part, start, samples[1:] if flat else samples, SETTINGS.limits.palm_length)
+        assert planner.replay(plan) == whole and planner.replay(plan) == whole      # the second from the memo
+        assert len(whole.transitions) == len(plan.transitions)
+        checked += 1
+    assert checked >= 4
