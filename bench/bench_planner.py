@@ -1,7 +1,12 @@
-"""Planner benchmark: one plan and all-pairs plans with the graph (and crossings) built.
+"""Planner benchmark: crossings, one plan and all-pairs plans, with the graph built (its time shown apart).
 
-Run: .venv/bin/python bench/bench_planner.py [--repeats N]
-Prints medians of repeated runs, per library part.
+Run: ``PYTHONPATH=. .venv/bin/python bench/bench_planner.py [--repeats N]`` from the repository root.
+Per library part and a near-regular 8-gon, each repeat takes a fresh planner on the already
+built graph and times, in this order: its crossings for mu_max 0 and 0.25 (the first call per
+mu_max computes them), a first pass of all-pairs plans (mu_max 0; the planner's path and
+replay memos start empty), then a second pass (memos warm). Prints medians over the repeats;
+"plan ms" is the median of the single plans of a pass. Other jobs on the machine skew wall
+clock times: the load averages are printed before and after.
 """
 
 from __future__ import annotations
@@ -11,52 +16,74 @@ import itertools
 import statistics
 import time
 
-from cone_manipulator.core.part import load_parts_library
-from cone_manipulator.core.planner import Planner, PlanningError, PlanRequest
+from bench_graph import near_regular_part
+
+from cone_manipulator.core.graph import build_transition_graph
+from cone_manipulator.core.part import Part, load_parts_library
+from cone_manipulator.core.planner import Planner, PlannerSettings, PlanningError, PlanRequest
+
+SETTINGS = PlannerSettings()
+FRICTION = 0.25
 
 
-def _all_pairs(planner: Planner) -> tuple[int, int]:
-    ok = failed = 0
+def _timed(action) -> float:
+    began = time.perf_counter()
+    action()
+    return time.perf_counter() - began
+
+
+def _all_pairs(planner: Planner) -> tuple[list[float], int]:
+    """Per-plan seconds of one all-pairs pass (mu_max 0), and how many pairs got a plan."""
+    seconds, ok = [], 0
     for start, goal in itertools.permutations(planner.graph.states, 2):
+        began = time.perf_counter()
         try:
             planner.plan(PlanRequest(start=start, goal=goal))
             ok += 1
         except PlanningError:
-            failed += 1
-    return ok, failed
+            pass
+        seconds.append(time.perf_counter() - began)
+    return seconds, ok
+
+
+def report(part: Part, repeats: int) -> None:
+    """One table row for ``part``: medians over ``repeats`` fresh planners."""
+    graph_time = _timed(lambda: build_transition_graph(part, SETTINGS.limits))
+    graph = build_transition_graph(part, SETTINGS.limits)
+    rows: dict[str, list[float]] = {key: [] for key in ("mu0", "mu", "plan1", "pairs1", "plan2", "pairs2")}
+    ok = 0
+    for _ in range(repeats):
+        planner = Planner(part, SETTINGS, graph)
+        rows["mu0"].append(_timed(lambda: planner.crossings(0.0)))
+        rows["mu"].append(_timed(lambda: planner.crossings(FRICTION)))
+        for tag in ("1", "2"):
+            seconds, ok = _all_pairs(planner)
+            rows["plan" + tag].append(statistics.median(seconds))
+            rows["pairs" + tag].append(sum(seconds))
+    median = {key: statistics.median(values) for key, values in rows.items()}
+    pairs = len(graph.states) * (len(graph.states) - 1)
+    print(f"{part.name:<16}{part.vertex_count:>5}{graph_time:>8.2f}{median['mu0']:>9.2f}{median['mu']:>9.2f}"
+          f"{1e3 * median['plan1']:>9.2f}{median['pairs1']:>9.2f}{1e3 * median['plan2']:>9.2f}"
+          f"{median['pairs2']:>9.2f}{ok:>6}/{pairs:<4}", flush=True)
+
+
+def _load() -> str:
+    with open("/proc/loadavg", encoding="ascii") as stream:
+        return " ".join(stream.read().split()[:3])
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--repeats", type=int, default=5)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3, help="fresh planners per part (medians over them)")
     args = parser.parse_args()
-    print(f"{'part':<16}{'hull':>5}{'graph s':>9}{'crossings s':>12}{'plan ms':>9}{'all pairs s':>12}{'pairs':>7}")
-    for name, part in load_parts_library().items():
-        began = time.perf_counter()
-        planner = Planner(part)
-        graph_time = time.perf_counter() - began
-        began = time.perf_counter()
-        planner.crossings(0.0)
-        crossings_time = time.perf_counter() - began
-        states = planner.graph.states
-        pairs = list(itertools.permutations(states, 2))
-        plan_times = []
-        for start, goal in pairs[: min(len(pairs), 20)]:
-            for _ in range(args.repeats):
-                began = time.perf_counter()
-                try:
-                    planner.plan(PlanRequest(start=start, goal=goal))
-                except PlanningError:
-                    pass
-                plan_times.append(time.perf_counter() - began)
-        all_pairs_times, counts = [], (0, 0)
-        for _ in range(max(1, args.repeats // 2)):
-            began = time.perf_counter()
-            counts = _all_pairs(planner)
-            all_pairs_times.append(time.perf_counter() - began)
-        print(f"{name:<16}{part.vertex_count:>5}{graph_time:>9.2f}{crossings_time:>12.2f}"
-              f"{1e3 * statistics.median(plan_times):>9.2f}{statistics.median(all_pairs_times):>12.2f}"
-              f"{counts[0]:>4}/{sum(counts):<3}")
+    print(f"load average {_load()}; medians of {args.repeats} repeats; crossings and all-pairs in s, plans in ms")
+    print(f"{'':<29}{'crossings':>18}{'first pass':>18}{'second pass':>18}")
+    print(f"{'part':<16}{'hull':>5}{'graph':>8}{'mu 0':>9}{f'mu {FRICTION:g}':>9}{'plan':>9}{'pairs':>9}"
+          f"{'plan':>9}{'pairs':>9}{'planned':>11}")
+    parts = list(load_parts_library().values()) + [near_regular_part(8, seed=8)]
+    for part in parts:
+        report(part, args.repeats)
+    print(f"load average {_load()}")
 
 
 if __name__ == "__main__":
