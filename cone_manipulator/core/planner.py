@@ -355,8 +355,8 @@ def stable_path(shadow: Shadow, start: Point, end: Point, clearance: float) -> l
     sees; candidates are tested in blocks of doubling size, farthest first). None
     when no such path exists (the points are not connected).
     """
-    threshold = min(clearance, 0.5 * float(shadow.tilt_clearance(start[0], start[1])),
-                    0.5 * float(shadow.tilt_clearance(end[0], end[1])))
+    ends = shadow.tilt_clearance(np.array([start[0], end[0]]), np.array([start[1], end[1]]))
+    threshold = min(clearance, 0.5 * float(ends[0]), 0.5 * float(ends[1]))
     if threshold <= 0.0:
         return None
     if _segments_inside(shadow, start, [end], threshold)[0]:
