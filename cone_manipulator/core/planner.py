@@ -9,6 +9,8 @@ trajectory of the joints ``hinge`` (phi) and ``tilt`` (beta).
 Every plan is replayed through the model (:func:`tracker.replay`) on dense
 samples of its whole joint path before it is returned: a plan whose replay does
 not visit exactly the planned states and end in the goal is never an output.
+The replay of a segment from a state is memoised per planner, as are the paths
+inside shadows and the search's edges: plans share most of their legs.
 
 Choices, and why:
 

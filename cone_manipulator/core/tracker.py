@@ -71,14 +71,21 @@ class ModelTracker:
 
     def update(self, phi: float, beta: float) -> Transition | None:
         """Move the cone to (phi, beta); return the transition it causes, if any."""
+        index = self._move(phi, beta)
+        if self.state is None or bool(stable_along(self.part, self.state, phi, beta, self.palm_length)):
+            return None
+        return self._release(index)
+
+    def _move(self, phi: float, beta: float) -> int:
+        """Count the sample and take its configuration; its index."""
         index = self._samples
         self._samples += 1
         self.phi, self.beta = float(phi), float(beta)
-        if self.state is None:
-            return None
-        if bool(stable_along(self.part, self.state, phi, beta, self.palm_length)):
-            return None
-        result: FallResult = release_from_state(self.part, self.state, phi, beta, self.palm_length)
+        return index
+
+    def _release(self, index: int) -> Transition:
+        """The current state is not stable at the current configuration: the part falls (or is lost)."""
+        result: FallResult = release_from_state(self.part, self.state, self.phi, self.beta, self.palm_length)
         if result.outcome not in (OUTCOME_FALL, OUTCOME_REST):
             to_state, outcome = None, result.outcome
         elif result.target_stable:
@@ -108,9 +115,7 @@ class ModelTracker:
             self.phi, self.beta = (float(v) for v in positions[end - 1]) if end > start else (self.phi, self.beta)
             if end == len(positions):
                 break
-            transition = self.update(*positions[end])
-            if transition is not None:
-                found.append(transition)
+            found.append(self._release(self._move(*positions[end])))     # known unstable: no second check
             start = end + 1
         return found
 
