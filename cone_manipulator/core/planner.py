@@ -9,6 +9,8 @@ trajectory of the joints ``hinge`` (phi) and ``tilt`` (beta).
 Every plan is replayed through the model (:func:`tracker.replay`) on dense
 samples of its whole joint path before it is returned: a plan whose replay does
 not visit exactly the planned states and end in the goal is never an output.
+The replay of a segment from a state is memoised per planner, as are the paths
+inside shadows and the search's edges: plans share most of their legs.
 
 Choices, and why:
 
@@ -33,11 +35,13 @@ Choices, and why:
 from __future__ import annotations
 
 import enum
+import heapq
+import itertools
 import math
 import os
 import time
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Mapping, Sequence
+from typing import TYPE_CHECKING, Callable, Mapping, Sequence
 
 import networkx as nx
 import numpy as np
@@ -256,7 +260,8 @@ class Plan:
         waypoints: the joint path (phi, beta), straight segments between the points.
         trajectory: the time-parameterised trajectory of (hinge, tilt).
         final_state, final_theta, final_configuration: where the part ends, by the model.
-        warnings: e.g. that no plan with positive energy margins exists.
+        warnings: e.g. that no plan with positive energy margins exists, or which transitions are
+            not friction-verified for ``mu_max`` (:meth:`Planner.unverified_transitions`).
         planning_time: seconds spent planning.
     """
 
@@ -299,6 +304,27 @@ class Crossing:
     score: float             # robustness: smallest normalised margin, tempered by clearance
 
 
+@dataclass(frozen=True)
+class _Side:
+    """Where a crossing meets its boundary: the point, the moved joint (0 phi, 1 beta), its direction, the depth."""
+
+    boundary: Point
+    axis: int
+    sign: float
+    depth: float
+
+    @property
+    def approach(self) -> Point:
+        """The point ``depth`` back from the boundary, inside the source shadow."""
+        return self.past(-self.depth)
+
+    def past(self, overshoot: float) -> Point:
+        """The point ``overshoot`` past the boundary in the motion's direction."""
+        moved = list(self.boundary)
+        moved[self.axis] += self.sign * overshoot
+        return float(moved[0]), float(moved[1])
+
+
 # ---------------------------------------------------------------------------------------------
 # Geometry inside a shadow.
 
@@ -308,49 +334,49 @@ def _segment_samples(p: Point, q: Point, step: float) -> NDArray[np.float64]:
     return (1.0 - t) * np.asarray(p) + t * np.asarray(q)
 
 
-def _segment_inside(shadow: Shadow, p: Point, q: Point, threshold: float, step: float = 0.004) -> bool:
-    """True when every sample of p-q (endpoints excluded from the clearance test) is inside with clearance."""
-    samples = _segment_samples(p, q, step)
-    inside = shadow.contains(samples[:, 0], samples[:, 1])
-    if not inside[1:-1].all():
-        return False
-    clearance = shadow.tilt_clearance(samples[1:-1, 0], samples[1:-1, 1])
-    return bool(np.all(clearance >= threshold)) if len(clearance) else True
+def _segments_inside(shadow: Shadow, p: Point, ends: Sequence[Point], threshold: float,
+                     step: float = 0.004) -> NDArray[np.bool_]:
+    """For each q of ``ends``: True when every sample of p-q but its endpoints is inside with clearance.
 
-
-def _half_width(shadow: Shadow, phi: float) -> float:
-    lower, upper = shadow.beta_bounds(np.array([phi]))
-    return float(0.5 * (upper[0] - lower[0])) if np.isfinite(lower[0]) else -math.inf
-
-
-def _centre(shadow: Shadow, phi: float) -> Point:
-    lower, upper = shadow.beta_bounds(np.array([phi]))
-    return phi, float(0.5 * (lower[0] + upper[0]))
+    All segments are sampled at once and the shadow is evaluated once for all of them.
+    """
+    interiors = [_segment_samples(p, q, step)[1:-1] for q in ends]
+    samples = np.concatenate(interiors)
+    good = shadow.contains(samples[:, 0], samples[:, 1]) \
+        & (shadow.tilt_clearance(samples[:, 0], samples[:, 1]) >= threshold)
+    failures = np.concatenate([[0], np.cumsum(~good)])
+    offsets = np.cumsum([0] + [len(s) for s in interiors])
+    return failures[offsets[1:]] == failures[offsets[:-1]]
 
 
 def stable_path(shadow: Shadow, start: Point, end: Point, clearance: float) -> list[Point] | None:
     """Straight segments inside ``shadow`` from ``start`` to ``end`` (returned without ``start``).
 
     Tries the straight line, else follows the shadow's centre line over phi and
-    shortcuts it. None when no such path exists (the points are not connected).
+    shortcuts it greedily (from each route point, to the farthest route point it
+    sees; candidates are tested in blocks of doubling size, farthest first). None
+    when no such path exists (the points are not connected).
     """
-    threshold = min(clearance, 0.5 * float(shadow.tilt_clearance(start[0], start[1])),
-                    0.5 * float(shadow.tilt_clearance(end[0], end[1])))
+    ends = shadow.tilt_clearance(np.array([start[0], end[0]]), np.array([start[1], end[1]]))
+    threshold = min(clearance, 0.5 * float(ends[0]), 0.5 * float(ends[1]))
     if threshold <= 0.0:
         return None
-    if _segment_inside(shadow, start, end, threshold):
+    if _segments_inside(shadow, start, [end], threshold)[0]:
         return [end]
-    count = max(3, int(math.ceil(abs(end[0] - start[0]) / 0.02)) + 1)
-    route = [start] + [_centre(shadow, phi) for phi in np.linspace(start[0], end[0], count)] + [end]
+    phis = np.linspace(start[0], end[0], max(3, int(math.ceil(abs(end[0] - start[0]) / 0.02)) + 1))
+    lower, upper = shadow.beta_bounds(phis)
+    route = [start] + list(zip(phis.tolist(), (0.5 * (lower + upper)).tolist())) + [end]
     if any(not math.isfinite(p[1]) for p in route):
         return None
     path: list[Point] = []
     current = 0
     while current < len(route) - 1:
-        for nxt in range(len(route) - 1, current, -1):
-            if _segment_inside(shadow, route[current], route[nxt], threshold):
-                break
-        else:
+        candidates, size, nxt = list(range(len(route) - 1, current, -1)), 1, None
+        while candidates and nxt is None:
+            block, candidates, size = candidates[:size], candidates[size:], 2 * size
+            seen = _segments_inside(shadow, route[current], [route[k] for k in block], threshold)
+            nxt = block[int(np.argmax(seen))] if seen.any() else None
+        if nxt is None:
             return None
         path.append(route[nxt])
         current = nxt
@@ -443,6 +469,11 @@ def is_friction_verified(crossing: Crossing) -> bool:
 
 #: How many times the search may drop an unrealisable edge and search again.
 MAX_SEARCH_ROUNDS = 50
+#: How many in-shadow paths and segment replays a planner keeps (legs recur from plan to plan).
+_CACHE_SIZE = 20000
+
+#: Edges out of one search node: (next node, cost).
+_Edges = list[tuple[int, float]]
 
 
 class Planner:
@@ -455,6 +486,11 @@ class Planner:
         self.settings = settings or PlannerSettings()
         self.graph = graph if graph is not None else build_transition_graph(part, self.settings.limits)
         self._crossings: dict[float, list[Crossing]] = {}
+        self._candidate_lists: dict[tuple[float, bool], list[Crossing]] = {}
+        self._edges: dict[tuple[float, bool, Objective], list[_Edges]] = {}
+        self._paths: dict[tuple[StateId, Point, Point], tuple[Point, ...] | None] = {}
+        self._replays: dict[tuple[StateId, Point, Point], tuple[ReplayResult, int]] = {}
+        self._interiors: dict[StateId, Point] = {}
 
     # -- public API -----------------------------------------------------------------------------
 
@@ -469,18 +505,22 @@ class Planner:
             raise PlanningError(PlanError.INVALID_REQUEST, f"mu_max must be a finite number >= 0, got {request.mu_max}")
         start_points = self._start_points(request)
         goal_point = self._goal_point(request)
-        crossings = self.crossings(request.mu_max)
         warnings: list[str] = []
-        positive = [c for c in crossings if c.margin > 0.0]
-        result = self._search(request, start_points, goal_point, positive)
+        result = self._search(request, start_points, goal_point, positive_only=True)
         if result is None:
-            result = self._search(request, start_points, goal_point, crossings)
+            result = self._search(request, start_points, goal_point, positive_only=False)
             if result is not None:
                 warnings.append("no plan with positive energy margins exists: this plan has a fall with a "
                                 "margin <= 0, so the part may roll past its target")
         if result is None:
             raise PlanningError(PlanError.UNREACHABLE, self._unreachable_reason(request))
         steps, waypoints, holds = result
+        unverified = self._unverified_steps(request.mu_max, steps)
+        if unverified:
+            names = ", ".join(f"{s.from_state.label} -> {s.to_state.label}" for s in unverified)
+            warnings.append(f"no sequence of friction-verified crossings was found for mu_max={request.mu_max:g}: "
+                            f"the transitions {names} are not friction-verified and may fail at friction up to "
+                            f"mu_max (the part may stay in its state or stop short of the target)")
         trajectory = time_parameterise(np.array(waypoints), holds, max_velocity=self.settings.max_velocity,
                                        max_acceleration=self.settings.max_acceleration,
                                        sample_period=self.settings.sample_period, merge_collinear=True)
@@ -506,21 +546,43 @@ class Planner:
         return self._replay_path(plan.request, plan.waypoints)
 
     def _replay_path(self, request: PlanRequest, waypoints: NDArray[np.float64]) -> ReplayResult:
-        samples = [np.asarray(waypoints[0])[None]]
-        for p, q in zip(waypoints[:-1], waypoints[1:]):
-            samples.append(_segment_samples(tuple(p), tuple(q), self.settings.replay_step)[1:])
-        path = np.concatenate(samples)
-        if request.flat_start:
-            path = path[1:]     # the flat start itself is on the catch boundary
-        return replay(self.part, request.start, path, self.settings.limits.palm_length)
+        """:func:`tracker.replay` of the joint path through ``waypoints``, samples ``replay_step`` apart.
+
+        The samples are the first waypoint (left out for a flat start: it lies on the catch
+        boundary), then each segment's samples after its start. Segment by segment, the replay
+        from a state is memoised (the model is deterministic and the legs between crossings
+        recur from plan to plan); chained, the pieces give the replay of the whole sample path.
+        """
+        points = [tuple(map(float, w)) for w in waypoints]
+        segments = list(zip(points[:-1], points[1:]))
+        if not request.flat_start:
+            segments.insert(0, (points[0], points[0]))     # a zero-length segment: the first sample alone
+        state, offset, transitions = request.start, 0, []
+        for p, q in segments:
+            if state is None:
+                break
+            key = (state, p, q)
+            if key not in self._replays:
+                if len(self._replays) >= _CACHE_SIZE:
+                    self._replays.clear()
+                samples = _segment_samples(p, q, self.settings.replay_step)[1:]
+                self._replays[key] = (replay(self.part, state, samples, self.settings.limits.palm_length),
+                                      len(samples))
+            piece, count = self._replays[key]
+            transitions += [replace(t, index=t.index + offset) for t in piece.transitions]
+            state, offset = piece.final_state, offset + count
+        return ReplayResult(tuple(transitions), state)
 
     def unverified_transitions(self, plan: Plan) -> tuple[PlanStep, ...]:
         """The plan's falls whose crossings are not friction-verified for its ``mu_max`` (none when it is 0)."""
-        if plan.request.mu_max <= 0:
+        return self._unverified_steps(plan.request.mu_max, plan.steps)
+
+    def _unverified_steps(self, mu_max: float, steps: Sequence[PlanStep]) -> tuple[PlanStep, ...]:
+        """The falls among ``steps`` whose crossings are not friction-verified for ``mu_max``."""
+        if mu_max <= 0:
             return ()
-        unverified = {(c.source, c.target, c.overshoot) for c in self.crossings(plan.request.mu_max)
-                      if not is_friction_verified(c)}
-        return tuple(s for s in plan.transitions if (s.from_state, s.to_state, s.configuration) in unverified)
+        unverified = {(c.source, c.target, c.overshoot) for c in self.crossings(mu_max) if not is_friction_verified(c)}
+        return tuple(s for s in steps if s.is_transition and (s.from_state, s.to_state, s.configuration) in unverified)
 
     def verify_by_simulation(self, plan: Plan, seed: int = 0) -> "VerificationResult | None":
         """Run ``plan`` ``settings.simulation_trials`` times on the pymunk rig at friction ``mu_max``.
@@ -543,25 +605,34 @@ class Planner:
         limits = self.settings.limits
         return limits.phi_min <= point[0] <= limits.phi_max and limits.beta_min <= point[1] <= limits.beta_max
 
+    def _endpoint_shadow(self, state: StateId, which: str, code: PlanError) -> Shadow:
+        """The shadow of the ``which`` ("start" or "goal") state; error ``code`` when it is empty."""
+        shadow = self.shadow(state)
+        if shadow.is_empty:
+            raise PlanningError(code, f"{which} state {state} is never stable within the device limits")
+        return shadow
+
+    def _requested_point(self, configuration: Sequence[float], which: str, code: PlanError) -> Point:
+        """A requested ``which`` ("start" or "goal") configuration: finite (else ``code``) and within the limits."""
+        point = tuple(map(float, configuration))
+        if not all(map(math.isfinite, point)):
+            raise PlanningError(code, f"{which} configuration must be finite numbers")
+        if not self._within_limits(point):
+            raise PlanningError(PlanError.OUT_OF_LIMITS,
+                                f"{which} configuration phi={point[0]:.4f}, beta={point[1]:.4f} is outside the "
+                                f"device limits {self.settings.limits.describe()}")
+        return point
+
     def _start_points(self, request: PlanRequest) -> list[Point]:
         """The configurations the joint path starts with (two for a flat start: flat, then inside)."""
-        shadow = self.shadow(request.start)
-        if shadow.is_empty:
-            raise PlanningError(PlanError.INVALID_START,
-                                f"start state {request.start} is never stable within the device limits")
+        shadow = self._endpoint_shadow(request.start, "start", PlanError.INVALID_START)
         if request.flat_start:
             return self._flat_start(request.start, shadow, None if request.start_configuration is None
                                     else request.start_configuration[0])
         if request.start_configuration is None:
             point = self._interior(shadow)
             return [point]
-        point = tuple(map(float, request.start_configuration))
-        if not all(map(math.isfinite, point)):
-            raise PlanningError(PlanError.INVALID_START, "start configuration must be finite numbers")
-        if not self._within_limits(point):
-            raise PlanningError(PlanError.OUT_OF_LIMITS,
-                                f"start configuration phi={point[0]:.4f}, beta={point[1]:.4f} is outside the "
-                                f"device limits {self.settings.limits.describe()}")
+        point = self._requested_point(request.start_configuration, "start", PlanError.INVALID_START)
         check = mechanics.check_state(self.part, request.start, point[0], point[1],
                                       self.settings.limits.palm_length)
         if not check.stable:
@@ -604,25 +675,19 @@ class Planner:
         return [(phi0, float(flat[index])), (phi0, inside)]
 
     def _interior(self, shadow: Shadow) -> Point:
-        extent = shadow.phi_extent
-        point = _best_interior_point(shadow, np.linspace(extent[0], extent[1], 61), self.settings.clearance)
-        if point is None:
-            raise PlanningError(PlanError.INVALID_GOAL, f"state {shadow.state} has an empty shadow")
-        return point
+        """A point well inside ``shadow`` (the default start or goal; cached per state)."""
+        if shadow.state not in self._interiors:
+            extent = shadow.phi_extent
+            point = _best_interior_point(shadow, np.linspace(extent[0], extent[1], 61), self.settings.clearance)
+            if point is None:
+                raise PlanningError(PlanError.INVALID_GOAL, f"state {shadow.state} has an empty shadow")
+            self._interiors[shadow.state] = point
+        return self._interiors[shadow.state]
 
     def _goal_point(self, request: PlanRequest) -> Point:
-        shadow = self.shadow(request.goal)
-        if shadow.is_empty:
-            raise PlanningError(PlanError.INVALID_GOAL,
-                                f"goal state {request.goal} is never stable within the device limits")
+        shadow = self._endpoint_shadow(request.goal, "goal", PlanError.INVALID_GOAL)
         if request.goal_configuration is not None:
-            point = tuple(map(float, request.goal_configuration))
-            if not all(map(math.isfinite, point)):
-                raise PlanningError(PlanError.INVALID_GOAL, "goal configuration must be finite numbers")
-            if not self._within_limits(point):
-                raise PlanningError(PlanError.OUT_OF_LIMITS,
-                                    f"goal configuration phi={point[0]:.4f}, beta={point[1]:.4f} is outside the "
-                                    f"device limits {self.settings.limits.describe()}")
+            point = self._requested_point(request.goal_configuration, "goal", PlanError.INVALID_GOAL)
             if not bool(shadow.contains(*point)):
                 raise PlanningError(PlanError.INVALID_GOAL,
                                     f"goal state {request.goal} is not stable at phi={point[0]:.4f}, "
@@ -674,6 +739,32 @@ class Planner:
             return best
         return replace(best, score=best.score - _UNVERIFIED_SCORE_OFFSET)
 
+    def _approach(self, arc: TransitionArc, q: float) -> "_Side | None":
+        """The boundary point of ``arc`` at ``q`` and the approach point inside the source shadow, or None.
+
+        The approach lies ``min(clearance, half the shadow's depth there)`` back from the boundary
+        along the motion's axis; None when that is under 1e-4 rad or outside the shadow.
+        """
+        shadow = self.shadow(arc.source)
+        boundary = arc.boundary_point(q)
+        axis = 1 if arc.motion.is_tilt else 0
+        sign = 1.0 if arc.motion in (Motion.TILT_UP, Motion.OPEN) else -1.0
+        depth = min(self.settings.clearance, 0.5 * self._depth_inside(shadow, boundary, axis, sign))
+        side = _Side(boundary, axis, sign, depth)
+        if depth <= 1e-4 or not bool(shadow.contains(*side.approach)):
+            return None
+        return side
+
+    def _falls_into(self, arc: TransitionArc, points: Sequence[Point]) -> list[mechanics.FallResult] | None:
+        """The falls from ``points`` when all of them reach the arc's target, stable there; else None."""
+        falls = []
+        for phi, beta in points:        # stops at the first fall that misses
+            fall = mechanics.release_from_state(self.part, arc.source, phi, beta, self.settings.limits.palm_length)
+            if fall.outcome != mechanics.OUTCOME_FALL or fall.target != arc.target or not fall.target_stable:
+                return None
+            falls.append(fall)
+        return falls
+
     def _crossing_at(self, arc: TransitionArc, q: float, mu_max: float) -> Crossing | None:
         """Crossing of ``arc`` at other-joint value ``q``, or None when no overshoot works there.
 
@@ -681,37 +772,32 @@ class Planner:
         arc's target, stable there, with a positive or (at worst) the same-signed margin, and
         the target must stay stable from the boundary to the overshoot point.
         """
-        source, target, motion = arc.source, arc.target, arc.motion
-        shadow, target_shadow = self.shadow(source), self.shadow(target)
-        boundary = arc.boundary_point(q)
-        axis = 1 if motion.is_tilt else 0
-        sign = 1.0 if motion in (Motion.TILT_UP, Motion.OPEN) else -1.0
-        depth = min(self.settings.clearance, 0.5 * self._depth_inside(shadow, boundary, axis, sign))
-        if depth <= 1e-4:
+        side = self._approach(arc, q)
+        if side is None:
             return None
-        approach = list(boundary)
-        approach[axis] -= sign * depth
-        approach = (float(approach[0]), float(approach[1]))
-        if not bool(shadow.contains(*approach)):
-            return None
-        palm_length = self.settings.limits.palm_length
+        target_shadow = self.shadow(arc.target)
         for overshoot in self._overshoots(mu_max):
-            landing = arc.release_point(q, float(overshoot))
+            landing = side.past(float(overshoot))
             if not self._within_limits(landing):
                 break
-            lets_go = [arc.release_point(q, float(x)) for x in np.linspace(1e-6, overshoot, 4)]
-            falls = [mechanics.release_from_state(self.part, source, p[0], p[1], palm_length) for p in lets_go]
-            if any(f.outcome != mechanics.OUTCOME_FALL or f.target != target or not f.target_stable for f in falls):
-                continue
-            if not _segment_inside(target_shadow, lets_go[0], landing, 0.0, step=0.002) \
+            lets_go = [side.past(float(x)) for x in np.linspace(1e-6, overshoot, 4)]
+            if not _segments_inside(target_shadow, lets_go[0], [landing], 0.0, step=0.002)[0] \
                     or not bool(target_shadow.contains(*landing)):
                 continue
-            margin = float(min(f.energy_margin for f in falls))
-            landing_clearance = float(target_shadow.tilt_clearance(*landing))
-            score = (min(margin / self.part.radius, 0.2) + 0.05 * min(landing_clearance, self.settings.clearance)
-                     + 0.05 * depth)
-            return Crossing(source, target, motion, approach, boundary, landing, margin, score)
+            falls = self._falls_into(arc, lets_go)
+            if falls is None:
+                continue
+            return self._scored(arc, side, landing, falls)
         return None
+
+    def _scored(self, arc: TransitionArc, side: "_Side", landing: Point,
+                falls: Sequence[mechanics.FallResult]) -> Crossing:
+        """The crossing landing at ``landing``, scored by its smallest margin and its clearances."""
+        margin = float(min(f.energy_margin for f in falls))
+        landing_clearance = float(self.shadow(arc.target).tilt_clearance(*landing))
+        score = (min(margin / self.part.radius, 0.2) + 0.05 * min(landing_clearance, self.settings.clearance)
+                 + 0.05 * side.depth)
+        return Crossing(arc.source, arc.target, arc.motion, side.approach, side.boundary, landing, margin, score)
 
     def _friction_crossing_at(self, arc: TransitionArc, q: float, mu_max: float) -> Crossing | None:
         """A crossing of ``arc`` at ``q`` that works for every friction up to ``mu_max``, or None.
@@ -726,32 +812,34 @@ class Planner:
         ``friction_hinge_clearance`` from the hinge at the overshoot, and the part turns by at
         least 0.05 rad.
         """
-        settings = self.settings
-        source, target, motion = arc.source, arc.target, arc.motion
-        shadow, target_shadow = self.shadow(source), self.shadow(target)
-        boundary = arc.boundary_point(q)
-        axis = 1 if motion.is_tilt else 0
-        sign = 1.0 if motion in (Motion.TILT_UP, Motion.OPEN) else -1.0
-        depth = min(settings.clearance, 0.5 * self._depth_inside(shadow, boundary, axis, sign))
-        approach = list(boundary)
-        approach[axis] -= sign * depth
-        approach = (float(approach[0]), float(approach[1]))
-        if depth <= 1e-4 or not bool(shadow.contains(*approach)):
+        side = self._approach(arc, q)
+        if side is None:
             return None
+        settings = self.settings
+        source, target, target_shadow = arc.source, arc.target, self.shadow(arc.target)
         part, palm_length = self.part, settings.limits.palm_length
         overshoots = 1e-6 + _LETGO_STEP * np.arange(int((settings.max_overshoot - 1e-6) // _LETGO_STEP) + 1)
         offsets = np.arange(0.002, overshoots[-1] + 1e-9, 0.002)
         direction = np.zeros(2)
-        direction[axis] = sign
-        line = np.asarray(boundary) + offsets[:, None] * direction
+        direction[side.axis] = side.sign
+        line = np.asarray(side.boundary) + offsets[:, None] * direction
         in_target = np.logical_and.accumulate(target_shadow.contains(line[:, 0], line[:, 1]))
         line_index = np.searchsorted(offsets, overshoots, side="right") - 1
         mus = np.unique(np.round(np.append(np.arange(_MU_STEP, mu_max, _MU_STEP), mu_max), 9))
         points: list[Point] = []
         falls: list[mechanics.FallResult] = []
         flush: list[float] = []
+        holds: list[NDArray[np.bool_]] = []       # per let-go point: can each friction value of mus hold it
+        can_stop: dict[tuple[int, int], bool] = {}
+
+        def stops(i: int, j: int) -> bool:
+            """True when friction ``mus[j]`` can stop the fall from let-go point ``i`` (memoised)."""
+            if (i, j) not in can_stop:
+                can_stop[i, j] = _fall_can_stop(part, *points[i], flush[i], falls[i], float(mus[j]))
+            return can_stop[i, j]
+
         for overshoot, index in zip(overshoots, line_index):
-            point = arc.release_point(q, float(overshoot))
+            point = side.past(float(overshoot))
             if not self._within_limits(point) or (index >= 0 and not in_target[index]):
                 return None
             fall = mechanics.release_from_state(part, source, point[0], point[1], palm_length)
@@ -770,17 +858,15 @@ class Planner:
                     < settings.friction_hinge_clearance * part.radius - 1e-9 * part.radius \
                     or _friction_can_hold(part, point[0], point[1], psi, settings.friction_release_factor * mu_max)[0]:
                 continue
-            table = np.array(points)
-            holds = _friction_can_hold(part, np.repeat(table[:, 0], len(mus)), np.repeat(table[:, 1], len(mus)),
-                                       np.repeat(flush, len(mus)), np.tile(mus, len(points))).reshape(-1, len(mus))
-            let_go = np.argmin(holds, axis=0)       # where a part with each friction value lets go
-            if any(_fall_can_stop(part, *points[i], flush[i], falls[i], mu) for i, mu in zip(let_go, mus)):
+            table = np.array(points[len(holds):])
+            count = len(table)
+            holds += list(_friction_can_hold(part, np.repeat(table[:, 0], len(mus)), np.repeat(table[:, 1], len(mus)),
+                                             np.repeat(flush[len(holds):], len(mus)),
+                                             np.tile(mus, count)).reshape(count, len(mus)))
+            let_go = np.argmin(np.array(holds), axis=0)       # where a part with each friction value lets go
+            if any(stops(i, j) for j, i in enumerate(let_go.tolist())):
                 continue
-            margin = float(min(f.energy_margin for f in falls))
-            landing_clearance = float(target_shadow.tilt_clearance(*point))
-            score = (min(margin / part.radius, 0.2) + 0.05 * min(landing_clearance, settings.clearance)
-                     + 0.05 * depth)
-            return Crossing(source, target, motion, approach, boundary, point, margin, score)
+            return self._scored(arc, side, point, falls)
         return None
 
     @staticmethod
@@ -806,38 +892,64 @@ class Planner:
             return distance + 1e-3 + penalty
         return 1.0 + 0.02 / max(crossing.score, 1e-3) + 0.05 * distance + penalty
 
-    def _search(self, request: PlanRequest, start_points: list[Point], goal_point: Point,
-                crossings: Sequence[Crossing]):
-        """Cheapest crossing sequence whose in-shadow paths exist; None when there is none."""
-        start_node, goal_node = ("start",), ("goal",)
-        search = nx.DiGraph()
+    def _search(self, request: PlanRequest, start_points: list[Point], goal_point: Point, positive_only: bool):
+        """Cheapest crossing sequence whose in-shadow paths exist; None when there is none.
+
+        Dijkstra over the crossings (nodes) from a start node to a goal node; the edges between
+        crossings and their costs are the same for every request and cached per crossing list
+        and objective (:meth:`_crossing_edges`); ``positive_only`` keeps the crossings with positive
+        energy margins. Each edge that a leg cannot realise is dropped
+        and the search repeated.
+        """
+        crossings = self._candidates(request.mu_max, positive_only)
+        successors = self._crossing_edges(request.mu_max, positive_only, request.objective)
         entry = start_points[-1]
-        by_source: dict[StateId, list[int]] = {}
-        for i, c in enumerate(crossings):
-            by_source.setdefault(c.source, []).append(i)
 
-        def connect(node, state: StateId, point: Point) -> None:
-            if state == request.goal:
-                search.add_edge(node, goal_node, weight=self._cost(request.objective, _NO_CROSSING,
-                                                                    math.dist(point, goal_point)) - 1.0)
-            for i in by_source.get(state, []):
-                c = crossings[i]
-                distance = math.dist(point, c.approach) + math.dist(c.approach, c.overshoot)
-                search.add_edge(node, i, weight=self._cost(request.objective, c, distance))
+        def goal_cost(point: Point) -> float:
+            return self._cost(request.objective, _NO_CROSSING, math.dist(point, goal_point)) - 1.0
 
-        connect(start_node, request.start, entry)
-        for i, c in enumerate(crossings):
-            connect(i, c.target, c.overshoot)
+        start_edges = [(_GOAL_NODE, goal_cost(entry))] if request.start == request.goal else []
+        start_edges += [(i, self._cost(request.objective, c, math.dist(entry, c.approach)
+                                       + math.dist(c.approach, c.overshoot)))
+                        for i, c in enumerate(crossings) if c.source == request.start]
+        goal_edges = {i: goal_cost(c.overshoot) for i, c in enumerate(crossings) if c.target == request.goal}
+
+        def edges(node: int) -> list[tuple[int, float]]:
+            if node == _START_NODE:
+                return start_edges
+            return ([(_GOAL_NODE, goal_edges[node])] if node in goal_edges else []) + successors[node]
+
+        removed: set[tuple[int, int]] = set()
         for _ in range(MAX_SEARCH_ROUNDS):
-            try:
-                nodes = nx.shortest_path(search, start_node, goal_node, weight="weight")
-            except (nx.NetworkXNoPath, nx.NodeNotFound):   # NodeNotFound: no edge reaches the goal at all
+            nodes = _shortest_path(edges, removed)
+            if nodes is None:
                 return None
             try:
                 return self._build(request, start_points, goal_point, [crossings[n] for n in nodes[1:-1]])
             except _BrokenLeg as broken:
-                search.remove_edge(nodes[broken.leg], nodes[broken.leg + 1])
+                removed.add((nodes[broken.leg], nodes[broken.leg + 1]))
         return None
+
+    def _candidates(self, mu_max: float, positive_only: bool) -> list[Crossing]:
+        """The crossings for ``mu_max``, or only those with positive energy margins (cached)."""
+        key = (round(float(mu_max), 6), positive_only)
+        if key not in self._candidate_lists:
+            crossings = self.crossings(mu_max)
+            self._candidate_lists[key] = [c for c in crossings if c.margin > 0.0] if positive_only else crossings
+        return self._candidate_lists[key]
+
+    def _crossing_edges(self, mu_max: float, positive_only: bool, objective: Objective) -> list[_Edges]:
+        """Per crossing of :meth:`_candidates`, the (next crossing, cost) edges out of its overshoot (cached)."""
+        key = (round(float(mu_max), 6), positive_only, objective)
+        if key not in self._edges:
+            crossings = self._candidates(mu_max, positive_only)
+            by_source: dict[StateId, list[int]] = {}
+            for i, c in enumerate(crossings):
+                by_source.setdefault(c.source, []).append(i)
+            self._edges[key] = [[(j, self._cost(objective, crossings[j], math.dist(c.overshoot, crossings[j].approach)
+                                                + math.dist(crossings[j].approach, crossings[j].overshoot)))
+                                 for j in by_source.get(c.target, [])] for c in crossings]
+        return self._edges[key]
 
     def _build(self, request: PlanRequest, start_points: list[Point], goal_point: Point,
                chosen: list[Crossing]):
@@ -855,7 +967,7 @@ class Planner:
             steps.append(PlanStep(state, state, Motion.STABLE_MOVE, point, 0.0))
         legs = [(c.approach, c) for c in chosen] + [(goal_point, None)]
         for leg, (target_point, crossing) in enumerate(legs):
-            path = stable_path(self.shadow(state), point, target_point, self.settings.clearance)
+            path = self._stable_path(state, point, target_point)
             if path is None:
                 raise _BrokenLeg(leg)
             if math.dist(point, target_point) > 1e-9:
@@ -877,6 +989,17 @@ class Planner:
                                   max(len(planned) - 1, 0)))
         return steps, waypoints, holds
 
+    def _stable_path(self, state: StateId, start: Point, end: Point) -> list[Point] | None:
+        """:func:`stable_path` in ``state``'s shadow with the planner's clearance (cached)."""
+        key = (state, start, end)
+        if key not in self._paths:
+            if len(self._paths) >= _CACHE_SIZE:
+                self._paths.clear()
+            path = stable_path(self.shadow(state), start, end, self.settings.clearance)
+            self._paths[key] = None if path is None else tuple(path)
+        cached = self._paths[key]
+        return None if cached is None else list(cached)
+
     def _timed(self, steps: list[PlanStep], trajectory: JointTrajectory) -> list[PlanStep]:
         """Steps with start and end times read off the trajectory."""
         timed, t = [], 0.0
@@ -895,6 +1018,41 @@ class Planner:
                     f"transitions within the device limits leads there{hint}")
         return (f"goal state {request.goal} is in the graph's reach from {request.start}, but no sequence of "
                 f"transitions could be realised inside the shadows with a verified replay")
+
+
+_START_NODE, _GOAL_NODE = -1, -2
+
+
+def _shortest_path(edges: Callable[[int], Sequence[tuple[int, float]]],
+                   removed: set[tuple[int, int]]) -> list[int] | None:
+    """Dijkstra from the start node to the goal node over ``edges(node)`` without the ``removed`` edges.
+
+    Ties go to the node pushed first, in edge order, as in networkx's Dijkstra.
+    """
+    done: set[int] = set()
+    best: dict[int, float] = {_START_NODE: 0.0}
+    previous: dict[int, int] = {}
+    order = itertools.count(1)
+    fringe: list[tuple[float, int, int]] = [(0.0, 0, _START_NODE)]
+    while fringe:
+        distance, _, node = heapq.heappop(fringe)
+        if node in done:
+            continue
+        done.add(node)
+        if node == _GOAL_NODE:
+            path = [node]
+            while path[-1] in previous:
+                path.append(previous[path[-1]])
+            return path[::-1]
+        for successor, cost in edges(node):
+            if successor in done or (node, successor) in removed:
+                continue
+            total = distance + cost
+            if successor not in best or total < best[successor]:
+                best[successor] = total
+                previous[successor] = node
+                heapq.heappush(fringe, (total, next(order), successor))
+    return None
 
 
 def _time_at(trajectory: JointTrajectory, point: Point, after: float) -> float:
