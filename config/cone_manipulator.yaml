@@ -24,6 +24,9 @@ cone_planner:
     # mu_max, sized (up to max_overshoot) so that friction cannot hold the part.
     min_overshoot: 0.03
     max_overshoot: 0.4
+    # Simulated trials that check each plan on the pymunk rig at friction mu_max
+    # before it is returned (0: off, for speed; a trial takes about 0.3 s).
+    simulation_trials: 0
     default_objective: most_robust
     default_mu_max: 0.0
     joint_names: [hinge, tilt]

@@ -102,6 +102,11 @@ def test_verification_by_simulation_and_the_planner_hook(paper_plan):
     assert result.successes == sum(r.success for r in result.results) == 2 and result.passed
     with pytest.raises(ValueError, match="trials"):
         ex.verify_plan_by_simulation(checked, paper_plan, 0, 0.1)
+    # With simulation_trials > 0 the planner checks every plan before it returns it.
+    assert paper_plan.simulation is None
+    planned = checked.plan(paper_plan.request)
+    assert planned.simulation is not None and planned.simulation.trials == 2 and planned.simulation.passed
+    assert not any("simulation check" in w for w in planned.warnings)
 
 
 def test_the_simulate_command_writes_json_csv_and_png(tmp_path, capsys):

@@ -262,7 +262,8 @@ class Plan:
         final_state, final_theta, final_configuration: where the part ends, by the model.
         warnings: e.g. that no plan with positive energy margins exists, or which transitions are
             not friction-verified for ``mu_max`` (:meth:`Planner.unverified_transitions`).
-        planning_time: seconds spent planning.
+        planning_time: seconds spent planning (the simulation check, if any, not included).
+        simulation: the simulated check of the plan (``settings.simulation_trials`` > 0), else None.
     """
 
     request: PlanRequest
@@ -273,6 +274,7 @@ class Plan:
     final_theta: float
     warnings: tuple[str, ...] = ()
     planning_time: float = 0.0
+    simulation: "VerificationResult | None" = None
 
     @property
     def duration(self) -> float:
@@ -495,7 +497,7 @@ class Planner:
     # -- public API -----------------------------------------------------------------------------
 
     def plan(self, request: PlanRequest) -> Plan:
-        """A verified plan for ``request``.
+        """A verified plan for ``request``; with ``settings.simulation_trials`` > 0 also checked on the rig.
 
         Raises:
             PlanningError: invalid start or goal, out of limits, or unreachable (with the reason).
@@ -526,8 +528,15 @@ class Planner:
                                        sample_period=self.settings.sample_period, merge_collinear=True)
         steps = self._timed(steps, trajectory)
         final_theta = mechanics.rest_pose(self.part, request.goal, *waypoints[-1]).theta
-        return Plan(request, tuple(steps), np.array(waypoints), trajectory, request.goal, final_theta,
+        plan = Plan(request, tuple(steps), np.array(waypoints), trajectory, request.goal, final_theta,
                     tuple(warnings), time.perf_counter() - began)
+        check = self.verify_by_simulation(plan)
+        if check is None:
+            return plan
+        if not check.passed:
+            warnings.append(f"simulation check: only {check.successes} of {check.trials} simulated trials at "
+                            f"mu = {check.mu:g} reached the goal")
+        return replace(plan, warnings=tuple(warnings), simulation=check)
 
     def crossings(self, mu_max: float = 0.0) -> list[Crossing]:
         """The best crossing of every arc of the graph for a friction bound (cached per mu_max)."""

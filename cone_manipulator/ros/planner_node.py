@@ -120,7 +120,7 @@ _CODES = Reorient.Response
 _LIMIT_NAMES = ("phi_min", "phi_max", "beta_min", "beta_max", "palm_length", "forbid_hinge_crossing")
 #: Parameters that make the planner settings (a change empties the planner cache).
 SETTINGS_NAMES = _LIMIT_NAMES + ("max_velocity", "max_acceleration", "settle_time", "clearance",
-                                 "min_overshoot", "max_overshoot")
+                                 "min_overshoot", "max_overshoot", "simulation_trials")
 
 
 _DEFAULT_SETTINGS = PlannerSettings()
@@ -149,6 +149,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   0.0, 1.0),
     ParameterSpec("max_overshoot", _DEFAULT_SETTINGS.max_overshoot, "largest overshoot past a boundary, rad",
                   0.0, 1.0),
+    ParameterSpec("simulation_trials", _DEFAULT_SETTINGS.simulation_trials,
+                  "simulated trials (pymunk rig, friction mu_max) that check each plan before it is returned; "
+                  "0: off, for speed", 0, 1000),
     ParameterSpec("default_objective", Objective.MOST_ROBUST.name.lower(),
                   "objective of requests with objective 0: most_robust, fewest_transitions or shortest_motion"),
     ParameterSpec("default_mu_max", 0.0, "friction bound of requests with mu_max 0", 0.0, 10.0),
@@ -579,6 +582,9 @@ class ConePlannerNode(Node):
     def _plan_summary(plan: Plan) -> str:
         text = (f"plan: {len(plan.steps)} steps, {len(plan.transitions)} transitions, {plan.duration:.2f} s, "
                 f"planned in {1e3 * plan.planning_time:.1f} ms")
+        if plan.simulation is not None:
+            text += (f"; simulation check: {plan.simulation.successes}/{plan.simulation.trials} trials at "
+                     f"mu = {plan.simulation.mu:g} reached the goal")
         return text + "".join(f"; warning: {w}" for w in plan.warnings)
 
     def _succeed(self, response, message: str):
