@@ -49,6 +49,13 @@ def add_part_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--part-file", type=Path, help="YAML file with one part (vertices, center_of_gravity)")
 
 
+def add_state_arguments(parser: argparse.ArgumentParser, flat_start_help: str) -> None:
+    """``--from EDGE/PALM --to EDGE/PALM [--flat-start]``, shared by plan and reorient."""
+    parser.add_argument("--from", dest="start", required=True, help="start state EDGE/PALM")
+    parser.add_argument("--to", dest="goal", required=True, help="goal state EDGE/PALM")
+    parser.add_argument("--flat-start", action="store_true", help=flat_start_help)
+
+
 def part_from_arguments(args: argparse.Namespace) -> Part:
     """The part the command line names."""
     if args.part:
@@ -108,10 +115,7 @@ def cli_main(argv: Sequence[str]) -> int:
     parser = argparse.ArgumentParser(prog="cone-manipulator plan", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     add_part_arguments(parser)
-    parser.add_argument("--from", dest="start", required=True, help="start state EDGE/PALM")
-    parser.add_argument("--to", dest="goal", required=True, help="goal state EDGE/PALM")
-    parser.add_argument("--flat-start", action="store_true",
-                        help="the paper's start: the start palm horizontal, the part lying on that edge")
+    add_state_arguments(parser, "the paper's start: the start palm horizontal, the part lying on that edge")
     parser.add_argument("--start-config", nargs=2, type=float, metavar=("PHI", "BETA"),
                         help="cone configuration of the start state (default: well inside its shadow)")
     parser.add_argument("--goal-theta", type=float, help="exact world orientation at the goal, rad")

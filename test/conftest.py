@@ -80,6 +80,17 @@ ROS_ENV: dict[str, str] = dict(os.environ)
 
 #: The repository's root folder.
 REPO_ROOT = Path(__file__).resolve().parents[1]
+#: The shared conformance vectors (the shared/ folder beside the checkout).
+CONFORMANCE_VECTORS = REPO_ROOT.parent / "shared" / "conformance" / "cone_model_v1.json"
+
+
+def conformance_parts() -> list[dict]:
+    """The parts of the shared conformance vectors (the test is skipped when they are not there)."""
+    import json
+
+    if not CONFORMANCE_VECTORS.exists():
+        pytest.skip(f"conformance vectors not found at {CONFORMANCE_VECTORS} (the shared/ folder beside the checkout)")
+    return json.loads(CONFORMANCE_VECTORS.read_text())["parts"]
 
 
 def pytest_configure(config):

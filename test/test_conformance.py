@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 
 from cone_manipulator.core.conformance import ConformanceFileError, check_vectors, cli_main
-
-VECTORS = Path(__file__).resolve().parents[2] / "shared" / "conformance" / "cone_model_v1.json"
+from conftest import CONFORMANCE_VECTORS as VECTORS
 
 needs_vectors = pytest.mark.skipif(not VECTORS.exists(), reason=f"conformance vectors not found at {VECTORS} "
                                    "(the shared/ folder beside the checkout)")

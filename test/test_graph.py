@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import re
 import struct
@@ -19,10 +18,10 @@ from cone_manipulator.core.graph import (HINGE_CROSSING_REASON, ArcOutcome, Devi
 from cone_manipulator.core.mechanics import Condition, check_state
 from cone_manipulator.core.part import load_parts_library, make_part
 from cone_manipulator.core.regions import BoundaryKind
+from conftest import conformance_parts
 
 REPO = Path(__file__).resolve().parents[1]
 LIBRARY = load_parts_library()
-CONFORMANCE = Path("/work/shared/conformance/cone_model_v1.json")
 
 
 @pytest.fixture(scope="module")
@@ -204,11 +203,8 @@ def test_corner_arcs_exist_only_when_the_cone_is_wider_than_the_vertex():
 
 def test_conformance_exits_match_the_tilt_arcs():
     """The conformance vectors' exits at fixed phi: outcome and target of the tilt arcs there."""
-    if not CONFORMANCE.exists():
-        pytest.skip("conformance vectors not available")
-    document = json.loads(CONFORMANCE.read_text())
     checked = 0
-    for entry in document["parts"]:
+    for entry in conformance_parts():
         part = make_part(entry["polygon"], name=entry["name"])
         limits = DeviceLimits(phi_min=0.01, phi_max=math.pi - 0.01, beta_min=-1.5, beta_max=1.5,
                               palm_length=entry["palm_length"], forbid_hinge_crossing=False)

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,12 +14,12 @@ from cone_manipulator.core.part import load_parts_library, make_part
 from cone_manipulator.core.regions import (BETA_DOMAIN, PHI_DOMAIN, BoundaryCurve, BoundaryKind, PhiBoundary, Side,
                                            compute_shadow, compute_shadows, palm_limit_openings, slope_bounds,
                                            solve_brackets, states_at, support_switch_openings)
+from conftest import conformance_parts
 
 PALM_LENGTH = 0.25
 #: A boundary is exact when the condition changes within this on either side of it (rad).
 EXACT = 1e-9
 LIBRARY = load_parts_library()
-CONFORMANCE = Path("/work/shared/conformance/cone_model_v1.json")
 
 #: What check_state reports just outside a boundary of each kind.
 OUTSIDE = {BoundaryKind.CATCH: Condition.NOT_CAUGHT, BoundaryKind.LEFT_SLOPE: Condition.NOT_MINIMUM,
@@ -181,11 +179,8 @@ def test_infinite_palm_shadow_reaches_the_narrow_end_of_the_domain():
 
 def test_matches_the_conformance_vectors_stable_intervals():
     """The independent implementation's stable beta intervals at fixed phi (interval ends to 1e-5)."""
-    if not CONFORMANCE.exists():
-        pytest.skip("conformance vectors not available")
-    document = json.loads(CONFORMANCE.read_text())
     checked = 0
-    for entry in document["parts"]:
+    for entry in conformance_parts():
         part = make_part(entry["polygon"], name=entry["name"])
         shadows = compute_shadows(part, entry["palm_length"], beta_range=(-1.5, 1.5))
         for boundary in entry["tilt_boundaries"]:

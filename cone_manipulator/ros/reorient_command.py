@@ -32,8 +32,8 @@ from rclpy.signals import SignalHandlerOptions
 
 from cone_manipulator.core.part import InvalidPartError, Part
 from cone_manipulator.core.planner import Objective, PlanRequest
-from cone_manipulator.plan_command import add_part_arguments, describe_plan, parse_state, part_from_arguments, \
-    plan_to_dict
+from cone_manipulator.plan_command import (add_part_arguments, add_state_arguments, describe_plan, parse_state,
+                                           part_from_arguments, plan_to_dict)
 from cone_manipulator.ros.conversions import object_state_from_msg, part_to_msg, plan_from_response, \
     plan_request_to_msg
 
@@ -51,11 +51,8 @@ def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cone-manipulator reorient", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     add_part_arguments(parser)
-    parser.add_argument("--from", dest="start", required=True, help="start state EDGE/PALM")
-    parser.add_argument("--to", dest="goal", required=True, help="goal state EDGE/PALM")
-    parser.add_argument("--flat-start", action="store_true",
-                        help="the part lies on the start edge on that palm held flat (executing: the palm must be "
-                             "flat now)")
+    add_state_arguments(parser, "the part lies on the start edge on that palm held flat (executing: the palm must "
+                                "be flat now)")
     parser.add_argument("--execute", action="store_true",
                         help="run the plan on the device (or simulator) and report the observed final state")
     parser.add_argument("--goal-theta", type=float, help="exact world orientation at the goal, rad")
