@@ -21,9 +21,10 @@ cone_planner:
     # Wanted tilt clearance of stable moves from shadow boundaries, rad.
     clearance: 0.05
     # Overshoot past a boundary, rad: at least min_overshoot; with a friction bound
-    # mu_max, sized (up to max_overshoot) so that friction cannot hold the part.
+    # mu_max, sized (up to max_overshoot) so that friction cannot hold the part, with
+    # a settle pause min_overshoot past the boundary (where a slippery part falls).
     min_overshoot: 0.03
-    max_overshoot: 0.4
+    max_overshoot: 0.8
     # Simulated trials that check each plan on the pymunk rig at friction mu_max
     # before it is returned (0: off, for speed; a trial takes about 0.3 s).
     simulation_trials: 0

@@ -219,3 +219,32 @@ def test_segment_replay_memo_matches_one_replay_of_all_samples() -> None:
         assert len(whole.transitions) == len(plan.transitions)
         checked += 1
     assert checked >= 4
+
+
+def _pauses_before_transitions(plan, settle_time: float) -> list[bool]:
+    """For each transition: is the path at rest for a settle time at a waypoint on its way to the overshoot?"""
+    waypoints, times = plan.waypoints, plan.trajectory.waypoint_times
+    paused = []
+    for step in plan.transitions:
+        k = int(np.flatnonzero(np.all(np.abs(waypoints - step.configuration) < 1e-12, axis=1))[0])
+        before = waypoints[k - 1]
+        during = np.linspace(times[k - 1], times[k - 1] + settle_time, 9)
+        at_rest = np.allclose(plan.trajectory.sample(during)[1], 0.0)
+        (dx, dy), (ex, ey) = step.configuration - before, waypoints[k - 2] - before
+        on_the_way = abs(dx * ey - dy * ex) < 1e-9          # the pause lies on the line of the crossing
+        paused.append(at_rest and on_the_way)
+    return paused
+
+
+def test_crossings_with_friction_pause_just_past_the_boundary() -> None:
+    """With mu_max > 0 the palms stop min_overshoot past each boundary for a settle time, then overshoot.
+
+    A part with little friction falls there with the palms still; without a friction bound there is no pause.
+    """
+    planner = Planner(LIBRARY["example"], SETTINGS)
+    start, goal = mechanics.state_id(planner.part, 0, Palm.LEFT), mechanics.state_id(planner.part, 1, Palm.LEFT)
+    with_friction = planner.plan(PlanRequest(start=start, goal=goal, flat_start=True, mu_max=0.25))
+    _check_plan(planner, with_friction)
+    assert all(_pauses_before_transitions(with_friction, SETTINGS.settle_time))
+    frictionless = planner.plan(PlanRequest(start=start, goal=goal, flat_start=True))
+    assert not any(_pauses_before_transitions(frictionless, SETTINGS.settle_time))

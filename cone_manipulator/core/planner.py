@@ -28,6 +28,12 @@ Choices, and why:
   frictionless rule plus the friction angle, marked unverified; the search
   takes them only when no verified sequence exists
   (:meth:`Planner.unverified_transitions` names them in a plan).
+- With ``mu_max`` > 0 the palms stop ``min_overshoot`` past the boundary for a
+  settle time before they go on to the overshoot (:meth:`Planner._pause_point`):
+  a part with little friction falls there with the palms still. In the rig this
+  turned two more of the example's 56 all-pairs plans robust to mu = 0.25, and
+  with it the longer friction overshoots (``max_overshoot`` 0.8) pass the
+  end-to-end tests at mu = 0 that failed without it.
 - Inside a shadow, paths keep ``clearance`` (rad of tilt) from its boundary
   where the shadow is wide enough, else half its local width.
 """
@@ -985,6 +991,10 @@ class Planner:
                 steps.append(PlanStep(state, state, Motion.STABLE_MOVE, target_point, 0.0))
             if crossing is None:
                 break
+            pause = self._pause_point(crossing) if request.mu_max > 0 else None
+            if pause is not None:
+                waypoints.append(pause)
+                holds.append(self.settings.settle_time)
             waypoints.append(crossing.overshoot)
             holds.append(self.settings.settle_time)
             steps.append(PlanStep(state, crossing.target, crossing.motion, crossing.overshoot, crossing.margin))
@@ -997,6 +1007,21 @@ class Planner:
             raise _BrokenLeg(next((i for i, (p, q) in enumerate(zip(predicted, planned)) if p != q),
                                   max(len(planned) - 1, 0)))
         return steps, waypoints, holds
+
+    def _pause_point(self, crossing: Crossing) -> Point | None:
+        """Where a crossing of a plan with ``mu_max`` > 0 pauses for a settle time (None: no pause).
+
+        A friction-sized overshoot is long (up to ``max_overshoot``); a part with little friction
+        lets go just past the boundary and would fall while the palms still move at speed, which
+        carried it past its target in simulation. Pausing ``min_overshoot`` past the boundary lets
+        such a part fall with the palms still; a part that friction holds there lets go later on.
+        """
+        step = np.subtract(crossing.overshoot, crossing.boundary)
+        length = float(np.linalg.norm(step))
+        if length <= self.settings.min_overshoot + 1e-9:
+            return None
+        pause = np.asarray(crossing.boundary) + step * (self.settings.min_overshoot / length)
+        return float(pause[0]), float(pause[1])
 
     def _stable_path(self, state: StateId, start: Point, end: Point) -> list[Point] | None:
         """:func:`stable_path` in ``state``'s shadow with the planner's clearance (cached)."""
