@@ -28,6 +28,9 @@ cone_planner:
     # Simulated trials that check each plan on the pymunk rig at friction mu_max
     # before it is returned (0: off, for speed; a trial takes about 0.3 s).
     simulation_trials: 0
+    # With mu_max > 0: refuse rather than return a plan whose crossings are not
+    # all friction-verified (such a plan otherwise carries a warning).
+    require_friction_verified: false
     default_objective: most_robust
     default_mu_max: 0.0
     joint_names: [hinge, tilt]

@@ -248,3 +248,27 @@ def test_crossings_with_friction_pause_just_past_the_boundary() -> None:
     assert all(_pauses_before_transitions(with_friction, SETTINGS.settle_time))
     frictionless = planner.plan(PlanRequest(start=start, goal=goal, flat_start=True))
     assert not any(_pauses_before_transitions(frictionless, SETTINGS.settle_time))
+
+
+def test_require_friction_verified_refuses_plans_with_unverified_crossings() -> None:
+    """The strict setting turns the warning into a refusal that names the transitions; verified plans still come."""
+    strict = Planner(LIBRARY["example"], PlannerSettings(require_friction_verified=True))
+    lenient = Planner(LIBRARY["example"], SETTINGS, graph=strict.graph)
+    refused = served = 0
+    for start, goal in itertools.permutations(strict.graph.states, 2):
+        request = PlanRequest(start=start, goal=goal, mu_max=0.25)
+        plan = lenient.plan(request)
+        unverified = lenient.unverified_transitions(plan)
+        if unverified:
+            with pytest.raises(PlanningError) as refusal:
+                strict.plan(request)
+            assert refusal.value.code is PlanError.UNREACHABLE and "friction-verified" in refusal.value.reason
+            assert all(f"{s.from_state.label} -> {s.to_state.label}" in refusal.value.reason for s in unverified)
+            refused += 1
+        else:
+            assert [s.to_state for s in strict.plan(request).steps] == [s.to_state for s in plan.steps]
+            served += 1
+    assert refused and served
+    assert strict.plan(PlanRequest(start=strict.graph.states[0], goal=strict.graph.states[1]))  # no bound: no check
+    with pytest.raises(ValueError, match="require_friction_verified"):
+        PlannerSettings(require_friction_verified="yes")

@@ -135,6 +135,10 @@ class PlannerSettings:
             contacts at the overshoot point, as a fraction of the part's radius (a vertex in the hinge
             wedges with friction when the cone moves on).
         simulation_trials: simulated trials that :meth:`Planner.verify_by_simulation` runs (0: off).
+        require_friction_verified: with ``mu_max`` > 0, refuse (UNREACHABLE, naming the transitions)
+            rather than return a plan whose crossings are not all friction-verified. In the rig the
+            friction-verified plans of the example part all reached their goal up to mu = 0.25; the
+            others carry a warning and about a third of them did.
     """
 
     limits: DeviceLimits = field(default_factory=DeviceLimits)
@@ -151,9 +155,12 @@ class PlannerSettings:
     friction_catch_clearance: float = 0.1
     friction_hinge_clearance: float = 0.1
     simulation_trials: int = 0
+    require_friction_verified: bool = False
 
     def __post_init__(self) -> None:
         """Check the friction settings; ``simulation_trials`` becomes an int."""
+        if not isinstance(self.require_friction_verified, (bool, np.bool_)):
+            raise ValueError(f"require_friction_verified must be true or false, got {self.require_friction_verified!r}")
         trials = self.simulation_trials
         if isinstance(trials, bool) or not float(trials).is_integer() or trials < 0:
             raise ValueError(f"simulation_trials must be a whole number >= 0, got {trials!r}")
@@ -174,7 +181,8 @@ class PlannerSettings:
         unknown = set(values) - known
         if unknown:
             raise ValueError(f"unknown planner settings: {', '.join(sorted(unknown))}")
-        kwargs = {k: (tuple(float(x) for x in v) if k in ("max_velocity", "max_acceleration") else float(v))
+        kwargs = {k: (tuple(float(x) for x in v) if k in ("max_velocity", "max_acceleration")
+                      else v if k == "require_friction_verified" else float(v))
                   for k, v in values.items()}
         settings = cls(limits=DeviceLimits.from_mapping(limit_keys), **kwargs)
         for name in ("settle_time", "clearance", "min_overshoot", "max_overshoot", "replay_step",
@@ -526,6 +534,11 @@ class Planner:
         unverified = self._unverified_steps(request.mu_max, steps)
         if unverified:
             names = ", ".join(f"{s.from_state.label} -> {s.to_state.label}" for s in unverified)
+            if self.settings.require_friction_verified:
+                raise PlanningError(PlanError.UNREACHABLE,
+                                    f"no plan of friction-verified crossings exists for mu_max={request.mu_max:g} "
+                                    f"(require_friction_verified): the best plan needs the transitions {names}, "
+                                    f"whose crossings are not verified to work at friction up to mu_max")
             warnings.append(f"no sequence of friction-verified crossings was found for mu_max={request.mu_max:g}: "
                             f"the transitions {names} are not friction-verified and may fail at friction up to "
                             f"mu_max (the part may stay in its state or stop short of the target)")

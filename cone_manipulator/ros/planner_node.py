@@ -120,7 +120,7 @@ _CODES = Reorient.Response
 _LIMIT_NAMES = ("phi_min", "phi_max", "beta_min", "beta_max", "palm_length", "forbid_hinge_crossing")
 #: Parameters that make the planner settings (a change empties the planner cache).
 SETTINGS_NAMES = _LIMIT_NAMES + ("max_velocity", "max_acceleration", "settle_time", "clearance",
-                                 "min_overshoot", "max_overshoot", "simulation_trials")
+                                 "min_overshoot", "max_overshoot", "simulation_trials", "require_friction_verified")
 
 
 _DEFAULT_SETTINGS = PlannerSettings()
@@ -152,6 +152,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("simulation_trials", _DEFAULT_SETTINGS.simulation_trials,
                   "simulated trials (pymunk rig, friction mu_max) that check each plan before it is returned; "
                   "0: off, for speed", 0, 1000),
+    ParameterSpec("require_friction_verified", _DEFAULT_SETTINGS.require_friction_verified,
+                  "with mu_max > 0, refuse (UNREACHABLE) rather than return a plan with crossings that are not "
+                  "friction-verified (such plans otherwise carry a warning)"),
     ParameterSpec("default_objective", Objective.MOST_ROBUST.name.lower(),
                   "objective of requests with objective 0: most_robust, fewest_transitions or shortest_motion"),
     ParameterSpec("default_mu_max", 0.0, "friction bound of requests with mu_max 0", 0.0, 10.0),
