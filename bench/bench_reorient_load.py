@@ -1,12 +1,14 @@
 """Load benchmark of the planner node: concurrent plan-only ``~/reorient`` calls, latency percentiles.
 
 Brings up both nodes (``cone-manipulator bringup``'s supervisor, real time, the package's params file) on this
-machine only and in a ROS domain of its own (unless ROS_DOMAIN_ID is set), warms the planner's caches with one
-call per request, then starts CLIENTS client processes (each its own rclpy context and node). After each
-client's first call (Fast DDS answers a new client's first call late, see the README) all of them call
-``/cone_planner/reorient`` CALLS times each, at once, back to back, cycling over REQUESTS; the latency of a call
-is from the request to its answer. Prints p50 / p90 / p99 / max over all calls of each repetition, and the
-medians over the repetitions.
+machine only and in a ROS domain of its own (unless ROS_DOMAIN_ID is set), warms the planner's caches with one call
+per request, then starts CLIENTS client processes (each its own rclpy context and node). After each client's first
+call (Fast DDS answers a new client's first call late, see the README) all of them call ``/cone_planner/reorient``
+CALLS times each, at once, back to back, cycling over REQUESTS; the latency of a call is from the request to its
+answer. Each client waits for its answers in rclpy's EventsExecutor (no polling; its wait costs a fraction of a
+millisecond of CPU, a SingleThreadedExecutor's about 2 ms per call, which 20 clients would take from the node they
+measure on a small machine). Prints p50 / p90 / p99 / max over all calls of each repetition, and the medians over
+the repetitions.
 
 By default the requests repeat, so the node answers them from its answer cache; ``--distinct`` makes every
 call a new request (its start configuration moved by a few microradians), so that every call is planned.
@@ -29,6 +31,10 @@ import numpy as np
 import rclpy
 from cone_manipulator_msgs.msg import ConeConfiguration
 from cone_manipulator_msgs.srv import Reorient
+from rclpy.client import Client
+from rclpy.executors import Executor
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from cone_manipulator.core import mechanics
@@ -71,22 +77,29 @@ def _distinct(message: Reorient.Request, start: tuple[float, float], offset: flo
     return message
 
 
-def _call(node, client, request) -> tuple[float, bool, Reorient.Response | None]:
+def _call(executor: Executor, client: Client, request: Reorient.Request
+          ) -> tuple[float, bool, Reorient.Response | None]:
     began = time.perf_counter()
     future = client.call_async(request)
-    deadline = time.monotonic() + ANSWER_TIMEOUT
-    while not future.done():
-        rclpy.spin_once(node, timeout_sec=0.01)
-        if time.monotonic() > deadline:
-            return time.perf_counter() - began, False, None
+    executor.spin_until_future_complete(future, timeout_sec=ANSWER_TIMEOUT)
+    if not future.done():
+        return time.perf_counter() - began, False, None
     return time.perf_counter() - began, bool(future.result().success), future.result()
+
+
+def _client_node(name: str) -> tuple[Executor, Node, Client]:
+    """A node of its own (in an EventsExecutor) and its ``/cone_planner/reorient`` client."""
+    node = rclpy.create_node(name, start_parameter_services=False)
+    executor = EventsExecutor()
+    executor.add_node(node)
+    return executor, node, node.create_client(Reorient, "/cone_planner/reorient",
+                                              qos_profile=QoSProfile(depth=RESPONSE_QUEUE_DEPTH))
 
 
 def _client(index: int, calls: int, repeats: int, starts, barrier, results) -> None:
     """One client process: connect, first call, then per repetition wait for all and call ``calls`` times."""
     rclpy.init()
-    node = rclpy.create_node(f"load_client_{index}_{os.getpid()}", start_parameter_services=False)
-    client = node.create_client(Reorient, "/cone_planner/reorient", qos_profile=QoSProfile(depth=RESPONSE_QUEUE_DEPTH))
+    executor, node, client = _client_node(f"load_client_{index}_{os.getpid()}")
     messages = _messages()
 
     def request(repeat: int, k: int) -> Reorient.Request:
@@ -99,12 +112,13 @@ def _client(index: int, calls: int, repeats: int, starts, barrier, results) -> N
     try:
         if not client.wait_for_service(timeout_sec=START_TIMEOUT):
             raise RuntimeError("no /cone_planner/reorient")
-        _call(node, client, messages[index % len(messages)])       # discovery's first-call delay
+        _call(executor, client, messages[index % len(messages)])       # discovery's first-call delay
         for repeat in range(repeats):
             barrier.wait()
-            latencies = [_call(node, client, request(repeat, k))[:2] for k in range(calls)]
+            latencies = [_call(executor, client, request(repeat, k))[:2] for k in range(calls)]
             results.put((repeat, index, latencies))
     finally:
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
 
@@ -112,15 +126,14 @@ def _client(index: int, calls: int, repeats: int, starts, barrier, results) -> N
 def _warm_up() -> list[tuple[float, float]] | None:
     """One call per request (each part's graph and crossings); where each plan starts, None on a failure."""
     rclpy.init()
-    node = rclpy.create_node(f"load_warm_up_{os.getpid()}")
-    client = node.create_client(Reorient, "/cone_planner/reorient")
+    executor, node, client = _client_node(f"load_warm_up_{os.getpid()}")
     try:
         if not client.wait_for_service(timeout_sec=START_TIMEOUT):
             print("bench_reorient_load: the planner did not come up", file=sys.stderr)
             return None
         starts = []
         for message in _messages():
-            _, ok, response = _call(node, client, message)
+            _, ok, response = _call(executor, client, message)
             if not ok:
                 print(f"bench_reorient_load: a warm-up request failed: {response and response.message}",
                       file=sys.stderr)
@@ -128,6 +141,7 @@ def _warm_up() -> list[tuple[float, float]] | None:
             starts.append(tuple(response.trajectory.points[0].positions))
         return starts
     finally:
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
 

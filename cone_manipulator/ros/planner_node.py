@@ -34,12 +34,17 @@ configuration (and a flat start's first point) must be within
 :data:`START_TOLERANCE` of the measured joints: the trajectory starts where
 the palms are. ``objective`` 0 and ``mu_max`` 0 take the node's defaults.
 
-Concurrency: a :class:`MultiThreadedExecutor`. Services and the action server
-are in one reentrant callback group, so a plan-only request is served while an
-execution waits; the subscriptions and the estimate timer are in a mutually
-exclusive group of their own and feed a :class:`threading.Condition` on which
-an execution waits (no callback spins). One execution at a time (a lock taken
-without blocking: BUSY otherwise). Planners (each with its transition graph)
+Concurrency: a :class:`SingleThreadedExecutor` (its overhead per request is a
+fraction of a :class:`MultiThreadedExecutor`'s, which rebuilds its wait set in
+contention with its threads), whose thread answers the requests whose answer is
+known (remembered, or an invalid request) and runs the subscriptions and the
+estimate timer; these feed a :class:`threading.Condition` on which an execution
+waits (no callback spins). Everything that takes long (planning, transition
+graphs, executions) runs on a pool of :data:`WORKER_THREADS` threads, awaited
+by coroutine callbacks (services and the action server in a reentrant callback
+group), so that the executor serves on meanwhile: plan-only requests are served
+while an execution runs. One execution at a time (a lock taken without
+blocking: BUSY otherwise). Planners (each with its transition graph)
 are cached by part geometry and settings (LRU, ``graph_cache_size``) under a
 lock; each cached planner has its own lock around ``plan`` and remembers its
 latest plan-only answers (a repeated request is answered without planning).
@@ -54,6 +59,7 @@ import threading
 import time
 import traceback
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from typing import Any, Callable, Mapping, Sequence
 
@@ -61,13 +67,14 @@ import numpy as np
 import rclpy
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.exceptions import ParameterException
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
+from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 
@@ -101,8 +108,8 @@ REST_SPEED = 1e-3
 HOLD_TIME = 0.2
 #: How often waits re-check timeouts, cancels and shutdown, s.
 POLL_PERIOD = 0.05
-#: Threads of the executor: an execution, the inputs, and concurrent planning requests.
-EXECUTOR_THREADS = 8
+#: Threads for the requests that take long (an execution, and concurrent planning and graph requests).
+WORKER_THREADS = 8
 #: Executing with a goal theta, the observed theta must be this close to it, rad.
 GOAL_THETA_TOLERANCE = 0.05
 #: Plan-only answers remembered per planner (repeated requests are answered without planning again).
@@ -279,14 +286,20 @@ class PlannerCache:
     def _key(part: Part, settings: PlannerSettings) -> tuple:
         return part.hull.tobytes(), np.asarray(part.center_of_gravity, dtype=float).tobytes(), settings
 
-    def get(self, part: Part, settings: PlannerSettings) -> CachedPlanner:
-        """The cached planner, or a new one (its graph is built outside the lock)."""
-        key = self._key(part, settings)
+    def find(self, part: Part, settings: PlannerSettings) -> CachedPlanner | None:
+        """The cached planner, or None."""
         with self._lock:
-            entry = self._entries.get(key)
+            entry = self._entries.get(key := self._key(part, settings))
             if entry is not None:
                 self._entries.move_to_end(key)
-                return entry
+            return entry
+
+    def get(self, part: Part, settings: PlannerSettings) -> CachedPlanner:
+        """The cached planner, or a new one (its graph is built outside the lock)."""
+        entry = self.find(part, settings)
+        if entry is not None:
+            return entry
+        key = self._key(part, settings)
         built = CachedPlanner(Planner(part, settings))
         with self._lock:
             entry = self._entries.setdefault(key, built)
@@ -377,6 +390,8 @@ class ConePlannerNode(Node):
         self.planners = PlannerCache(self.config.graph_cache_size)
         self._execution_lock = threading.Lock()
         self._stopping = threading.Event()
+        self._workers = ThreadPoolExecutor(WORKER_THREADS, thread_name_prefix=node_name)
+        self._in_workers = 0       # requests handed to the workers and not answered yet (executor thread only)
         self._inputs = threading.Condition()
         self._joints: JointSample | None = None
         self._driver_state: DriverStateSample | None = None
@@ -385,19 +400,15 @@ class ConePlannerNode(Node):
         # replay): the tracker ignores the joints while they are within START_TOLERANCE of the plan's first point.
         self._flat_start: np.ndarray | None = None
 
-        requests, inputs = ReentrantCallbackGroup(), MutuallyExclusiveCallbackGroup()
-        self._inputs_group = inputs
+        requests = ReentrantCallbackGroup()
         value = self._value
         self.trajectory_topic = self.resolve_topic_name(value("driver_trajectory_topic"))
         self.joint_states_topic = self.resolve_topic_name(value("joint_states_topic"))
         self._trajectory_publisher = self.create_publisher(JointTrajectoryMsg, self.trajectory_topic, 10)
         self._estimate_publisher = self.create_publisher(ObjectState, "~/object_state_estimate", 10)
-        self.create_subscription(JointState, self.joint_states_topic, self._on_joint_states, 10,
-                                 callback_group=inputs)
-        self.create_subscription(ObjectState, value("driver_object_state_topic"), self._on_driver_state, 10,
-                                 callback_group=inputs)
-        self._estimate_timer = self.create_timer(1.0 / self.config.estimate_rate, self.publish_estimate,
-                                                 callback_group=inputs)
+        self.create_subscription(JointState, self.joint_states_topic, self._on_joint_states, 10)
+        self.create_subscription(ObjectState, value("driver_object_state_topic"), self._on_driver_state, 10)
+        self._estimate_timer = self.create_timer(1.0 / self.config.estimate_rate, self.publish_estimate)
         # The services' default queue (10, reliable, volatile) drops requests, and answers, when more
         # clients call at once: the same profile with a deeper queue.
         services_qos = QoSProfile(depth=SERVICE_QUEUE_DEPTH)
@@ -433,13 +444,12 @@ class ConePlannerNode(Node):
         self.planners.configure(self.config.graph_cache_size, clear=settings_changed)
         if previous.estimate_rate != self.config.estimate_rate:
             self.destroy_timer(self._estimate_timer)
-            self._estimate_timer = self.create_timer(1.0 / self.config.estimate_rate, self.publish_estimate,
-                                                     callback_group=self._inputs_group)
+            self._estimate_timer = self.create_timer(1.0 / self.config.estimate_rate, self.publish_estimate)
         if settings_changed:
             self.get_logger().info(f"planner settings changed: cache emptied; limits "
                                    f"{self.config.settings.limits.describe()}")
 
-    # -- inputs (the inputs callback group)
+    # -- inputs (on the executor's thread)
 
     def _on_joint_states(self, msg: JointState) -> None:
         names = list(msg.name)
@@ -522,16 +532,40 @@ class ConePlannerNode(Node):
 
     # -- requests (the requests callback group)
 
-    def _on_reorient(self, request: Reorient.Request, response: Reorient.Response) -> Reorient.Response:
-        return self._serve(request, response, bool(request.execute))
+    async def _in_worker(self, function: Callable[..., Any], *args: Any) -> Any:
+        """``function(*args)`` on a worker thread, awaited: the executor's thread serves on meanwhile."""
+        done, executor = Future(), self.executor
 
-    def _on_reorient_part(self, goal_handle) -> ReorientPart.Result:
+        def run() -> None:
+            try:
+                done.set_result(function(*args))
+            except BaseException as exc:  # handed to the awaiting callback
+                done.set_exception(exc)
+            executor.wake()     # the executor resumes the awaiting callback now
+
+        self._in_workers += 1
+        try:
+            self._workers.submit(run)
+            return await done
+        finally:
+            self._in_workers -= 1
+
+    def serving(self) -> bool:
+        """Whether requests handed to the worker threads are still unanswered."""
+        return self._in_workers > 0
+
+    async def _on_reorient(self, request: Reorient.Request, response: Reorient.Response) -> Reorient.Response:
+        execute = bool(request.execute)
+        known = None if execute else self._serve(request, response, False, known_only=True)
+        return known if known is not None else await self._in_worker(self._serve, request, response, execute)
+
+    async def _on_reorient_part(self, goal_handle) -> ReorientPart.Result:
         def feedback(index: int, count: int, predicted, observed: ObjectState) -> None:
             goal_handle.publish_feedback(ReorientPart.Feedback(step_index=index, step_count=count,
                                                                predicted_state=predicted, observed_state=observed))
 
-        result = self._serve(goal_handle.request, ReorientPart.Result(), True, feedback,
-                             lambda: goal_handle.is_cancel_requested)
+        result = await self._in_worker(self._serve, goal_handle.request, ReorientPart.Result(), True, feedback,
+                                       lambda: goal_handle.is_cancel_requested)
         if result.error_code == _CODES.CANCELED:
             goal_handle.canceled()
         elif result.success:
@@ -541,16 +575,20 @@ class ConePlannerNode(Node):
         return result
 
     def _serve(self, request, response, execute: bool, feedback: Callable | None = None,
-               cancelled: Callable[[], bool] = lambda: False):
-        """Answer a Reorient request or ReorientPart goal; never raises."""
+               cancelled: Callable[[], bool] = lambda: False, known_only: bool = False):
+        """Answer a Reorient request or ReorientPart goal; never raises.
+
+        With ``known_only`` (plan-only): None where the answer would have to be planned.
+        """
         try:
             config = self.config
             part = part_from_msg(request.part, config.library)
             plan_request = plan_request_from_msg(request, part, config.default_objective, config.default_mu_max)
             if not execute:
-                planner, key = self.planners.get(part, config.settings), (plan_request, config.joint_names)
-                answer = planner.answer(key)
-                if answer is not None:
+                key = (plan_request, config.joint_names)
+                planner = (self.planners.find if known_only else self.planners.get)(part, config.settings)
+                answer = planner.answer(key) if planner is not None else None
+                if answer is not None or known_only:
                     return answer
                 plan = planner.plan(plan_request)
                 fill_plan_response(response, plan, config.joint_names)
@@ -596,8 +634,13 @@ class ConePlannerNode(Node):
         self.get_logger().warn(f"request refused ({code}): {message}")
         return response
 
-    def _on_get_transition_graph(self, request: GetTransitionGraph.Request, response: GetTransitionGraph.Response
-                                 ) -> GetTransitionGraph.Response:
+    async def _on_get_transition_graph(self, request: GetTransitionGraph.Request,
+                                       response: GetTransitionGraph.Response) -> GetTransitionGraph.Response:
+        return await self._in_worker(self._transition_graph, request, response)
+
+    def _transition_graph(self, request: GetTransitionGraph.Request, response: GetTransitionGraph.Response
+                          ) -> GetTransitionGraph.Response:
+        """Answer a GetTransitionGraph request; never raises."""
         codes = GetTransitionGraph.Response
         try:
             config = self.config
@@ -758,13 +801,18 @@ class ConePlannerNode(Node):
         with self._inputs:
             self._inputs.notify_all()
 
+    def destroy_node(self) -> None:
+        """End the worker threads (after their requests), then destroy the node."""
+        self._workers.shutdown(wait=True)
+        super().destroy_node()
+
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the planner node until Ctrl-C or SIGTERM; return the exit status.
 
     The node handles the signals itself (not rclpy's handler, which shuts the context down under
-    running callbacks): a signal ends the spin loop, then every wait ends, the running callbacks
-    finish, and only then the executor, node and context go.
+    running callbacks): a signal ends the spin loop, then every wait ends, the requests being
+    served get their answers, and only then the executor, node and context go.
     """
     rclpy.init(args=list(argv) if argv is not None else None, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
@@ -776,15 +824,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{NODE_NAME}: cannot start: {exc}", file=sys.stderr, flush=True)
         rclpy.try_shutdown()
         return 1
-    executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
+    executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=POLL_PERIOD)
     finally:
         node.stop()
-        # Jazzy's Executor.shutdown() does not wait for running callbacks: drain its thread pool first.
-        executor._executor.shutdown(wait=True)
+        while node.serving() and rclpy.ok():     # the workers' answers are sent from the executor's thread
+            executor.spin_once(timeout_sec=POLL_PERIOD)
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
