@@ -395,10 +395,19 @@ def test_use_sim_time_publishes_clock_faster_than_real_time(ros_process, client)
     assert abs((stamp.sec + 1e-9 * stamp.nanosec) - (last_sim.sec + 1e-9 * last_sim.nanosec)) < 1.0  # sim-time stamps
     assert client.diagnostics()["clock_source"] == "true"
     # The diagnostics timer runs on sim time: about once per simulated second, far more than once per wall second.
-    during = [m for m, t in zip(client.received["diagnostics"], client.wall["diagnostics"])
-              if first_wall <= t <= last_wall]
-    assert len(during) >= 2 and len(during) > (last_wall - first_wall) / DIAGNOSTICS_PERIOD
-    assert all(m.header.stamp.sec < 1000 for m in during)  # sim time starts at 0; wall time is ~1.8e9 s
+    # Counted by their (sim-time) stamps within the move, once they have all come in (a loaded client takes
+    # messages in late, so their arrival times say little).
+    def seconds(t) -> float:
+        return t.sec + 1e-9 * t.nanosec
+
+    def during() -> list:
+        return [m for m in client.received["diagnostics"]
+                if seconds(first_sim) <= seconds(m.header.stamp) <= seconds(stamp)]
+
+    client.wait_for(lambda: any(seconds(m.header.stamp) > seconds(stamp) for m in client.received["diagnostics"]),
+                    10.0, "a diagnostics message after the move", driver)
+    assert len(during()) >= 2 and len(during()) > (last_wall - first_wall) / DIAGNOSTICS_PERIOD
+    assert all(m.header.stamp.sec < 1000 for m in during())  # sim time starts at 0; wall time is ~1.8e9 s
 
 
 @pytest.mark.parametrize("parameters, reason", [
