@@ -115,6 +115,63 @@ def test_beta_bounds_agree_with_stable_beta_intervals(library_shadows):
             assert intervals[0][1] == pytest.approx(upper[k], abs=1e-9)
 
 
+def _piecewise_bounds(shadow, phi):
+    """The definition beta_bounds follows: the first piece containing phi gives the bounds (ShadowPiece.bounds)."""
+    lower, upper = np.full(phi.shape, np.nan), np.full(phi.shape, np.nan)
+    for piece in shadow.pieces:
+        inside = (phi >= piece.phi_start) & (phi <= piece.phi_end) & np.isnan(lower)
+        lower[inside], upper[inside] = piece.bounds(phi[inside])
+    return lower, upper
+
+
+def _random_parts():
+    rng = np.random.default_rng(5)
+    parts = []
+    for n in (5, 7, 9):
+        angles = np.sort(rng.uniform(0.0, 2.0 * math.pi, n))
+        points = np.stack([np.cos(angles), np.sin(angles)], -1) * rng.uniform(0.015, 0.025, (n, 1))
+        parts.append(make_part(points, center_of_gravity=points.mean(0) + rng.uniform(-0.002, 0.002, 2),
+                               name=f"random_{n}"))
+    return parts
+
+
+@pytest.mark.parametrize("part", list(LIBRARY.values()) + _random_parts(), ids=lambda p: p.name)
+def test_region_queries_follow_the_pieces_on_dense_points(part):
+    """beta_bounds, contains and interior_tilt_clearance match the pieces' own bounds exactly (1e-12).
+
+    Random points plus every piece end, curve end, span end and vertical boundary (the ties), for
+    the domain shadows with and without palm limit and for device-limited ones.
+    """
+    rng = np.random.default_rng(13)
+    box = ((0.4, math.pi - 0.3), (-1.2, 1.0))
+    for palm_length, ranges in ((PALM_LENGTH, ()), (math.inf, ()), (PALM_LENGTH, box)):
+        for shadow in compute_shadows(part, palm_length, *ranges).values():
+            ends = [x for c in shadow.curves for x in (c.phi_start, c.phi_end, *c.span)]
+            ends += [x for p in shadow.pieces for x in (p.phi_start, p.phi_end)]
+            vertical = [(b.phi, beta) for b in shadow.phi_boundaries for beta in (b.beta_start, b.beta_end,
+                                                                                    0.5 * (b.beta_start + b.beta_end))]
+            phi = np.concatenate([rng.uniform(0.0, math.pi, 3000), ends, np.nextafter(ends, 0.0),
+                                  np.nextafter(ends, 4.0), [v[0] for v in vertical], [math.nan]])
+            beta = np.concatenate([rng.uniform(-1.6, 1.6, len(phi) - len(vertical) - 1),
+                                   [v[1] for v in vertical], [0.0]])
+            expected = _piecewise_bounds(shadow, phi)
+            got = shadow.beta_bounds(phi)
+            for want, have in zip(expected, got):
+                assert np.array_equal(np.isnan(want), np.isnan(have)), shadow
+                assert np.allclose(want, have, rtol=0.0, atol=1e-12, equal_nan=True), shadow
+            lower, upper = expected
+            with np.errstate(invalid="ignore"):
+                inside = (beta > lower) & (beta < upper)
+            for b in shadow.phi_boundaries:
+                inside &= ~((phi == b.phi) & (beta >= b.beta_start) & (beta <= b.beta_end))
+            assert np.array_equal(shadow.contains(phi, beta), inside), shadow
+            clearance = shadow.interior_tilt_clearance(phi, beta)
+            assert np.array_equal(clearance[inside], np.minimum(beta - lower, upper - beta)[inside])
+            assert np.all(clearance[~inside] == -np.inf)
+            assert np.shape(shadow.beta_bounds(1.0)[0]) == ()
+            assert shadow.beta_bounds(phi[:6].reshape(2, 3))[0].shape == (2, 3)
+
+
 def test_clearance_is_signed_distance(library_shadows):
     part, shadows = library_shadows
     shadow = next(s for s in shadows.values() if not s.is_empty)

@@ -287,6 +287,58 @@ class ShadowPiece:
         return result[0], result[1]
 
 
+class _CurveTable:
+    """A shadow's boundary curves as arrays over cells of phi: its bounds at many phis in a few numpy calls.
+
+    The cells partition the phi axis (one starts at each curve start, after each piece a cell
+    with no curves); in a cell, phi has the same lower and the same upper curve, the ones
+    :meth:`Shadow.beta_bounds` takes: those of the first piece containing phi and, in it, the
+    last curve containing it (:meth:`ShadowPiece.bounds` lets a later curve overwrite an
+    earlier one at their shared end).
+    """
+
+    #: Rows of ``cells``: curve code, side sign, DEVICE_LIMIT level, the span clip's ends, the curve's ends.
+    CODE, SIGN, LEVEL, INSET_LOW, INSET_HIGH, CURVE_START, CURVE_END = range(7)
+    #: Codes of the curves' kinds, and of the cells outside the shadow.
+    CATCH, LEFT_SLOPE, SLOPE, DEVICE, NONE = range(5)
+
+    def __init__(self, pieces: tuple[ShadowPiece, ...]) -> None:
+        codes = {BoundaryKind.CATCH: self.CATCH, BoundaryKind.LEFT_SLOPE: self.LEFT_SLOPE,
+                 BoundaryKind.RIGHT_SLOPE: self.SLOPE, BoundaryKind.DEVICE_LIMIT: self.DEVICE}
+        outside = [float(self.NONE), 0.0, 0.0, 1.0, 1.0, math.inf, -math.inf]     # contains no phi
+        starts: list[float] = []
+        columns: list[list[list[float]]] = []           # per cell: the rows for the lower, the upper curve
+        taken = -math.inf                                 # phis up to here belong to an earlier piece
+        for piece in pieces:
+            for x in sorted({c.phi_start for c in piece.lower + piece.upper}):
+                rows = []
+                for curves in (piece.lower, piece.upper):
+                    c = [c for c in curves if c.phi_start <= x][-1]
+                    rows.append([float(codes[c.kind]), -1.0 if c.side is Side.LOWER else 1.0, c.level,
+                                 c.span[0] + SPAN_INSET, c.span[1] - SPAN_INSET, c.phi_start, c.phi_end])
+                starts.append(max(x, float(np.nextafter(taken, math.inf))))
+                columns.append(rows)
+            taken = max(taken, piece.phi_end)
+            starts.append(float(np.nextafter(taken, math.inf)))
+            columns.append([outside, outside])
+        # Cells that start at the same phi: the last one wins (searchsorted), as in the pieces.
+        self.starts = np.array(starts)
+        self.cells = np.array(columns).transpose(2, 1, 0)          # (row, side, cell)
+
+    def bounds(self, part: Part, state: StateId, phi: NDArray) -> NDArray[np.float64]:
+        """(2, n): the lower and the upper bound at the phis ``phi`` (n,) (NaN outside the shadow)."""
+        # Before the first cell, and NaN, index the last cell: outside the shadow.
+        code, sign, level, low, high, start, end = self.cells[:, :, np.searchsorted(self.starts, phi, side="right") - 1]
+        a_left, b_left, a_right, b_right = mechanics.flush_slopes(part, state.edge_index, state.palm,
+                                                                  np.clip(phi, low, high))
+        left = code == self.LEFT_SLOPE
+        with np.errstate(divide="ignore", invalid="ignore"):
+            values = np.arctan(-np.where(left, b_left, b_right) / np.where(left, a_left, a_right))
+        values = np.where(code == self.CATCH, sign * np.asarray(catch_limit(phi), dtype=float),
+                          np.where(code == self.DEVICE, level, values))
+        return np.where((phi >= start) & (phi <= end), values, np.nan)
+
+
 @dataclass(frozen=True, eq=False)
 class Shadow:
     """The shadow of one state's equivalence region in (phi, beta), within a joint box.
@@ -329,28 +381,42 @@ class Shadow:
         return (self.pieces[0].phi_start, self.pieces[-1].phi_end) if self.pieces else None
 
     def beta_bounds(self, phi: ArrayLike) -> tuple[NDArray, NDArray]:
-        """(lower, upper) beta bounds of the shadow at ``phi`` (vectorised; NaN where it is empty)."""
+        """(lower, upper) beta bounds of the shadow at ``phi`` (vectorised; NaN where it is empty).
+
+        Those of the first piece containing phi (:meth:`ShadowPiece.bounds`), evaluated for
+        all phis and curves at once from the shadow's curve table.
+        """
         phi = np.asarray(phi, dtype=float)
-        lower, upper = np.full(phi.shape, np.nan), np.full(phi.shape, np.nan)
-        for piece in self.pieces:
-            inside = (phi >= piece.phi_start) & (phi <= piece.phi_end) & np.isnan(lower)
-            if inside.any():
-                lower[inside], upper[inside] = piece.bounds(phi[inside])
-        return lower, upper
+        table = self._curve_table
+        if table is None:
+            return np.full(phi.shape, np.nan), np.full(phi.shape, np.nan)
+        lower, upper = table.bounds(self.part, self.state, phi.ravel())
+        return lower.reshape(phi.shape), upper.reshape(phi.shape)
+
+    @cached_property
+    def _curve_table(self) -> "_CurveTable | None":
+        """The pieces and curves as arrays (None when the shadow is empty)."""
+        return _CurveTable(self.pieces) if self.pieces else None
 
     def contains(self, phi: ArrayLike, beta: ArrayLike) -> NDArray[np.bool_]:
         """True where (phi, beta) lies strictly inside the shadow (vectorised)."""
         phi, beta = np.broadcast_arrays(np.asarray(phi, dtype=float), np.asarray(beta, dtype=float))
-        lower, upper = self.beta_bounds(phi)
+        return self._strictly_inside(phi, beta, *self.beta_bounds(phi))
+
+    def _strictly_inside(self, phi: NDArray, beta: NDArray, lower: NDArray, upper: NDArray) -> NDArray[np.bool_]:
+        """Inside, given the beta bounds at phi: between them and on no vertical boundary."""
         with np.errstate(invalid="ignore"):
             inside = (beta > lower) & (beta < upper)
-        return inside & ~self._on_vertical_boundary(phi, beta)
+        if self.phi_boundaries:
+            b = self._vertical_table
+            on = (phi[..., None] == b[0]) & (beta[..., None] >= b[1]) & (beta[..., None] <= b[2])
+            inside &= ~on.any(-1)
+        return inside
 
-    def _on_vertical_boundary(self, phi: NDArray, beta: NDArray) -> NDArray[np.bool_]:
-        on = np.zeros(phi.shape, dtype=bool)
-        for b in self.phi_boundaries:
-            on |= (phi == b.phi) & (beta >= b.beta_start) & (beta <= b.beta_end)
-        return on
+    @cached_property
+    def _vertical_table(self) -> NDArray[np.float64]:
+        """The vertical boundaries as rows phi, beta_start, beta_end (3, K)."""
+        return np.array([[b.phi, b.beta_start, b.beta_end] for b in self.phi_boundaries]).T.reshape(3, -1)
 
     def tilt_clearance(self, phi: ArrayLike, beta: ArrayLike) -> NDArray[np.float64]:
         """How far beta can change at fixed phi before leaving: min(beta - lower, upper - beta).
@@ -360,6 +426,17 @@ class Shadow:
         lower, upper = self.beta_bounds(phi)
         beta = np.asarray(beta, dtype=float)
         return np.minimum(beta - lower, upper - beta)
+
+    def interior_tilt_clearance(self, phi: ArrayLike, beta: ArrayLike) -> NDArray[np.float64]:
+        """:meth:`tilt_clearance` where :meth:`contains` holds, -inf elsewhere (the bounds evaluated once).
+
+        So ``interior_tilt_clearance(phi, beta) >= t`` is
+        ``contains(phi, beta) & (tilt_clearance(phi, beta) >= t)`` for any t >= 0.
+        """
+        phi, beta = np.broadcast_arrays(np.asarray(phi, dtype=float), np.asarray(beta, dtype=float))
+        lower, upper = self.beta_bounds(phi)
+        return np.where(self._strictly_inside(phi, beta, lower, upper), np.minimum(beta - lower, upper - beta),
+                        -np.inf)
 
     @cached_property
     def _outline_segments(self) -> NDArray[np.float64]:
