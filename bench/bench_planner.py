@@ -1,20 +1,22 @@
 """Planner benchmark: crossings, one plan and all-pairs plans, with the graph built (its time shown apart).
 
-Run: ``PYTHONPATH=. .venv/bin/python bench/bench_planner.py [--repeats N]`` from the repository root.
+Run: ``PYTHONPATH=. .venv/bin/python bench/bench_planner.py [--repeats N] [--plans-only]`` from the repository root.
 Per library part and a near-regular 8-gon, each repeat takes a fresh planner on the already
 built graph and times, in this order: its crossings for mu_max 0 and 0.25 (the first call per
-mu_max computes them), a first pass of all-pairs plans (mu_max 0; the planner's path and
-replay memos start empty), then a second pass (memos warm), and then every pair once more, each
-on its own fresh planner given the crossings already found ("cold": every per-planner memo but
-the crossings empty). Prints medians over the repeats; "plan ms" is the median of the single
-plans of a pass. Other jobs on the machine skew wall clock times: the load averages are
-printed before and after, and the cold plans' CPU time (process time) is shown beside them.
+mu_max computes them; 0.25 is left out with ``--plans-only``), a first pass of all-pairs plans
+(mu_max 0; the planner's path and replay memos start empty), then a second pass (memos warm),
+and then every pair once more, each on its own fresh planner given the crossings already found
+("cold": every per-planner memo but the crossings empty). Prints medians over the repeats;
+"plan ms" is the median of the single plans of a pass. Other jobs on the machine skew wall
+clock times: the load averages are printed before and after, and the cold plans' CPU time
+(process time) is shown beside them.
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
+import math
 import statistics
 import time
 
@@ -66,17 +68,18 @@ def _all_pairs(planner: Planner) -> tuple[list[float], int]:
     return seconds, ok
 
 
-def report(part: Part, repeats: int) -> None:
-    """One table row for ``part``: medians over ``repeats`` fresh planners."""
-    graph_time = _timed(lambda: build_transition_graph(part, SETTINGS.limits))
+def report(part: Part, repeats: int, friction: bool) -> None:
+    """One table row for ``part``: medians over ``repeats`` fresh planners (``friction``: time mu_max > 0 too)."""
+    began = time.perf_counter()
     graph = build_transition_graph(part, SETTINGS.limits)
+    graph_time = time.perf_counter() - began
     rows: dict[str, list[float]] = {key: [] for key in ("mu0", "mu", "plan1", "pairs1", "plan2", "pairs2", "cold",
                                                         "cold_cpu")}
     ok = 0
     for _ in range(repeats):
         planner = Planner(part, SETTINGS, graph)
         rows["mu0"].append(_timed(lambda: planner.crossings(0.0)))
-        rows["mu"].append(_timed(lambda: planner.crossings(FRICTION)))
+        rows["mu"].append(_timed(lambda: planner.crossings(FRICTION)) if friction else math.nan)
         for tag in ("1", "2"):
             seconds, ok = _all_pairs(planner)
             rows["plan" + tag].append(statistics.median(seconds))
@@ -100,6 +103,8 @@ def _load() -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3, help="fresh planners per part (medians over them)")
+    parser.add_argument("--plans-only", action="store_true",
+                        help=f"skip the crossings for mu {FRICTION:g} (plans use mu 0 only; that column shows nan)")
     args = parser.parse_args()
     print(f"load average {_load()}; medians of {args.repeats} repeats; crossings and all-pairs in s, plans in ms")
     print(f"{'':<29}{'crossings':>18}{'first pass':>18}{'second pass':>18}{'cold plan':>18}")
@@ -107,7 +112,7 @@ def main() -> None:
           f"{'plan':>9}{'pairs':>9}{'wall':>9}{'cpu':>9}{'planned':>11}")
     parts = list(load_parts_library().values()) + [near_regular_part(8, seed=8)]
     for part in parts:
-        report(part, args.repeats)
+        report(part, args.repeats, not args.plans_only)
     print(f"load average {_load()}")
 
 
