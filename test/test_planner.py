@@ -200,9 +200,16 @@ def test_unverified_transitions_are_named_in_a_warning() -> None:
 
 
 def test_segment_replay_memo_matches_one_replay_of_all_samples() -> None:
-    """The planner's memoised segment-by-segment replay is the tracker's replay of the whole sample path."""
-    from cone_manipulator.core.planner import _segment_samples
+    """The planner's memoised segment-by-segment replay is the tracker's replay of the whole sample path.
+
+    The path's samples are built here segment by segment with np.linspace (the transitions compare
+    their configurations exactly).
+    """
     from cone_manipulator.core.tracker import replay
+
+    def samples_after_start(p, q):
+        t = np.linspace(0.0, 1.0, max(2, int(math.ceil(math.dist(p, q) / SETTINGS.replay_step)) + 1))[1:, None]
+        return (1.0 - t) * p + t * q
 
     planner = Planner(LIBRARY["l_bracket"], SETTINGS)
     checked = 0
@@ -212,13 +219,33 @@ def test_segment_replay_memo_matches_one_replay_of_all_samples() -> None:
         except PlanningError:
             continue
         points = plan.waypoints
-        samples = np.concatenate([points[:1]] + [_segment_samples(tuple(p), tuple(q), SETTINGS.replay_step)[1:]
-                                                 for p, q in zip(points[:-1], points[1:])])
+        samples = np.concatenate([points[:1]] + [samples_after_start(p, q) for p, q in zip(points[:-1], points[1:])])
         whole = replay(planner.part, start, samples[1:] if flat else samples, SETTINGS.limits.palm_length)
         assert planner.replay(plan) == whole and planner.replay(plan) == whole      # the second from the memo
         assert len(whole.transitions) == len(plan.transitions)
         checked += 1
     assert checked >= 4
+
+
+def test_segment_samples_are_those_of_linspace_segment_by_segment() -> None:
+    """All segments sampled at once give each segment's np.linspace samples bit for bit."""
+    from cone_manipulator.core.planner import _segment_samples
+
+    rng = np.random.default_rng(3)
+    starts = [tuple(p) for p in rng.uniform(0.0, 2.0, (40, 2))]
+    ends = [tuple(q) for q in rng.uniform(0.0, 2.0, (40, 2))]
+    ends[:3] = starts[:3]                                   # zero-length segments
+    ends[3] = (starts[3][0] + 0.003, starts[3][1])          # shorter than a step: no interior sample
+    for with_ends in (True, False):
+        samples, counts = _segment_samples(starts, ends, 0.004, with_ends)
+        expected = []
+        for p, q in zip(starts, ends):
+            t = np.linspace(0.0, 1.0, max(2, int(math.ceil(math.dist(p, q) / 0.004)) + 1))[:, None]
+            points = (1.0 - t) * np.asarray(p) + t * np.asarray(q)
+            expected.append(points[1:] if with_ends else points[1:-1])
+        assert counts.tolist() == [len(e) for e in expected]
+        assert np.array_equal(samples, np.concatenate(expected))
+    assert counts[:4].tolist() == [0, 0, 0, 0]            # without ends
 
 
 def _pauses_before_transitions(plan, settle_time: float) -> list[bool]:

@@ -344,10 +344,26 @@ class _Side:
 # ---------------------------------------------------------------------------------------------
 # Geometry inside a shadow.
 
-def _segment_samples(p: Point, q: Point, step: float) -> NDArray[np.float64]:
-    count = max(2, int(math.ceil(math.dist(p, q) / step)) + 1)
-    t = np.linspace(0.0, 1.0, count)[:, None]
-    return (1.0 - t) * np.asarray(p) + t * np.asarray(q)
+def _segment_samples(starts: Sequence[Point], ends: Sequence[Point], step: float,
+                     with_ends: bool = True) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
+    """Samples of the segments ``starts[k]`` -> ``ends[k]`` at most ``step`` apart, without their starts.
+
+    Each segment has ``max(2, ceil(length / step) + 1)`` evenly spaced samples, its ends
+    included (``np.linspace`` of the parameter, computed the same way for all segments at
+    once); returned are those after its start (and before its end unless ``with_ends``),
+    concatenated segment after segment, and how many each segment gave.
+    """
+    lengths = [math.dist(p, q) for p, q in zip(starts, ends)]
+    counts = np.array([max(2, int(math.ceil(length / step)) + 1) for length in lengths], dtype=np.intp)
+    kept = counts - (1 if with_ends else 2)
+    segment = np.repeat(np.arange(len(counts)), kept)
+    index = np.arange(segment.size) - np.repeat(np.cumsum(kept) - kept, kept) + 1       # 1 .. kept
+    t = index * (1.0 / (counts - 1))[segment]
+    if with_ends:
+        t[np.cumsum(kept) - 1] = 1.0          # as np.linspace: the end exactly
+    t = t[:, None]
+    starts_, ends_ = np.asarray(starts, dtype=float).reshape(-1, 2), np.asarray(ends, dtype=float).reshape(-1, 2)
+    return (1.0 - t) * starts_[segment] + t * ends_[segment], kept
 
 
 def _segments_inside(shadow: Shadow, p: Point, ends: Sequence[Point], threshold: float,
@@ -356,12 +372,10 @@ def _segments_inside(shadow: Shadow, p: Point, ends: Sequence[Point], threshold:
 
     All segments are sampled at once and the shadow is evaluated once for all of them.
     """
-    interiors = [_segment_samples(p, q, step)[1:-1] for q in ends]
-    samples = np.concatenate(interiors)
-    good = shadow.contains(samples[:, 0], samples[:, 1]) \
-        & (shadow.tilt_clearance(samples[:, 0], samples[:, 1]) >= threshold)
+    samples, counts = _segment_samples([p] * len(ends), ends, step, with_ends=False)
+    good = shadow.interior_tilt_clearance(samples[:, 0], samples[:, 1]) >= threshold
     failures = np.concatenate([[0], np.cumsum(~good)])
-    offsets = np.cumsum([0] + [len(s) for s in interiors])
+    offsets = np.concatenate([[0], np.cumsum(counts)])
     return failures[offsets[1:]] == failures[offsets[:-1]]
 
 
@@ -593,7 +607,7 @@ class Planner:
             if key not in self._replays:
                 if len(self._replays) >= _CACHE_SIZE:
                     self._replays.clear()
-                samples = _segment_samples(p, q, self.settings.replay_step)[1:]
+                samples, _ = _segment_samples([p], [q], self.settings.replay_step)
                 self._replays[key] = (replay(self.part, state, samples, self.settings.limits.palm_length),
                                       len(samples))
             piece, count = self._replays[key]
