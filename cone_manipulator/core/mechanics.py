@@ -297,13 +297,20 @@ def _flush(geo: _Geometry, cand: ArrayLike | slice, phi: ArrayLike) -> _Flush:
     s_cg = (height * cos_phi - (x_o * sin_phi - y_o * cos_phi)) / sin_phi
     along_other = x_o * cos_phi + y_o * sin_phi          # u_O . (vertex - CG)
     x_first, x_second = geo.x_first[cand], geo.x_second[cand]
-    # dU/dpsi = a sin(beta) + b cos(beta): a = (x + along_other) / (2 cos(phi/2)),
-    # b = sign * (along_other - x) / (2 sin(phi/2)), x the flush vertex that stays in contact
-    # (k+1 just before the flush orientation, k just after).
-    slopes = ((x_second + along_other) / two_cos, sign * (along_other - x_second) / two_sin,
-              (x_first + along_other) / two_cos, sign * (along_other - x_first) / two_sin)
+    # Vertex k+1 stays in contact just before the flush orientation, k just after.
+    slopes = (*_one_sided_slope(x_second, along_other, sign, two_cos, two_sin),
+              *_one_sided_slope(x_first, along_other, sign, two_cos, two_sin))
     return _Flush(other, s_cg, height, s_cg + x_first, s_cg + x_second,
                   s_cg * cos_phi + height * sin_phi + along_other, slopes)
+
+
+def _one_sided_slope(x: NDArray, along_other: NDArray, sign: NDArray, two_cos: NDArray,
+                     two_sin: NDArray) -> tuple[NDArray, NDArray]:
+    """(a, b) of dU/dpsi = a sin(beta) + b cos(beta) on the side where the flush vertex at x stays in contact.
+
+    ``a = (x + along_other) / (2 cos(phi/2))``, ``b = sign * (along_other - x) / (2 sin(phi/2))``.
+    """
+    return (x + along_other) / two_cos, sign * (along_other - x) / two_sin
 
 
 def _is_minimum(slopes: tuple[NDArray, ...], beta: float) -> NDArray[np.bool_]:
@@ -430,6 +437,26 @@ def flush_slopes(part: Part, edge_index: int, palm: Palm | str,
     geo = _geometry(part)
     cand = _resolve(part, state_id(part, edge_index, palm))
     return _flush(geo, cand, np.asarray(phi, dtype=float)).slopes
+
+
+def flush_slope_levels(part: Part, state: StateId, phi: ArrayLike, right: ArrayLike,
+                       other_vertex: ArrayLike) -> NDArray[np.float64]:
+    """``atan(-b/a)`` of the left (or, where ``right``, the right) flush slope of :func:`flush_slopes` at phi.
+
+    The beta at which that slope vanishes: a bound of condition 2 (regions.slope_bounds). The
+    other palm's contact is given, hull vertex ``other_vertex`` (per phi; constant over a smooth
+    span of phi, where it is what :func:`flush_slopes` finds), instead of being searched for.
+    Vectorised (broadcast) over phi, right and other_vertex.
+    """
+    geo = _geometry(part)
+    cand = _resolve(part, state)
+    flat = geo.row_offset[cand] + np.asarray(other_vertex, dtype=np.intp)
+    cos_phi, sin_phi, two_cos, two_sin = _trig(np.asarray(phi, dtype=float))
+    along_other = geo.x_flat[flat] * cos_phi + geo.y_flat[flat] * sin_phi
+    a, b = _one_sided_slope(np.where(right, geo.x_first[cand], geo.x_second[cand]), along_other, geo.sign[cand],
+                            two_cos, two_sin)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.arctan(-b / a)
 
 
 def rest_pose(part: Part, state: StateId, phi: float, beta: float) -> RestPose:

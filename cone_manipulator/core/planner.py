@@ -517,7 +517,7 @@ class Planner:
         self.graph = graph if graph is not None else build_transition_graph(part, self.settings.limits)
         self._crossings: dict[float, list[Crossing]] = {}
         self._candidate_lists: dict[tuple[float, bool], list[Crossing]] = {}
-        self._edges: dict[tuple[float, bool, Objective], list[_Edges]] = {}
+        self._edges: dict[tuple[float, bool, Objective], tuple[list[_Edges | None], dict[StateId, list[int]]]] = {}
         self._paths: dict[tuple[StateId, Point, Point], tuple[Point, ...] | None] = {}
         self._replays: dict[tuple[StateId, Point, Point], tuple[ReplayResult, int]] = {}
         self._interiors: dict[StateId, Point] = {}
@@ -959,7 +959,7 @@ class Planner:
         def edges(node: int) -> list[tuple[int, float]]:
             if node == _START_NODE:
                 return start_edges
-            return ([(_GOAL_NODE, goal_edges[node])] if node in goal_edges else []) + successors[node]
+            return ([(_GOAL_NODE, goal_edges[node])] if node in goal_edges else []) + successors(node)
 
         removed: set[tuple[int, int]] = set()
         for _ in range(MAX_SEARCH_ROUNDS):
@@ -980,18 +980,32 @@ class Planner:
             self._candidate_lists[key] = [c for c in crossings if c.margin > 0.0] if positive_only else crossings
         return self._candidate_lists[key]
 
-    def _crossing_edges(self, mu_max: float, positive_only: bool, objective: Objective) -> list[_Edges]:
-        """Per crossing of :meth:`_candidates`, the (next crossing, cost) edges out of its overshoot (cached)."""
+    def _crossing_edges(self, mu_max: float, positive_only: bool, objective: Objective) -> Callable[[int], _Edges]:
+        """Per crossing of :meth:`_candidates`, the (next crossing, cost) edges out of its overshoot.
+
+        Each crossing's edges are computed when the search first leaves it (a search visits only
+        the crossings cheaper to reach than the goal) and cached.
+        """
         key = (round(float(mu_max), 6), positive_only, objective)
+        crossings = self._candidates(mu_max, positive_only)
         if key not in self._edges:
-            crossings = self._candidates(mu_max, positive_only)
             by_source: dict[StateId, list[int]] = {}
             for i, c in enumerate(crossings):
                 by_source.setdefault(c.source, []).append(i)
-            self._edges[key] = [[(j, self._cost(objective, crossings[j], math.dist(c.overshoot, crossings[j].approach)
-                                                + math.dist(crossings[j].approach, crossings[j].overshoot)))
-                                 for j in by_source.get(c.target, [])] for c in crossings]
-        return self._edges[key]
+            self._edges[key] = ([None] * len(crossings), by_source)
+        edges, by_source = self._edges[key]
+
+        def successors(i: int) -> _Edges:
+            found = edges[i]
+            if found is None:
+                c = crossings[i]
+                found = edges[i] = [(j, self._cost(objective, crossings[j],
+                                                   math.dist(c.overshoot, crossings[j].approach)
+                                                   + math.dist(crossings[j].approach, crossings[j].overshoot)))
+                                    for j in by_source.get(c.target, [])]
+            return found
+
+        return successors
 
     def _build(self, request: PlanRequest, start_points: list[Point], goal_point: Point,
                chosen: list[Crossing]):

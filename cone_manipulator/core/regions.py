@@ -294,18 +294,20 @@ class _CurveTable:
     with no curves); in a cell, phi has the same lower and the same upper curve, the ones
     :meth:`Shadow.beta_bounds` takes: those of the first piece containing phi and, in it, the
     last curve containing it (:meth:`ShadowPiece.bounds` lets a later curve overwrite an
-    earlier one at their shared end).
+    earlier one at their shared end). A slope curve's other palm contact vertex is constant
+    over its smooth span, so the table holds it (:func:`mechanics.flush_slope_levels`).
     """
 
-    #: Rows of ``cells``: curve code, side sign, DEVICE_LIMIT level, the span clip's ends, the curve's ends.
-    CODE, SIGN, LEVEL, INSET_LOW, INSET_HIGH, CURVE_START, CURVE_END = range(7)
+    #: Rows of ``cells``: curve code, side sign, DEVICE_LIMIT level, the span clip's ends, the curve's ends, and
+    #: the other palm's contact vertex over the span.
+    CODE, SIGN, LEVEL, INSET_LOW, INSET_HIGH, CURVE_START, CURVE_END, OTHER_VERTEX = range(8)
     #: Codes of the curves' kinds, and of the cells outside the shadow.
-    CATCH, LEFT_SLOPE, SLOPE, DEVICE, NONE = range(5)
+    CATCH, LEFT_SLOPE, RIGHT_SLOPE, DEVICE, NONE = range(5)
 
     def __init__(self, pieces: tuple[ShadowPiece, ...]) -> None:
         codes = {BoundaryKind.CATCH: self.CATCH, BoundaryKind.LEFT_SLOPE: self.LEFT_SLOPE,
-                 BoundaryKind.RIGHT_SLOPE: self.SLOPE, BoundaryKind.DEVICE_LIMIT: self.DEVICE}
-        outside = [float(self.NONE), 0.0, 0.0, 1.0, 1.0, math.inf, -math.inf]     # contains no phi
+                 BoundaryKind.RIGHT_SLOPE: self.RIGHT_SLOPE, BoundaryKind.DEVICE_LIMIT: self.DEVICE}
+        outside = [float(self.NONE), 0.0, 0.0, 1.0, 1.0, math.inf, -math.inf, 0.0]     # contains no phi
         starts: list[float] = []
         columns: list[list[list[float]]] = []           # per cell: the rows for the lower, the upper curve
         taken = -math.inf                                 # phis up to here belong to an earlier piece
@@ -315,7 +317,8 @@ class _CurveTable:
                 for curves in (piece.lower, piece.upper):
                     c = [c for c in curves if c.phi_start <= x][-1]
                     rows.append([float(codes[c.kind]), -1.0 if c.side is Side.LOWER else 1.0, c.level,
-                                 c.span[0] + SPAN_INSET, c.span[1] - SPAN_INSET, c.phi_start, c.phi_end])
+                                 c.span[0] + SPAN_INSET, c.span[1] - SPAN_INSET, c.phi_start, c.phi_end,
+                                 float(_other_vertex(c))])
                 starts.append(max(x, float(np.nextafter(taken, math.inf))))
                 columns.append(rows)
             taken = max(taken, piece.phi_end)
@@ -328,15 +331,20 @@ class _CurveTable:
     def bounds(self, part: Part, state: StateId, phi: NDArray) -> NDArray[np.float64]:
         """(2, n): the lower and the upper bound at the phis ``phi`` (n,) (NaN outside the shadow)."""
         # Before the first cell, and NaN, index the last cell: outside the shadow.
-        code, sign, level, low, high, start, end = self.cells[:, :, np.searchsorted(self.starts, phi, side="right") - 1]
-        a_left, b_left, a_right, b_right = mechanics.flush_slopes(part, state.edge_index, state.palm,
-                                                                  np.clip(phi, low, high))
-        left = code == self.LEFT_SLOPE
-        with np.errstate(divide="ignore", invalid="ignore"):
-            values = np.arctan(-np.where(left, b_left, b_right) / np.where(left, a_left, a_right))
+        code, sign, level, low, high, start, end, vertex = \
+            self.cells[:, :, np.searchsorted(self.starts, phi, side="right") - 1]
+        values = mechanics.flush_slope_levels(part, state, np.clip(phi, low, high), code == self.RIGHT_SLOPE, vertex)
         values = np.where(code == self.CATCH, sign * np.asarray(catch_limit(phi), dtype=float),
                           np.where(code == self.DEVICE, level, values))
         return np.where((phi >= start) & (phi <= end), values, np.nan)
+
+
+def _other_vertex(curve: BoundaryCurve) -> int:
+    """The other palm's contact vertex of ``curve``'s state over its smooth span (0 for CATCH, DEVICE_LIMIT)."""
+    if curve.kind not in (BoundaryKind.LEFT_SLOPE, BoundaryKind.RIGHT_SLOPE):
+        return 0
+    middle = float(_inside(0.5 * (curve.span[0] + curve.span[1]), curve.span))
+    return mechanics.rest_pose(curve.part, curve.state, middle, 0.0).placement.other_vertex
 
 
 @dataclass(frozen=True, eq=False)
