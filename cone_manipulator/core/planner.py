@@ -600,20 +600,39 @@ class Planner:
         if not request.flat_start:
             segments.insert(0, (points[0], points[0]))     # a zero-length segment: the first sample alone
         state, offset, transitions = request.start, 0, []
-        for p, q in segments:
+        for k, (p, q) in enumerate(segments):
             if state is None:
                 break
             key = (state, p, q)
             if key not in self._replays:
-                if len(self._replays) >= _CACHE_SIZE:
-                    self._replays.clear()
-                samples, _ = _segment_samples([p], [q], self.settings.replay_step)
-                self._replays[key] = (replay(self.part, state, samples, self.settings.limits.palm_length),
-                                      len(samples))
+                self._replay_segments(state, segments[k:])
             piece, count = self._replays[key]
             transitions += [replace(t, index=t.index + offset) for t in piece.transitions]
             state, offset = piece.final_state, offset + count
         return ReplayResult(tuple(transitions), state)
+
+    def _replay_segments(self, state: StateId, segments: Sequence[tuple[Point, Point]]) -> None:
+        """Replay ``segments`` from ``state`` in one :func:`tracker.replay` and memoise each segment's piece.
+
+        A segment's piece is the part of the replay between its samples, from the state it starts
+        in (what replaying it alone from that state gives: the model goes sample by sample).
+        """
+        samples, counts = _segment_samples([p for p, _ in segments], [q for _, q in segments],
+                                           self.settings.replay_step)
+        whole = replay(self.part, state, samples, self.settings.limits.palm_length).transitions
+        if len(self._replays) + len(segments) > _CACHE_SIZE:
+            self._replays.clear()
+        offset, taken = 0, 0
+        for (p, q), count in zip(segments, counts.tolist()):
+            if state is None:
+                break
+            end = taken
+            while end < len(whole) and whole[end].index < offset + count:
+                end += 1
+            piece = tuple(replace(t, index=t.index - offset) for t in whole[taken:end])
+            final = piece[-1].to_state if piece else state
+            self._replays[state, p, q] = (ReplayResult(piece, final), count)
+            state, offset, taken = final, offset + count, end
 
     def unverified_transitions(self, plan: Plan) -> tuple[PlanStep, ...]:
         """The plan's falls whose crossings are not friction-verified for its ``mu_max`` (none when it is 0)."""
