@@ -401,7 +401,8 @@ def stable_path(shadow: Shadow, start: Point, end: Point, clearance: float) -> l
     path: list[Point] = []
     current = 0
     while current < len(route) - 1:
-        candidates, size, nxt = list(range(len(route) - 1, current, -1)), 1, None
+        last = len(route) - (2 if current == 0 else 1)        # the start does not see the end (tested above)
+        candidates, size, nxt = list(range(last, current, -1)), 1, None
         while candidates and nxt is None:
             block, candidates, size = candidates[:size], candidates[size:], 2 * size
             seen = _segments_inside(shadow, route[current], [route[k] for k in block], threshold)
