@@ -47,7 +47,7 @@ import math
 import os
 import time
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Callable, Mapping, NamedTuple, Sequence
 
 import networkx as nx
 import numpy as np
@@ -366,17 +366,31 @@ def _segment_samples(starts: Sequence[Point], ends: Sequence[Point], step: float
     return (1.0 - t) * starts_[segment] + t * ends_[segment], kept
 
 
+#: :func:`_segments_inside` first tests every ``_COARSE_STRIDE``-th sample when it has more than this many.
+_COARSE_FIRST = 1000
+_COARSE_STRIDE = 8
+
+
 def _segments_inside(shadow: Shadow, p: Point, ends: Sequence[Point], threshold: float,
                      step: float = 0.004) -> NDArray[np.bool_]:
     """For each q of ``ends``: True when every sample of p-q but its endpoints is inside with clearance.
 
-    All segments are sampled at once and the shadow is evaluated once for all of them.
+    All segments are sampled at once and the shadow is evaluated for all of them together:
+    with many samples, first every ``_COARSE_STRIDE``-th one (a segment failing there is out,
+    as most are when the search looks far), then the remaining segments' samples.
     """
     samples, counts = _segment_samples([p] * len(ends), ends, step, with_ends=False)
-    good = shadow.interior_tilt_clearance(samples[:, 0], samples[:, 1]) >= threshold
-    failures = np.concatenate([[0], np.cumsum(~good)])
-    offsets = np.concatenate([[0], np.cumsum(counts)])
-    return failures[offsets[1:]] == failures[offsets[:-1]]
+    segment = np.repeat(np.arange(len(ends)), counts)
+    inside = np.ones(len(ends), dtype=bool)
+    if len(samples) > _COARSE_FIRST:
+        coarse = np.arange(0, len(samples), _COARSE_STRIDE)
+        inside[segment[coarse[~(shadow.interior_tilt_clearance(samples[coarse, 0], samples[coarse, 1])
+                                >= threshold)]]] = False
+        left = inside[segment]
+        samples, segment = samples[left], segment[left]
+    if len(samples):
+        inside[segment[~(shadow.interior_tilt_clearance(samples[:, 0], samples[:, 1]) >= threshold)]] = False
+    return inside
 
 
 def stable_path(shadow: Shadow, start: Point, end: Point, clearance: float) -> list[Point] | None:
@@ -507,6 +521,14 @@ _CACHE_SIZE = 20000
 _Edges = list[tuple[int, float]]
 
 
+class _Candidates(NamedTuple):
+    """The crossings a search may take, and their indices by source and by target state."""
+
+    crossings: list[Crossing]
+    by_source: dict[StateId, list[int]]
+    by_target: dict[StateId, list[int]]
+
+
 class Planner:
     """Plans reorientations of one part under one set of settings (graph built once, on creation)."""
 
@@ -517,8 +539,8 @@ class Planner:
         self.settings = settings or PlannerSettings()
         self.graph = graph if graph is not None else build_transition_graph(part, self.settings.limits)
         self._crossings: dict[float, list[Crossing]] = {}
-        self._candidate_lists: dict[tuple[float, bool], list[Crossing]] = {}
-        self._edges: dict[tuple[float, bool, Objective], tuple[list[_Edges | None], dict[StateId, list[int]]]] = {}
+        self._candidate_lists: dict[tuple[float, bool], _Candidates] = {}
+        self._edges: dict[tuple[float, bool, Objective], list[_Edges | None]] = {}
         self._paths: dict[tuple[StateId, Point, Point], tuple[Point, ...] | None] = {}
         self._replays: dict[tuple[StateId, Point, Point], tuple[ReplayResult, int]] = {}
         self._interiors: dict[StateId, Point] = {}
@@ -963,7 +985,8 @@ class Planner:
         energy margins. Each edge that a leg cannot realise is dropped
         and the search repeated.
         """
-        crossings = self._candidates(request.mu_max, positive_only)
+        candidates = self._candidates(request.mu_max, positive_only)
+        crossings = candidates.crossings
         successors = self._crossing_edges(request.mu_max, positive_only, request.objective)
         entry = start_points[-1]
 
@@ -971,10 +994,10 @@ class Planner:
             return self._cost(request.objective, _NO_CROSSING, math.dist(point, goal_point)) - 1.0
 
         start_edges = [(_GOAL_NODE, goal_cost(entry))] if request.start == request.goal else []
-        start_edges += [(i, self._cost(request.objective, c, math.dist(entry, c.approach)
-                                       + math.dist(c.approach, c.overshoot)))
-                        for i, c in enumerate(crossings) if c.source == request.start]
-        goal_edges = {i: goal_cost(c.overshoot) for i, c in enumerate(crossings) if c.target == request.goal}
+        start_edges += [(i, self._cost(request.objective, crossings[i], math.dist(entry, crossings[i].approach)
+                                       + math.dist(crossings[i].approach, crossings[i].overshoot)))
+                        for i in candidates.by_source.get(request.start, [])]
+        goal_edges = {i: goal_cost(crossings[i].overshoot) for i in candidates.by_target.get(request.goal, [])}
 
         def edges(node: int) -> list[tuple[int, float]]:
             if node == _START_NODE:
@@ -992,12 +1015,18 @@ class Planner:
                 removed.add((nodes[broken.leg], nodes[broken.leg + 1]))
         return None
 
-    def _candidates(self, mu_max: float, positive_only: bool) -> list[Crossing]:
-        """The crossings for ``mu_max``, or only those with positive energy margins (cached)."""
+    def _candidates(self, mu_max: float, positive_only: bool) -> _Candidates:
+        """The crossings for ``mu_max``, or only those with positive energy margins, indexed by state (cached)."""
         key = (round(float(mu_max), 6), positive_only)
         if key not in self._candidate_lists:
             crossings = self.crossings(mu_max)
-            self._candidate_lists[key] = [c for c in crossings if c.margin > 0.0] if positive_only else crossings
+            crossings = [c for c in crossings if c.margin > 0.0] if positive_only else crossings
+            by_source: dict[StateId, list[int]] = {}
+            by_target: dict[StateId, list[int]] = {}
+            for i, c in enumerate(crossings):
+                by_source.setdefault(c.source, []).append(i)
+                by_target.setdefault(c.target, []).append(i)
+            self._candidate_lists[key] = _Candidates(crossings, by_source, by_target)
         return self._candidate_lists[key]
 
     def _crossing_edges(self, mu_max: float, positive_only: bool, objective: Objective) -> Callable[[int], _Edges]:
@@ -1007,13 +1036,8 @@ class Planner:
         the crossings cheaper to reach than the goal) and cached.
         """
         key = (round(float(mu_max), 6), positive_only, objective)
-        crossings = self._candidates(mu_max, positive_only)
-        if key not in self._edges:
-            by_source: dict[StateId, list[int]] = {}
-            for i, c in enumerate(crossings):
-                by_source.setdefault(c.source, []).append(i)
-            self._edges[key] = ([None] * len(crossings), by_source)
-        edges, by_source = self._edges[key]
+        crossings, by_source, _ = self._candidates(mu_max, positive_only)
+        edges = self._edges.setdefault(key, [None] * len(crossings))
 
         def successors(i: int) -> _Edges:
             found = edges[i]
@@ -1140,7 +1164,7 @@ def _shortest_path(edges: Callable[[int], Sequence[tuple[int, float]]],
                 path.append(previous[path[-1]])
             return path[::-1]
         for successor, cost in edges(node):
-            if successor in done or (node, successor) in removed:
+            if successor in done or (removed and (node, successor) in removed):
                 continue
             total = distance + cost
             if successor not in best or total < best[successor]:
