@@ -368,7 +368,8 @@ def _resolve(part: Part, state: StateId) -> int:
     geo = _geometry(part)
     if 0 <= state.edge_index < geo.count:
         cand = geo.candidate(state.edge_index, state.palm)
-        if geo.states[cand].matches(state.edge_normal_angle, state.palm):
+        known = geo.states[cand]
+        if known is state or known.matches(state.edge_normal_angle, state.palm):     # mostly the part's own
             return cand
     return geo.candidate(part.edge_index(state.edge_normal_angle), state.palm)  # KeyError lists the edges
 

@@ -417,8 +417,10 @@ class Shadow:
             inside = (beta > lower) & (beta < upper)
         if self.phi_boundaries:
             b = self._vertical_table
-            on = (phi[..., None] == b[0]) & (beta[..., None] >= b[1]) & (beta[..., None] <= b[2])
-            inside &= ~on.any(-1)
+            on = phi[..., None] == b[0]
+            if on.any():            # rarely: a phi exactly that of a vertical boundary
+                on &= (beta[..., None] >= b[1]) & (beta[..., None] <= b[2])
+                inside &= ~on.any(-1)
         return inside
 
     @cached_property
