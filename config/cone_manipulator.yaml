@@ -25,6 +25,9 @@ cone_planner:
     # a settle pause min_overshoot past the boundary (where a slippery part falls).
     min_overshoot: 0.03
     max_overshoot: 0.8
+    # Flat start: tilt past flat, rad; the palms then hold while the part slides down
+    # to the hinge (as long as a frictionless slide of the whole palm takes).
+    flat_start_tilt: 0.006
     # Simulated trials that check each plan on the pymunk rig at friction mu_max
     # before it is returned (0: off, for speed; a trial takes about 0.3 s).
     simulation_trials: 0

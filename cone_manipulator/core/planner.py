@@ -54,7 +54,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import mechanics
-from .conventions import (Palm, StateId, catch_limit, flat_palm_beta, flush_psi, palm_direction, palm_normal,
+from .conventions import (GRAVITY, Palm, StateId, catch_limit, flat_palm_beta, flush_psi, palm_direction, palm_normal,
                           rotation, world_up_in_cone, wrap_angle)
 from .graph import DeviceLimits, Motion, TransitionArc, TransitionGraph, build_transition_graph
 from .part import Part
@@ -134,6 +134,11 @@ class PlannerSettings:
         friction_hinge_clearance: with ``mu_max`` > 0, smallest palm coordinate of the target's
             contacts at the overshoot point, as a fraction of the part's radius (a vertex in the hinge
             wedges with friction when the cone moves on).
+        flat_start_tilt: with a flat start, how far (rad) the first motion tilts the palm past flat, after
+            which the palms hold still while the part slides down to the hinge (the hold lasts as long as a
+            frictionless slide of the whole palm takes). Small, because the slide ends in an impact: in the
+            rig, sliding 10 cm down a palm tilted 0.02 rad tipped the pentagon over into a neighbouring state
+            on arrival; a whole 0.25 m palm at 0.006 rad arrives no faster (0.17 m/s).
         simulation_trials: simulated trials that :meth:`Planner.verify_by_simulation` runs (0: off).
         require_friction_verified: with ``mu_max`` > 0, refuse (UNREACHABLE, naming the transitions)
             rather than return a plan whose crossings are not all friction-verified. In the rig the
@@ -154,6 +159,7 @@ class PlannerSettings:
     friction_min_margin: float = 0.02
     friction_catch_clearance: float = 0.1
     friction_hinge_clearance: float = 0.1
+    flat_start_tilt: float = 0.006
     simulation_trials: int = 0
     require_friction_verified: bool = False
 
@@ -186,7 +192,7 @@ class PlannerSettings:
                   for k, v in values.items()}
         settings = cls(limits=DeviceLimits.from_mapping(limit_keys), **kwargs)
         for name in ("settle_time", "clearance", "min_overshoot", "max_overshoot", "replay_step",
-                     "sample_period"):
+                     "sample_period", "flat_start_tilt"):
             value = getattr(settings, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value}")
@@ -677,7 +683,7 @@ class Planner:
         return self._flat_start(state, self.shadow(state), None)[0]
 
     def _flat_start(self, state: StateId, shadow: Shadow, phi: float | None) -> list[Point]:
-        """Flat palm at phi0, then a pure tilt into the shadow: no fall wherever the part lay.
+        """Flat palm at phi0, then a pure tilt ``flat_start_tilt`` into the shadow: no fall wherever the part lay.
 
         ``phi`` fixes phi0 (the device's opening); None lets the planner choose the widest slice.
         """
@@ -698,7 +704,7 @@ class Planner:
         index = int(np.argmax(np.minimum(width, 4 * self.settings.clearance)
                               - 1e-3 * np.abs(phis - phis[touches].mean())))
         phi0 = float(phis[index])
-        depth = min(2.0 * self.settings.clearance, 0.5 * float(width[index]))
+        depth = min(self.settings.flat_start_tilt, 0.5 * float(width[index]))
         inside = float(flat[index]) - depth if state.palm is Palm.LEFT else float(flat[index]) + depth
         return [(phi0, float(flat[index])), (phi0, inside)]
 
@@ -992,6 +998,7 @@ class Planner:
         steps: list[PlanStep] = []
         state, point = request.start, start_points[-1]
         if request.flat_start:
+            holds[-1] = self._flat_slide_time(start_points)
             steps.append(PlanStep(state, state, Motion.STABLE_MOVE, point, 0.0))
         legs = [(c.approach, c) for c in chosen] + [(goal_point, None)]
         for leg, (target_point, crossing) in enumerate(legs):
@@ -1020,6 +1027,18 @@ class Planner:
             raise _BrokenLeg(next((i for i, (p, q) in enumerate(zip(predicted, planned)) if p != q),
                                   max(len(planned) - 1, 0)))
         return steps, waypoints, holds
+
+    def _flat_slide_time(self, start_points: Sequence[Point]) -> float:
+        """The hold after a flat start's tilt: a frictionless slide down the whole palm, then the settle time, s.
+
+        The part may lie anywhere on the palm; the palms wait until it has reached the hinge and
+        come to rest before they move on (an unbounded palm gives no bound: the settle time only).
+        """
+        (_, flat), (_, inside) = start_points
+        length = self.settings.limits.palm_length
+        if not math.isfinite(length):
+            return self.settings.settle_time
+        return math.sqrt(2.0 * length / (GRAVITY * math.sin(abs(flat - inside)))) + self.settings.settle_time
 
     def _pause_point(self, crossing: Crossing) -> Point | None:
         """Where a crossing of a plan with ``mu_max`` > 0 pauses for a settle time (None: no pause).

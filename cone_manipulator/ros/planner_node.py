@@ -127,7 +127,8 @@ _CODES = Reorient.Response
 _LIMIT_NAMES = ("phi_min", "phi_max", "beta_min", "beta_max", "palm_length", "forbid_hinge_crossing")
 #: Parameters that make the planner settings (a change empties the planner cache).
 SETTINGS_NAMES = _LIMIT_NAMES + ("max_velocity", "max_acceleration", "settle_time", "clearance",
-                                 "min_overshoot", "max_overshoot", "simulation_trials", "require_friction_verified")
+                                 "min_overshoot", "max_overshoot", "flat_start_tilt", "simulation_trials",
+                                 "require_friction_verified")
 
 
 _DEFAULT_SETTINGS = PlannerSettings()
@@ -156,6 +157,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   0.0, 1.0),
     ParameterSpec("max_overshoot", _DEFAULT_SETTINGS.max_overshoot, "largest overshoot past a boundary, rad",
                   0.0, 1.0),
+    ParameterSpec("flat_start_tilt", _DEFAULT_SETTINGS.flat_start_tilt,
+                  "with a flat start, tilt past flat (rad) at which the palms hold while the part slides to the hinge",
+                  1e-4, 0.5),
     ParameterSpec("simulation_trials", _DEFAULT_SETTINGS.simulation_trials,
                   "simulated trials (pymunk rig, friction mu_max) that check each plan before it is returned; "
                   "0: off, for speed", 0, 1000),
