@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import json
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import numpy as np
 import pytest
 
-from cone_manipulator.core import experiments as ex
+from cone_manipulator.core import experiments as ex, mechanics
 from cone_manipulator.core.conventions import Palm
 from cone_manipulator.core.part import load_parts_library
-from cone_manipulator.core.planner import Planner, PlannerSettings
+from cone_manipulator.core.planner import Planner, PlannerSettings, PlanRequest
 from cone_manipulator.core.sim import ConeRig
 
 LIBRARY = load_parts_library()
@@ -65,6 +65,21 @@ def test_flat_start_interval_is_where_the_rig_accepts_the_part():
     for position in (low - 1e-4, high + 1e-4):
         with pytest.raises(ValueError):
             rig.place_on_flat_palm(Palm.LEFT, 0, position, phi)
+
+
+def test_a_flat_start_far_along_the_palm_arrives_at_the_hinge_without_tipping_over():
+    # The pentagon lying on edge 2 far out on the flat left palm: with a steeper first tilt the slide
+    # ended in an impact at the hinge that tipped it into e3/right at mu = 0.
+    pentagon = LIBRARY["pentagon"]
+    planner = Planner(pentagon)
+    start, goal = mechanics.state_id(pentagon, 2, Palm.LEFT), mechanics.state_id(pentagon, 4, Palm.RIGHT)
+    plan = planner.plan(PlanRequest(start=start, goal=goal, flat_start=True))
+    low, high = ex.flat_start_interval(pentagon, Palm.LEFT, 2, float(plan.waypoints[0][0]), 0.25)
+    far = low + np.array([0.6, 0.7, 0.8]) * (high - low)       # 0.15 to 0.2 m from the hinge
+    specs = [replace(spec, flat_position=float(position)) for spec, position in
+             zip(ex.plan_trial_specs(planner, plan, [0.0], 3, seed=0, experiment="test"), far)]
+    results = ex.run_parallel(ex.run_plan_trial, specs, workers=2)
+    assert [r.final_state for r in results] == [goal.label] * 3, [r.visited for r in results]
 
 
 def test_the_model_predicts_clear_frictionless_falls():

@@ -100,6 +100,21 @@ def test_flat_left_start_is_the_papers_start() -> None:
         assert mechanics.stable_along(part, start, np.full_like(betas, phi0), betas, SETTINGS.limits.palm_length).all()
 
 
+def test_flat_start_tilts_a_little_and_holds_while_the_part_slides_down_the_palm() -> None:
+    part = LIBRARY["example"]
+    planner = Planner(part, SETTINGS)
+    start, goal = mechanics.state_id(part, 0, Palm.LEFT), mechanics.state_id(part, 2, Palm.RIGHT)
+    plan = planner.plan(PlanRequest(start=start, goal=goal, flat_start=True))
+    (phi0, beta0), (phi1, beta1) = plan.waypoints[:2]
+    assert beta0 - beta1 == pytest.approx(SETTINGS.flat_start_tilt)
+    # From the far end of the palm a frictionless part needs sqrt(2 L / (g sin tilt)) to reach the hinge.
+    slide = math.sqrt(2.0 * SETTINGS.limits.palm_length / (9.81 * math.sin(SETTINGS.flat_start_tilt)))
+    times = plan.trajectory.times
+    arrived = times[np.argmax(np.all(np.isclose(plan.trajectory.positions, [phi1, beta1], atol=1e-12), axis=1))]
+    held = np.linspace(arrived, arrived + 2.0 * slide + SETTINGS.settle_time, 50)    # twice: it may rebound
+    assert np.allclose(plan.trajectory.sample(held)[0], [phi1, beta1], atol=1e-12)
+
+
 def test_flat_start_at_the_devices_opening() -> None:
     part = LIBRARY["example"]
     planner = Planner(part, SETTINGS)

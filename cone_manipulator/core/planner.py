@@ -34,6 +34,9 @@ Choices, and why:
   turned two more of the example's 56 all-pairs plans robust to mu = 0.25, and
   with it the longer friction overshoots (``max_overshoot`` 0.8) pass the
   end-to-end tests at mu = 0 that failed without it.
+- A flat start tilts the palm only ``flat_start_tilt`` past flat and holds the
+  palms still while the part slides down to the hinge, wherever it lay: the slide
+  ends in an impact, and a steeper palm (0.1 rad) tipped parts over on arrival.
 - Inside a shadow, paths keep ``clearance`` (rad of tilt) from its boundary
   where the shadow is wide enough, else half its local width.
 """
@@ -135,9 +138,9 @@ class PlannerSettings:
             contacts at the overshoot point, as a fraction of the part's radius (a vertex in the hinge
             wedges with friction when the cone moves on).
         flat_start_tilt: with a flat start, how far (rad) the first motion tilts the palm past flat, after
-            which the palms hold still while the part slides down to the hinge (the hold lasts as long as a
-            frictionless slide of the whole palm takes). Small, because the slide ends in an impact: in the
-            rig, sliding 10 cm down a palm tilted 0.02 rad tipped the pentagon over into a neighbouring state
+            which the palms hold still while the part slides down to the hinge (see
+            :meth:`Planner._flat_slide_time`). Small, because the slide ends in an impact: in the rig,
+            sliding 10 cm down a palm tilted 0.02 rad tipped the pentagon over into a neighbouring state
             on arrival; a whole 0.25 m palm at 0.006 rad arrives no faster (0.17 m/s).
         simulation_trials: simulated trials that :meth:`Planner.verify_by_simulation` runs (0: off).
         require_friction_verified: with ``mu_max`` > 0, refuse (UNREACHABLE, naming the transitions)
@@ -1101,16 +1104,19 @@ class Planner:
         return steps, waypoints, holds
 
     def _flat_slide_time(self, start_points: Sequence[Point]) -> float:
-        """The hold after a flat start's tilt: a frictionless slide down the whole palm, then the settle time, s.
+        """The hold after a flat start's tilt: twice a frictionless slide down the whole palm, then the settle time, s.
 
         The part may lie anywhere on the palm; the palms wait until it has reached the hinge and
         come to rest before they move on (an unbounded palm gives no bound: the settle time only).
+        Twice: the impact at the hinge can send the part back up the palm (in the rig, a part
+        arriving from 0.2 m rebounded 5 cm), and it comes down again in less than the first slide.
         """
         (_, flat), (_, inside) = start_points
         length = self.settings.limits.palm_length
         if not math.isfinite(length):
             return self.settings.settle_time
-        return math.sqrt(2.0 * length / (GRAVITY * math.sin(abs(flat - inside)))) + self.settings.settle_time
+        slide = math.sqrt(2.0 * length / (GRAVITY * math.sin(abs(flat - inside))))
+        return 2.0 * slide + self.settings.settle_time
 
     def _pause_point(self, crossing: Crossing) -> Point | None:
         """Where a crossing of a plan with ``mu_max`` > 0 pauses for a settle time (None: no pause).
