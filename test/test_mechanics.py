@@ -9,9 +9,10 @@ import pytest
 
 from cone_manipulator.core.conventions import (Palm, StateId, angle_difference, catch_limit, flush_psi, palm_direction,
                                                palm_normal, rotation, wrap_angle)
-from cone_manipulator.core.mechanics import (Condition, all_states, cg_position, check_state, fall, flush_slopes,
-                                             potential_energy, release_from_state, rest_pose, stable_beta_intervals,
-                                             stable_states, state_id, support_vertices)
+from cone_manipulator.core.mechanics import (Condition, all_states, cg_position, check_state, fall, falls, flush_slopes,
+                                             kink_slopes, potential_energy, release_from_state, releases_from_states,
+                                             rest_pose, stable_beta_intervals, stable_states, state_id,
+                                             support_vertices)
 from cone_manipulator.core.part import Part, load_parts_library, make_part
 
 GRID = 40000
@@ -398,3 +399,41 @@ def test_release_just_outside_an_interval_falls_elsewhere(library):
                     assert result.outcome == "fall" and result.target != state
                 else:
                     assert result.outcome == "drop"
+
+
+def test_falls_batch_mixes_landscapes_with_merged_kinks(library):
+    """At phi = pi/2 two flush orientations of the rectangle coincide (a double flush): one kink fewer."""
+    part = library["rectangle_2to1"]
+    rng = np.random.default_rng(5)
+    phi = np.where(np.arange(40) % 2 == 0, 0.5 * math.pi, rng.uniform(0.3, 2.8, 40))
+    beta = rng.uniform(-0.6, 0.6, 40)
+    theta = rng.uniform(-math.pi, math.pi, 40)
+    batch = falls(part, phi, beta, theta, 0.25)
+    assert set(batch.outcome.tolist()) <= {0, 1, 2, 3} and (batch.outcome == 3).sum() > 10
+    for k, row in enumerate(batch.results(part)):
+        assert row == fall(part, phi[k], beta[k], theta[k], 0.25)
+
+
+def test_releases_from_states_are_the_releases_one_at_a_time(library):
+    part = library["pentagon"]
+    rng = np.random.default_rng(6)
+    states = all_states(part)
+    index = rng.integers(0, len(states), 60)
+    phi, beta = rng.uniform(0.2, 2.9, 60), rng.uniform(-1.5, 1.5, 60)
+    batch = releases_from_states(part, index, phi, beta, 0.05).results(part)
+    assert batch == [release_from_state(part, states[i], p, b, 0.05) for i, p, b in zip(index, phi, beta)]
+    assert {row.outcome for row in batch} >= {"fall", "drop"}
+
+
+def test_kink_slopes_are_the_flush_slopes_at_beta(library):
+    part = library["l_bracket"]
+    rng = np.random.default_rng(7)
+    states = all_states(part)
+    index = rng.integers(0, len(states), 50)
+    phi, beta = rng.uniform(0.1, 3.0, 50), rng.uniform(-1.5, 1.5, 50)
+    left, right = kink_slopes(part, index, phi, beta)
+    for k in range(50):
+        state = states[index[k]]
+        a_left, b_left, a_right, b_right = flush_slopes(part, state.edge_index, state.palm, phi[k])
+        assert left[k] == pytest.approx(a_left * math.sin(beta[k]) + b_left * math.cos(beta[k]), abs=1e-15)
+        assert right[k] == pytest.approx(a_right * math.sin(beta[k]) + b_right * math.cos(beta[k]), abs=1e-15)

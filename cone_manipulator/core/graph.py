@@ -44,7 +44,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, field, fields
-from typing import Any, Iterator, Mapping
+from typing import Any, Iterator, Mapping, NamedTuple
 
 import networkx as nx
 import numpy as np
@@ -54,8 +54,9 @@ from . import mechanics
 from .conventions import Palm, StateId, flush_psi
 from .part import Part
 from .conventions import catch_limit
-from .regions import (BETA_DOMAIN, PHI_DOMAIN, BoundaryCurve, BoundaryKind, PhiBoundary, Shadow, Side,
-                      compute_shadows, palm_limit_openings, solve_brackets, support_switch_openings)
+from .regions import (BETA_DOMAIN, CURVE_KIND_CODES, PHI_DOMAIN, BoundaryCurve, BoundaryKind, PhiBoundary, Shadow,
+                      Side, compute_shadows, curve_betas, palm_limit_openings, solve_brackets,
+                      support_switch_openings)
 
 #: How far past a boundary (rad of the moving joint) an arc is evaluated. Small enough that
 #: the outcome is the one at the boundary itself (except within this of a split point), far
@@ -232,17 +233,26 @@ def corner_arcs(part: Part, phi: float) -> list[tuple[int, float, float]]:
     return arcs
 
 
+def falls_cross_hinge(part: Part, phi: ArrayLike, psi_start: ArrayLike, psi_target: ArrayLike,
+                      direction: ArrayLike) -> NDArray[np.bool_]:
+    """:func:`fall_crosses_hinge` for many falls at once (vectorised, broadcast over the arguments)."""
+    phi, psi_start, psi_target, direction = (np.asarray(x, dtype=float)[..., None] for x in np.broadcast_arrays(
+        np.asarray(phi, dtype=float), np.asarray(psi_start, dtype=float), np.asarray(psi_target, dtype=float),
+        np.asarray(direction, dtype=float)))
+    two_pi = 2.0 * math.pi
+    alpha = part.edge_normal_angles
+    # The corner arcs of corner_arcs(), for every vertex (length <= 0: no corner arc).
+    length = np.mod(alpha - np.roll(alpha, 1), two_pi) - (math.pi - phi)
+    start = flush_psi(alpha, Palm.RIGHT, phi)
+    extent = np.mod((psi_target - psi_start) * direction, two_pi)
+    begin = np.mod(np.where(direction > 0, start - psi_start, psi_start - (start + length)), two_pi)
+    begin = np.where(begin > two_pi - 1e-9, 0.0, begin)
+    return np.any((length > 0.0) & (begin + length <= extent + 1e-9), axis=-1)
+
+
 def fall_crosses_hinge(part: Part, phi: float, psi_start: float, psi_target: float, direction: int) -> bool:
     """True when a fall from ``psi_start`` to ``psi_target`` (sense ``direction``) traverses a corner arc."""
-    two_pi = 2.0 * math.pi
-    extent = ((psi_target - psi_start) * direction) % two_pi
-    for _, start, length in corner_arcs(part, phi):
-        begin = ((start - psi_start) if direction > 0 else (psi_start - (start + length))) % two_pi
-        if begin > two_pi - 1e-9:
-            begin = 0.0
-        if begin + length <= extent + 1e-9:
-            return True
-    return False
+    return bool(falls_cross_hinge(part, phi, psi_start, psi_target, direction))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -450,46 +460,11 @@ def _monotone_pieces(curve: BoundaryCurve) -> list[tuple[float, float, bool]]:
     return [(a, b, up) for a, b, up in zip(cuts[:-1], cuts[1:], directions) if b - a > SPLIT_TOLERANCE]
 
 
-@dataclass(frozen=True)
-class _Sample:
-    """The outcome at one release point along a boundary path."""
-
-    u: float
-    key: tuple
-    fall: mechanics.FallResult | None
-
-
-def _release(path: BoundaryPath, us: list[float], limits: DeviceLimits, overshoot: float) -> list[_Sample]:
-    """Release the part at the points past the boundary at parameters ``us``, and classify the outcomes.
-
-    The key of a sample is (outcome, target, target_stable, crosses the hinge, within the
-    limits); arcs split where it changes. One :func:`mechanics.release_from_state` call
-    per point: the cost of a graph is dominated by these calls.
-    """
-    phis, betas = path.release_points(np.array(us), overshoot)
-    samples = []
-    for u, phi, beta in zip(us, phis.tolist(), betas.tolist()):
-        if not 0.0 < phi < math.pi:
-            samples.append(_Sample(u, ("outside",), None))
-            continue
-        fall = mechanics.release_from_state(path.part, path.source, phi, beta, limits.palm_length)
-        crosses = False
-        if fall.outcome == mechanics.OUTCOME_FALL:
-            psi_start = float(flush_psi(path.source.edge_normal_angle, path.source.palm, phi))
-            crosses = fall_crosses_hinge(path.part, phi, psi_start, fall.target_theta - beta, fall.direction)
-        if fall.outcome == mechanics.OUTCOME_REST:
-            samples.append(_Sample(u, ("rest",), fall))
-            continue
-        samples.append(_Sample(u, (fall.outcome, fall.target, fall.target_stable, crosses,
-                                   limits.contains(phi, beta)), fall))
-    return samples
-
-
 #: Runs of one outcome narrower than this (rad of the path parameter) are slivers at a
 #: degenerate placement (a probe right at an event) and are left out.
 MIN_ARC_WIDTH = 1e-7
 
-#: Most passes of finding events and sampling them along one path (a pass can reveal new targets).
+#: Most passes of finding events and sampling them (a pass can reveal new targets and kinks).
 EVENT_PASSES = 3
 
 #: Spacing (rad of the path parameter) of the fine grid on which events along a path are bracketed.
@@ -500,400 +475,692 @@ EVENT_SAMPLE_SPACING = 0.01
 #: placement is a double flush and the outcome right at the event is degenerate).
 EVENT_PROBE = 5e-9
 
+#: Points sampled per round inside each change that no event explains (k-section to SPLIT_TOLERANCE).
+SPLIT_SECTIONS = 15
 
-@dataclass(frozen=True)
-class _Event:
-    """Where the outcome along a path may change: at ``low`` (== ``high``), or at a root of row ``row`` in between."""
-
-    low: float
-    high: float
-    row: int = -1
-    margin_only: bool = False      # can change the fall's margin only, not its outcome or target
-
-    @property
-    def centre(self) -> float:
-        """Middle of the bracket."""
-        return 0.5 * (self.low + self.high)
-
-
-@dataclass(frozen=True)
-class _PartTables:
-    """Per-part data the samplers share: the states, and each state's phi events."""
-
-    states: tuple[StateId, ...]
-    alphas: NDArray
-    is_left: NDArray
-    phi_events: Mapping[StateId, NDArray]
-
-
-class _PathSampler:
-    """The outcomes along one boundary path, sampled where they can change.
-
-    The outcome (see :func:`_release`) changes only at known events, in closed form:
-    the release point crosses a device limit, the catch limit or the source's own
-    condition 2 (a squeeze near a tangency of the boundary ends inside the shadow again);
-    its phi passes a phi event of the source or of a target seen on the path (condition
-    3 changes, kinks of U swap order, a corner arc of the hinge appears); or a kink
-    between the start and the target (or just beyond it) becomes or stops being a
-    minimum of U. The path is sampled on a grid; between two samples with one outcome
-    and several events the gaps between the events are sampled too (a change there
-    would need two events); a change between two samples is located by sampling either
-    side of each event in between (the first that explains it), else by bisection to
-    :data:`SPLIT_TOLERANCE`.
-    """
-
-    def __init__(self, path: BoundaryPath, limits: DeviceLimits, overshoot: float, tables: _PartTables) -> None:
-        self.path, self.limits, self.overshoot, self.tables = path, limits, overshoot, tables
-        low, high = sorted((path.u_start, path.u_end))
-        inset = min(PATH_END_INSET, 0.25 * (high - low))
-        self.low, self.high = low + inset, high - inset
-        self.samples: dict[float, _Sample] = {}
-        self.rows: list = []
-        self.events: list[_Event] = []
-        self.roots: dict[_Event, float | None] = {}
-
-    def sample(self, us: list[float]) -> list[_Sample]:
-        """Outcomes at parameters ``us`` (each evaluated once)."""
-        new = sorted({u for u in us if u not in self.samples})
-        for sample in _release(self.path, new, self.limits, self.overshoot):
-            self.samples[sample.u] = sample
-        return [self.samples[u] for u in us]
-
-    def runs(self) -> list[list[_Sample]]:
-        """The path split where the outcome changes: runs of samples with one outcome, in order."""
-        count = max(ARC_MIN_SAMPLES, int(math.ceil((self.high - self.low) / ARC_SAMPLE_SPACING)) + 1)
-        self.sample(np.linspace(self.low, self.high, count).tolist())
-        targets: set[StateId] = set()
-        kinks: set[StateId] = set()
-        margin_kinks: set[StateId] = set()
-        for _ in range(EVENT_PASSES):
-            # The events depend on the targets and kinks seen; a pass can reveal new ones.
-            samples = list(self.samples.values())
-            new_targets = {s.fall.target for s in samples if s.fall is not None and s.fall.target is not None}
-            new_kinks, new_margin_kinks = self._kinks_in_reach(samples)
-            if self.events and new_targets <= targets and new_kinks <= kinks and new_margin_kinks <= margin_kinks:
-                break
-            targets |= new_targets
-            kinks |= new_kinks
-            margin_kinks |= new_margin_kinks
-            self.events = self._find_events(targets, kinks, margin_kinks - kinks)
-            centres = [e.centre for e in self.events if not e.margin_only]
-            ordered = sorted(self.samples.values(), key=lambda s: s.u)
-            gaps = []
-            for left, right in zip(ordered[:-1], ordered[1:]):
-                if left.key == right.key:
-                    inside = [c for c in centres if left.u < c < right.u]
-                    gaps += [0.5 * (x + y) for x, y in zip(inside[:-1], inside[1:])]
-            self.sample(gaps)
-            ordered = sorted(self.samples.values(), key=lambda s: s.u)
-            for left, right in zip(ordered[:-1], ordered[1:]):
-                if left.key != right.key:
-                    self._resolve(left, right)
-        runs: list[list[_Sample]] = []
-        for sample in sorted(self.samples.values(), key=lambda s: s.u):
-            if runs and sample.key == runs[-1][-1].key:
-                runs[-1].append(sample)
-            else:
-                runs.append([sample])
-        # Degenerate placements right at an event (e.g. a double flush) can give a different
-        # outcome on one probe only: leave out such slivers and join their neighbours.
-        kept: list[list[_Sample]] = []
-        for run in runs:
-            if run[-1].u - run[0].u < MIN_ARC_WIDTH and len(runs) > 1:
-                continue
-            if kept and kept[-1][-1].key == run[0].key:
-                kept[-1].extend(run)
-            else:
-                kept.append(run)
-        return kept
-
-    def _resolve(self, left: _Sample, right: _Sample) -> None:
-        """Sample the changes between ``left`` and ``right`` (different outcomes) until each is located."""
-        low = left
-        while low.key != right.key:
-            high = right
-            while high.u - low.u > SPLIT_TOLERANCE:      # find the first change after `low`
-                root = self._first_root(low.u + EVENT_PROBE, high.u - EVENT_PROBE)
-                if root is None:
-                    middle = self.sample([0.5 * (low.u + high.u)])[0]
-                    low, high = (middle, high) if middle.key == low.key else (low, middle)
-                    continue
-                before, after = self.sample([root - EVENT_PROBE, root + EVENT_PROBE])
-                if before.key != low.key:
-                    high = before
-                    continue
-                low = before
-                if after.key != low.key:
-                    high = after
-                    break                               # the event explains the change
-                low = after
-            low = high
-
-    def events_in(self, low: float, high: float) -> list[_Event]:
-        """The events whose brackets meet [low, high], in order."""
-        return [e for e in self.events if e.high >= low and e.low <= high]
-
-    def root_of(self, event: _Event) -> float | None:
-        """Where an event's function vanishes (refined on first use; None if it does not in its bracket)."""
-        if event not in self.roots:
-            self.roots[event] = self._refine(event)
-        return self.roots[event]
-
-    def _first_root(self, low: float, high: float) -> float | None:
-        """The first root in (low, high) of an event that can change the outcome."""
-        for event in self.events_in(low, high):
-            if event.margin_only:
-                continue
-            root = self.root_of(event)
-            if root is not None and low < root < high:
-                return root
-        return None
-
-    def _refine(self, event: _Event) -> float | None:
-        if event.row < 0:
-            return event.low
-        row = self.rows[event.row]
-
-        def value(u: NDArray, _: NDArray) -> NDArray:
-            return row(*self.path.release_points(u, self.overshoot))
-
-        ends = value(np.array([event.low, event.high]), np.zeros(2, dtype=int))
-        if not np.sign(ends[0]) * np.sign(ends[1]) <= 0:
-            return None
-        return float(solve_brackets(value, [event.low], [event.high], tolerance=0.1 * EVENT_PROBE)[0])
-
-    # -- events --------------------------------------------------------------------------------
-
-    def _find_events(self, targets: set[StateId], kinks: set[StateId], margin_kinks: set[StateId]) -> list[_Event]:
-        """The events along the path, given the targets and the kinks seen so far (see :meth:`_kinks_in_reach`)."""
-        path, limits, source = self.path, self.limits, self.path.source
-        self.roots = {}
-        events: list[_Event] = []
-        if not isinstance(path.boundary, PhiBoundary):
-            offset = path.release_point(self.low, self.overshoot)[0] - self.low
-            phis = np.concatenate([[limits.phi_min, limits.phi_max]]
-                                  + [self.tables.phi_events[s] for s in {source} | targets])
-            events += [_Event(u, u) for u in (phis - offset).tolist() if self.low < u < self.high]
-        # Sign changes: device limits and catch limit; the source's slopes (the fall's
-        # direction follows the right one; both negative-positive means still at rest).
-        self.rows = [lambda phi, beta: beta - limits.beta_min, lambda phi, beta: beta - limits.beta_max,
-                     lambda phi, beta: np.asarray(catch_limit(phi)) - beta,
-                     lambda phi, beta: np.asarray(catch_limit(phi)) + beta,
-                     _slope_row(path.part, source, 0), _slope_row(path.part, source, 1)]
-        count = max(17, int(math.ceil((self.high - self.low) / EVENT_SAMPLE_SPACING)) + 1)
-        fine = np.linspace(self.low, self.high, count)
-        phi, beta = path.release_points(fine, self.overshoot)
-        for index, row in enumerate(self.rows):
-            value = row(phi, beta)
-            events += [_Event(float(fine[c]), float(fine[c + 1]), index)
-                       for c in np.flatnonzero(np.sign(value[:-1]) * np.sign(value[1:]) < 0)]
-        for kink in sorted((kinks | margin_kinks) - {source}, key=lambda s: (s.palm, s.edge_index)):
-            # Where the kink becomes or stops being a minimum of U.
-            left_row, right_row = _slope_row(path.part, kink, 0), _slope_row(path.part, kink, 1)
-            left, right = left_row(phi, beta), right_row(phi, beta)
-            minimum = (left < 0.0) & (right > 0.0)
-            for cell in np.flatnonzero(minimum[:-1] != minimum[1:]):
-                for row, value in ((left_row, left), (right_row, right)):
-                    if np.sign(value[cell]) != np.sign(value[cell + 1]):
-                        self.rows.append(row)
-                        events.append(_Event(float(fine[cell]), float(fine[cell + 1]), len(self.rows) - 1,
-                                             kink not in kinks))
-        return sorted(events, key=lambda e: e.centre)
-
-    def _kinks_in_reach(self, samples: list[_Sample]) -> tuple[set[StateId], set[StateId]]:
-        """The kinks that decide the falls sampled: (their outcome and target, their margin).
-
-        The target is decided by the kinks between the start and the target, the target
-        and the first beyond it. The margin also by the kinks beyond the target up to the
-        next local maximum of U and the first past it (one of them becoming a minimum
-        moves the maximum: the margin jumps).
-        """
-        tables = self.tables
-        outcome: set[StateId] = set()
-        margin: set[StateId] = set()
-        for sample in samples:
-            fall = sample.fall
-            if fall is None or fall.outcome != mechanics.OUTCOME_FALL:
-                continue
-            phi, beta = self.path.release_point(sample.u, self.overshoot)
-            psi = np.where(tables.is_left, flush_psi(tables.alphas, Palm.LEFT, phi),
-                           flush_psi(tables.alphas, Palm.RIGHT, phi))
-            start = float(flush_psi(self.path.source.edge_normal_angle, self.path.source.palm, phi))
-            offsets = np.mod(fall.direction * (psi - start), 2.0 * math.pi)
-            reach = (fall.direction * (fall.target_theta - beta - start)) % (2.0 * math.pi)
-            ahead = offsets > 1e-12
-            within = ahead & (offsets <= reach + 1e-9)
-            outcome.update(tables.states[k] for k in np.flatnonzero(within))
-            beyond = np.flatnonzero(ahead & ~within)
-            beyond = beyond[np.argsort(offsets[beyond])]
-            if beyond.size:
-                outcome.add(tables.states[int(beyond[0])])
-            energy = mechanics.potential_energy(self.path.part, phi, beta, psi[beyond])
-            for k, kink in enumerate(beyond):          # U rises from the target to the next maximum
-                margin.add(tables.states[int(kink)])
-                if k > 0 and energy[k] <= energy[k - 1]:
-                    break
-        return outcome, margin
-
-
-def _slope_row(part: Part, kink: StateId, side: int):
-    """U's left (side 0) or right (side 1) slope at ``kink``'s flush orientation, at (phi, beta)."""
-    def row(phi: NDArray, beta: NDArray) -> NDArray:
-        slopes = mechanics.flush_slopes(part, kink.edge_index, kink.palm, np.clip(phi, 1e-9, math.pi - 1e-9))
-        a, b = slopes[2 * side], slopes[2 * side + 1]
-        return a * np.sin(beta) + b * np.cos(beta)
-    return row
-
-
-def _arc_of_run(sampler: _PathSampler, run: list[_Sample]) -> TransitionArc | None:
-    """The arc of one run of samples with one outcome (None: no arc there)."""
-    path, limits, overshoot = sampler.path, sampler.limits, sampler.overshoot
-    outcome_name, target, target_stable, crosses, inside = run[0].key if len(run[0].key) == 5 else (None,) * 5
-    if outcome_name in (None, mechanics.OUTCOME_REST):
-        return None     # outside the joint domain, or still inside the shadow (within an overshoot of a tangency)
-    if outcome_name == mechanics.OUTCOME_FALL:
-        outcome = ArcOutcome.FALL if target_stable else ArcOutcome.UNSUPPORTED
-    else:
-        outcome = ArcOutcome.DROP if outcome_name == mechanics.OUTCOME_DROP else ArcOutcome.UNSUPPORTED
-    u_start, u_end = run[0].u, run[-1].u
-    other = sorted((path.other_joint(u_start), path.other_joint(u_end)))
-    u_middle = 0.5 * (u_start + u_end) if path.motion.is_tilt or isinstance(path.boundary, PhiBoundary) \
-        else path.parameter(0.5 * (other[0] + other[1]))
-    reasons = []
-    if not inside:
-        reasons.append(limits.violation(*path.release_point(u_middle, overshoot)) or "outside the device limits")
-    if crosses and limits.forbid_hinge_crossing:
-        reasons.append(HINGE_CROSSING_REASON)
-    margin_min, margin_max = _margin_range(sampler, run) if outcome_name == mechanics.OUTCOME_FALL else (None, None)
-    return TransitionArc(path.source, path.motion, path.boundary.kind, (other[0], other[1]), path.moved_joint(u_middle),
-                         outcome, target, margin_min, margin_max, crosses, "; ".join(reasons), overshoot,
-                         limits.palm_length, path, (u_start, u_end))
-
-
-def _margin_range(sampler: _PathSampler, run: list[_Sample]) -> tuple[float, float]:
-    """Smallest and largest energy margin along a run of falls with one target.
-
-    The margin is smooth between events and can jump at them (a kink beyond the target
-    becomes a minimum: a new local maximum appears before the old one). So the run's
-    samples are completed with both sides of every event inside it, and an extreme at a
-    sample between two others with no event in between is refined by
-    :func:`_refine_extreme`.
-    """
-    key = run[0].key
-    roots = sorted(r for r in (sampler.root_of(e) for e in sampler.events_in(run[0].u, run[-1].u))
-                   if r is not None and run[0].u + EVENT_PROBE < r < run[-1].u - EVENT_PROBE)
-    extra = sampler.sample([x for r in roots for x in (r - EVENT_PROBE, r + EVENT_PROBE)])
-    samples = sorted({s.u: s for s in [*run, *(s for s in extra if s.key == key)]}.values(), key=lambda s: s.u)
-    if len(samples) == 2 and samples[1].u - samples[0].u > SPLIT_TOLERANCE:
-        samples.insert(1, sampler.sample([0.5 * (samples[0].u + samples[1].u)])[0])
-    us = [s.u for s in samples]
-    margins = [s.fall.energy_margin for s in samples]
-    extremes = []
-    for sign in (-1.0, 1.0):
-        values = [sign * m for m in margins]
-        i = int(np.argmax(values))
-        smooth = [0 <= j < len(samples) and not any(min(us[i], us[j]) < r < max(us[i], us[j]) for r in roots)
-                  for j in (i - 1, i + 1)]
-        if all(smooth):
-            best = _refine_extreme(sampler, key, [(us[j], values[j]) for j in (i - 1, i, i + 1)], sign)
-        elif any(smooth):       # an event (a jump) on one side: search the smooth side only
-            j = i - 1 if smooth[0] else i + 1
-            best = _refine_one_sided(sampler, key, (us[i], values[i]), (us[j], values[j]), sign)
-        else:
-            best = values[i]
-        extremes.append(sign * best)
-    return extremes[0], extremes[1]
-
-
-#: Most falls spent on refining one extreme of an arc's energy margin.
+#: Most falls spent on refining one extreme of an arc's energy margin (per search phase).
 MARGIN_REFINEMENT_STEPS = 12
 
 #: An extreme of the margin is located to this (rad of the path parameter).
 MARGIN_TOLERANCE = 1e-6
 
+_GOLDEN = 0.381966
 
-def _refine_one_sided(sampler: _PathSampler, key: tuple, best: tuple[float, float], other: tuple[float, float],
-                      sign: float) -> float:
-    """Largest ``sign * margin`` between ``best`` (the larger end, at a jump) and ``other``.
+# Outcome codes of a sample: those of mechanics.FallBatch, and a release point outside 0 < phi < pi.
+_DROP, _UNSUPPORTED, _REST, _FALL, _OUTSIDE = range(5)
+_OUTCOME_NAMES = (*mechanics.BATCH_OUTCOMES, None)
 
-    If the margin falls away from ``best``, that end is the extreme. Otherwise
-    golden-section steps towards ``best`` until a point beats it (then
-    :func:`_refine_extreme` on the bracket found), or the interval is small.
+# Rows of event functions: the device's beta limits, the catch limit (both signs), then U's
+# left and right slope at the flush orientation of state k: rows _SLOPE_ROWS + 2k and + 2k + 1.
+_BETA_MIN_ROW, _BETA_MAX_ROW, _CATCH_UPPER_ROW, _CATCH_LOWER_ROW, _SLOPE_ROWS = range(5)
+_FIXED = -1       # an event at a known parameter (a phi event)
+
+
+def _locate(path: NDArray, u: NDArray, query_path: NDArray, query_u: NDArray) -> NDArray[np.intp]:
+    """How many entries of (path, u) (sorted by path, then u) come at or before each query (path, u)."""
+    count = len(path)
+    order = np.lexsort((np.concatenate([np.zeros(count), np.ones(len(query_path))]),
+                        np.concatenate([u, query_u]), np.concatenate([path, query_path])))
+    entry = order < count
+    result = np.empty(len(query_path), dtype=np.intp)
+    result[order[~entry] - count] = np.cumsum(entry)[~entry]
+    return result
+
+
+class _Falls(NamedTuple):
+    """Falls at release points (arrays): the sample's key (see :meth:`_Paths.falls`) and what the events need."""
+
+    phi: NDArray
+    beta: NDArray
+    key: NDArray[np.int64]
+    outcome: NDArray[np.intp]
+    target: NDArray[np.intp]
+    theta: NDArray
+    margin: NDArray
+    direction: NDArray[np.intp]
+
+
+class _Paths:
+    """Every boundary path of a part as arrays (row p is ``paths[p]``), with what evaluating them needs."""
+
+    def __init__(self, paths: list[BoundaryPath], limits: DeviceLimits, overshoot: float) -> None:
+        part = paths[0].part
+        self.part, self.paths, self.limits, self.overshoot = part, paths, limits, overshoot
+        self.states = tuple(mechanics.all_states(part))
+        index = {state: k for k, state in enumerate(self.states)}
+        self.alphas = np.array([s.edge_normal_angle for s in self.states])
+        self.is_left = np.array([s.palm is Palm.LEFT for s in self.states])
+        self.source = np.array([index[p.source] for p in paths])
+        self.vertical = np.array([isinstance(p.boundary, PhiBoundary) for p in paths])
+        self.tilt = np.array([p.motion.is_tilt for p in paths])
+        self.step = np.where([p.motion in (Motion.TILT_UP, Motion.OPEN) for p in paths], overshoot, -overshoot)
+        curves = [None if isinstance(p.boundary, PhiBoundary) else p.boundary for p in paths]
+        self.phi_fixed = np.array([p.boundary.phi if c is None else 0.0 for p, c in zip(paths, curves)])
+        self.curve_state = np.array([0 if c is None else index[c.state] for c in curves])
+        self.curve_kind = np.array([0 if c is None else CURVE_KIND_CODES[c.kind] for c in curves])
+        self.curve_upper = np.array([c is not None and c.side is Side.UPPER for c in curves])
+        self.span = np.array([(0.0, math.pi) if c is None else c.span for c in curves]).reshape(-1, 2)
+        self.level = np.array([0.0 if c is None else c.level for c in curves])
+        self.u_start = np.array([p.u_start for p in paths])
+        self.u_end = np.array([p.u_end for p in paths])
+        low, high = np.minimum(self.u_start, self.u_end), np.maximum(self.u_start, self.u_end)
+        inset = np.minimum(PATH_END_INSET, 0.25 * (high - low))
+        self.low, self.high = low + inset, high - inset
+        self.key_base = 5 * (len(self.states) + 1)
+
+    def curve_betas(self, path: NDArray, phi: NDArray) -> NDArray:
+        """The boundary curves of (curve) paths ``path`` at ``phi``."""
+        return curve_betas(self.part, self.curve_state[path], self.curve_kind[path], self.curve_upper[path], phi,
+                           self.span[path, 0], self.span[path, 1], self.level[path])
+
+    def boundary_points(self, path: NDArray, u: NDArray) -> tuple[NDArray, NDArray]:
+        """Boundary points (phi, beta) of paths ``path`` at parameters ``u`` (elementwise)."""
+        vertical = self.vertical[path]
+        beta = np.array(u, dtype=float)
+        curve = ~vertical
+        if curve.any():
+            beta[curve] = self.curve_betas(path[curve], beta[curve])
+        return np.where(vertical, self.phi_fixed[path], u), beta
+
+    def release_points(self, path: NDArray, u: NDArray) -> tuple[NDArray, NDArray]:
+        """The points the overshoot past the boundary points, in the paths' motions (elementwise)."""
+        phi, beta = self.boundary_points(path, u)
+        tilt, step = self.tilt[path], self.step[path]
+        return np.where(tilt, phi, phi + step), np.where(tilt, beta + step, beta)
+
+    def source_psi(self, path: NDArray, phi: NDArray) -> NDArray:
+        """Flush orientation psi of the paths' source states at ``phi``."""
+        source = self.source[path]
+        alpha = self.alphas[source]
+        return np.where(self.is_left[source], flush_psi(alpha, Palm.LEFT, phi), flush_psi(alpha, Palm.RIGHT, phi))
+
+    def falls(self, path: NDArray, u: NDArray) -> _Falls:
+        """Release the part past the boundary of paths ``path`` at ``u``, and classify the outcomes.
+
+        A sample's key encodes (outcome, target, target stable, crosses the hinge, within
+        the limits); arcs split where it changes. A rest keeps only its outcome, a release
+        point outside 0 < phi < pi is "outside".
+        """
+        limits = self.limits
+        phi, beta = self.release_points(path, u)
+        count = len(path)
+        outcome, target = np.full(count, _OUTSIDE), np.full(count, -1)
+        theta, margin = np.full(count, np.nan), np.full(count, np.nan)
+        direction, stable = np.zeros(count, dtype=np.intp), np.zeros(count, dtype=bool)
+        rows = np.flatnonzero((phi > 0.0) & (phi < math.pi))
+        batch = mechanics.releases_from_states(self.part, self.source[path[rows]], phi[rows], beta[rows],
+                                               limits.palm_length)
+        outcome[rows], target[rows], theta[rows] = batch.outcome, batch.target, batch.theta
+        margin[rows], direction[rows], stable[rows] = batch.margin, batch.direction, batch.stable
+        crosses = np.zeros(count, dtype=bool)
+        fallen = rows[batch.outcome == _FALL]
+        crosses[fallen] = falls_cross_hinge(self.part, phi[fallen], self.source_psi(path[fallen], phi[fallen]),
+                                            theta[fallen] - beta[fallen], direction[fallen])
+        inside = ((limits.phi_min <= phi) & (phi <= limits.phi_max) & (limits.beta_min <= beta)
+                  & (beta <= limits.beta_max))
+        keyed = outcome != _REST
+        flags = np.where(keyed & (outcome != _OUTSIDE), stable + 2 * crosses + 4 * inside, 0)
+        key = outcome + 5 * (np.where(keyed, target, -1) + 1) + self.key_base * flags
+        return _Falls(phi, beta, key.astype(np.int64), outcome, target, theta, margin, direction)
+
+    def decode(self, key: int) -> tuple[int, int, bool, bool, bool]:
+        """(outcome code, target index or -1, target stable, crosses the hinge, within the limits) of a key."""
+        flags = key // self.key_base
+        return key % 5, (key // 5) % (len(self.states) + 1) - 1, bool(flags & 1), bool(flags & 2), bool(flags & 4)
+
+    def row_values(self, path: NDArray, row: NDArray, u: NDArray) -> NDArray:
+        """Event functions ``row`` (see _SLOPE_ROWS) of paths ``path`` at ``u`` (elementwise)."""
+        phi, beta = self.release_points(path, u)
+        limits, catch = self.limits, np.asarray(catch_limit(phi), dtype=float)
+        values = np.select([row == _BETA_MIN_ROW, row == _BETA_MAX_ROW, row == _CATCH_UPPER_ROW],
+                           [beta - limits.beta_min, beta - limits.beta_max, catch - beta], catch + beta)
+        slope = row >= _SLOPE_ROWS
+        if slope.any():
+            kink, side = np.divmod(row[slope] - _SLOPE_ROWS, 2)
+            left, right = mechanics.kink_slopes(self.part, kink, np.clip(phi[slope], 1e-9, math.pi - 1e-9),
+                                                beta[slope])
+            values[slope] = np.where(side == 0, left, right)
+        return values
+
+
+class _Samples:
+    """The samples taken along all paths, sorted by (path, u), each taken once."""
+
+    def __init__(self, paths: _Paths) -> None:
+        self.paths = paths
+        self.path = np.zeros(0, dtype=np.intp)
+        self.u = np.zeros(0)
+        self.falls = paths.falls(self.path, self.u)
+
+    def add(self, path: NDArray, u: NDArray) -> None:
+        """Sample at (path, u) where not sampled yet."""
+        count = len(self.path)
+        all_path, all_u = np.concatenate([self.path, path]), np.concatenate([self.u, u])
+        order = np.lexsort((np.arange(len(all_path)), all_u, all_path))
+        duplicate = np.zeros(len(order), dtype=bool)
+        duplicate[1:] = (all_path[order[1:]] == all_path[order[:-1]]) & (all_u[order[1:]] == all_u[order[:-1]])
+        order = order[~duplicate]
+        new = order[order >= count]
+        if new.size == 0:
+            return
+        slot = np.empty(len(all_path), dtype=np.intp)
+        slot[:count] = np.arange(count)
+        slot[new] = count + np.arange(new.size)
+        fresh = self.paths.falls(all_path[new], all_u[new])
+        take = slot[order]
+        self.path, self.u = all_path[order], all_u[order]
+        self.falls = _Falls(*(np.concatenate([old, added])[take] for old, added in zip(self.falls, fresh)))
+
+    def pairs(self) -> tuple[NDArray, NDArray]:
+        """Neighbouring samples of one path: (index of the left one, their keys differ)."""
+        left = np.flatnonzero(self.path[:-1] == self.path[1:])
+        key = self.falls.key
+        return left, key[left] != key[left + 1]
+
+
+class _Events(NamedTuple):
+    """Where the outcome along a path may change: at ``root`` (NaN: none found), bracketed by [low, high].
+
+    ``row`` is the event function (_FIXED for a phi event, low == high == root); a
+    ``margin_only`` event can change the fall's margin only, not its outcome or target.
     """
-    (a, fa), (b, fb) = best, other
-    if abs(b - a) < 2.0 * MARGIN_TOLERANCE:
-        return fa
-    step = sampler.sample([a + math.copysign(MARGIN_TOLERANCE, b - a)])[0]
-    if step.key != key or sign * step.fall.energy_margin <= fa:
-        return fa       # falling away from the end: the end is the extreme
-    for _ in range(MARGIN_REFINEMENT_STEPS):
-        if abs(b - a) < MARGIN_TOLERANCE:
-            break
-        c = a + 0.381966 * (b - a)
-        sample = sampler.sample([float(c)])[0]
-        if sample.key != key:
-            break
-        fc = sign * sample.fall.energy_margin
-        if fc > fa:
-            low, high = sorted([(a, fa), (b, fb)])
-            return _refine_extreme(sampler, key, [low, (c, fc), high], sign)
-        b, fb = c, fc
-    return fa
+
+    path: NDArray[np.intp]
+    low: NDArray
+    high: NDArray
+    row: NDArray[np.intp]
+    margin_only: NDArray[np.bool_]
+    root: NDArray
+
+    @classmethod
+    def empty(cls) -> "_Events":
+        """No events."""
+        return cls(*(np.zeros(0, dtype=dtype) for dtype in (np.intp, float, float, np.intp, bool, float)))
+
+    def select(self, rows: NDArray) -> "_Events":
+        """The events ``rows`` (an index or a mask)."""
+        return _Events(*(column[rows] for column in self))
+
+    @classmethod
+    def join(cls, parts: list["_Events"]) -> "_Events":
+        """The events of several tables, in one."""
+        return cls(*(np.concatenate(columns) for columns in zip(*parts)))
 
 
-def _refine_extreme(sampler: _PathSampler, key: tuple, points: list[tuple[float, float]], sign: float) -> float:
-    """Largest ``sign * margin`` near the middle of three points (u, sign * margin), the middle one the largest.
+class _ArcFinder:
+    """The arcs along all boundary paths of a part, found stage by stage for all paths together.
 
-    Safeguarded successive parabolic interpolation: the parabola's vertex when it lies
-    inside the bracket, a golden-section step into the larger side otherwise.
+    The outcome (see :meth:`_Paths.falls`) changes only at known events, in closed form:
+    the release point crosses a device limit, the catch limit or the source's own
+    condition 2 (a squeeze near a tangency of the boundary ends inside the shadow again);
+    its phi passes a phi event of the source or of a target seen on the path (condition
+    3 changes, kinks of U swap order, a corner arc of the hinge appears); or a kink
+    between the start and the target (or just beyond it) becomes or stops being a
+    minimum of U. The paths are sampled on a grid; between two samples with one outcome
+    and several events the gaps between the events are sampled too (a change there
+    would need two events); a change between two samples is located by sampling either
+    side of each event in between, else (no event explains it) by k-section to
+    :data:`SPLIT_TOLERANCE`. The events depend on the targets and kinks seen, so this is
+    repeated (for the paths that saw new ones) up to :data:`EVENT_PASSES` times.
     """
-    (a, fa), (x, fx), (b, fb) = points
-    for _ in range(MARGIN_REFINEMENT_STEPS):
-        if b - a < MARGIN_TOLERANCE:
-            break
-        denominator = (x - a) * (fx - fb) - (x - b) * (fx - fa)
-        vertex = x - 0.5 * ((x - a) ** 2 * (fx - fb) - (x - b) ** 2 * (fx - fa)) / denominator \
-            if denominator != 0.0 else x
-        if not a < vertex < b or abs(vertex - x) < 0.1 * MARGIN_TOLERANCE:
-            vertex = x + 0.381966 * ((b - x) if b - x > x - a else (a - x))
-        sample = sampler.sample([float(vertex)])[0]
-        if sample.key != key:
-            break
-        value = sign * sample.fall.energy_margin
-        if value > fx:
-            if vertex < x:
-                b, fb = x, fx
-            else:
-                a, fa = x, fx
-            x, fx = vertex, value
-        elif vertex < x:
-            a, fa = vertex, value
-        else:
-            b, fb = vertex, value
-    return fx
+
+    def __init__(self, paths: _Paths) -> None:
+        self.paths = paths
+        part, limits = paths.part, paths.limits
+        count = len(paths.states)
+        alpha = part.edge_normal_angles
+        corners = np.mod(math.pi - np.mod(alpha - np.roll(alpha, 1), 2 * math.pi), 2 * math.pi)
+        per_state = [np.concatenate([palm_limit_openings(part, state, limits.palm_length),
+                                     support_switch_openings(part, state)]) for state in paths.states]
+        self.phi_events = np.concatenate([[limits.phi_min, limits.phi_max], corners, *per_state])
+        self.phi_event_owner = np.concatenate([np.full(2 + len(corners), -1),
+                                               *(np.full(len(e), k) for k, e in enumerate(per_state))])
+        self.samples = _Samples(paths)
+        self.events = _Events.empty()
+        size = (len(paths.paths), count)
+        self.targets, self.kinks, self.margin_kinks = (np.zeros(size, dtype=bool) for _ in range(3))
+
+    def run(self) -> None:
+        """Sample every path until its outcome changes are located."""
+        paths, samples = self.paths, self.samples
+        every = np.arange(len(paths.paths))
+        counts = np.maximum(ARC_MIN_SAMPLES, np.ceil((paths.high - paths.low) / ARC_SAMPLE_SPACING).astype(int) + 1)
+        samples.add(*_grids(every, paths.low, paths.high, counts))
+        for number in range(EVENT_PASSES):
+            active = self._update_reach(first=number == 0)
+            if active.size == 0:
+                break
+            self._find_events(active)
+            self._sample_gaps(active)
+            self._resolve(active)
+
+    # -- reach -----------------------------------------------------------------------------------
+
+    def _update_reach(self, first: bool) -> NDArray[np.intp]:
+        """Add the targets and kinks the samples reach; the paths that saw new ones (all on the first pass)."""
+        paths, samples = self.paths, self.samples
+        falls = samples.falls
+        targets = np.zeros_like(self.targets)
+        seen = falls.target >= 0
+        targets[samples.path[seen], falls.target[seen]] = True
+        fallen = np.flatnonzero(falls.outcome == _FALL)
+        kinks, margin_kinks = _kinks_in_reach(paths, samples.path[fallen], falls.phi[fallen], falls.beta[fallen],
+                                              falls.theta[fallen], falls.direction[fallen])
+        new = ((targets & ~self.targets) | (kinks & ~self.kinks) | (margin_kinks & ~self.margin_kinks)).any(axis=1)
+        self.targets |= targets
+        self.kinks |= kinks
+        self.margin_kinks |= margin_kinks
+        return np.arange(len(paths.paths)) if first else np.flatnonzero(new)
+
+    # -- events ----------------------------------------------------------------------------------
+
+    def _find_events(self, active: NDArray[np.intp]) -> None:
+        """The events along the paths ``active`` (replacing theirs), with their roots."""
+        paths = self.paths
+        tables = [self.events.select(~np.isin(self.events.path, active))]
+        curves = active[~paths.vertical[active]]
+        if curves.size:       # phi events of the source and the targets seen (and the device's phi limits)
+            owner = self.phi_event_owner
+            wanted = (owner < 0) | (owner == paths.source[curves, None]) | self.targets[curves][:, np.maximum(owner, 0)]
+            offset = paths.release_points(curves, paths.low[curves])[0] - paths.low[curves]
+            row, column = np.nonzero(wanted)
+            path, u = curves[row], self.phi_events[column] - offset[row]
+            inside = (paths.low[path] < u) & (u < paths.high[path])
+            path, u = path[inside], u[inside]
+            order = np.lexsort((u, path))
+            path, u = path[order], u[order]
+            keep = np.ones(len(u), dtype=bool)
+            keep[1:] = (path[1:] != path[:-1]) | (u[1:] != u[:-1])
+            path, u = path[keep], u[keep]
+            tables.append(_Events(path, u, u, np.full(len(u), _FIXED), np.zeros(len(u), dtype=bool), u))
+        # Sign changes on a fine grid: device limits and catch limit, the source's slopes (the
+        # fall's direction follows the right one; both negative-positive means still at rest),
+        # and where a kink in reach becomes or stops being a minimum of U.
+        counts = np.maximum(17, np.ceil((paths.high[active] - paths.low[active]) / EVENT_SAMPLE_SPACING)
+                            .astype(int) + 1)
+        path, u = _grids(active, paths.low[active], paths.high[active], counts)
+        phi, beta = paths.release_points(path, u)
+        catch = np.asarray(catch_limit(phi), dtype=float)
+        limits = self.paths.limits
+        fixed_rows = np.stack([beta - limits.beta_min, beta - limits.beta_max, catch - beta, catch + beta])
+        source = paths.source[path]
+        left, right = mechanics.kink_slopes(paths.part, source, np.clip(phi, 1e-9, math.pi - 1e-9), beta)
+        values = np.concatenate([fixed_rows, left[None], right[None]])
+        same = np.append(path[:-1] == path[1:], False)
+        row, cell = np.nonzero((np.sign(values[:, :-1]) * np.sign(values[:, 1:]) < 0) & same[:-1])
+        row = np.where(row < 4, row, _SLOPE_ROWS + 2 * source[cell] + row - 4)
+        found = [(cell, row, np.zeros(len(cell), dtype=bool))]
+        reach = self.kinks | self.margin_kinks
+        reach[np.arange(len(reach)), paths.source] = False
+        kink, point = np.nonzero(reach[path].T)             # by kink, then along the grid
+        if kink.size:
+            left, right = mechanics.kink_slopes(paths.part, kink, np.clip(phi[point], 1e-9, math.pi - 1e-9),
+                                                beta[point])
+            minimum = (left < 0.0) & (right > 0.0)
+            nxt = np.flatnonzero((kink[:-1] == kink[1:]) & (point[1:] == point[:-1] + 1)
+                                 & same[point[:-1]] & (minimum[:-1] != minimum[1:]))
+            margin_only = ~self.kinks[path[point[nxt]], kink[nxt]]
+            for side, value in ((0, left), (1, right)):
+                change = np.sign(value[nxt]) != np.sign(value[nxt + 1])
+                found.append((point[nxt[change]], _SLOPE_ROWS + 2 * kink[nxt[change]] + side, margin_only[change]))
+        cell, row, margin_only = (np.concatenate(column) for column in zip(*found))
+        order = np.lexsort((u[cell], path[cell]))
+        cell, row, margin_only = cell[order], row[order], margin_only[order]
+        event_path = path[cell]
+        low, high = u[cell], u[cell + 1]
+
+        def value(x: NDArray, index: NDArray) -> NDArray:
+            return paths.row_values(event_path[index], row[index], x)
+
+        root = solve_brackets(value, low, high, tolerance=0.1 * EVENT_PROBE)
+        tables.append(_Events(event_path, low, high, row, margin_only, root))
+        self.events = _Events.join(tables)
+
+    def _outcome_roots(self, active: NDArray[np.intp]) -> _Events:
+        """The events of paths ``active`` that can change the outcome."""
+        events = self.events
+        return events.select(~events.margin_only & np.isin(events.path, active) & ~np.isnan(events.root))
+
+    # -- sampling --------------------------------------------------------------------------------
+
+    def _sample_gaps(self, active: NDArray[np.intp]) -> None:
+        """Between two samples with one outcome and several events, sample the gaps between the events."""
+        samples = self.samples
+        events = self.events.select(~self.events.margin_only & np.isin(self.events.path, active))
+        centre = 0.5 * (events.low + events.high)
+        order = np.lexsort((centre, events.path))
+        path, centre = events.path[order], centre[order]
+        right = _locate(samples.path, samples.u, path, centre)
+        left = right - 1
+        valid = (left >= 0) & (right < len(samples.path))
+        left, right = np.where(valid, left, 0), np.where(valid, right, 0)
+        key = samples.falls.key
+        valid &= ((samples.path[left] == path) & (samples.path[right] == path) & (samples.u[left] < centre)
+                  & (centre < samples.u[right]) & (key[left] == key[right]))
+        path, centre, left = path[valid], centre[valid], left[valid]
+        pair = np.flatnonzero(left[:-1] == left[1:])
+        samples.add(path[pair], 0.5 * (centre[pair] + centre[pair + 1]))
+
+    def _resolve(self, active: NDArray[np.intp]) -> None:
+        """Locate every change of outcome between neighbouring samples of paths ``active``.
+
+        Both sides of every event inside the change are sampled; a change that no event
+        explains (none between its two samples, within 2 EVENT_PROBE) is k-sectioned.
+        """
+        samples = self.samples
+        roots = self._outcome_roots(active)
+        left, differs = samples.pairs()
+        change = left[differs & np.isin(samples.path[left], active)]
+        right = _locate(samples.path[change], samples.u[change], roots.path, roots.root) - 1
+        valid = right >= 0
+        pair = change[np.where(valid, right, 0)]
+        valid &= ((samples.path[pair] == roots.path) & (samples.u[pair] + EVENT_PROBE < roots.root)
+                  & (roots.root < samples.u[pair + 1] - EVENT_PROBE))
+        inside = roots.root[valid]
+        samples.add(np.repeat(roots.path[valid], 2), np.stack([inside - EVENT_PROBE, inside + EVENT_PROBE], 1).ravel())
+        sections = np.arange(1, SPLIT_SECTIONS + 1) / (SPLIT_SECTIONS + 1)
+        while True:
+            left, differs = samples.pairs()
+            change = left[differs & np.isin(samples.path[left], active)]
+            low, high = samples.u[change], samples.u[change + 1]
+            # Explained: a probe pair around an event root.
+            right = _locate(samples.path[change], low, roots.path, roots.root) - 1
+            valid = right >= 0
+            at = np.where(valid, right, 0)
+            valid &= ((samples.path[change[at]] == roots.path) & (roots.root <= high[at])
+                      & (high[at] - low[at] <= 2.0 * EVENT_PROBE * (1.0 + 1e-6)))
+            explained = np.zeros(len(change), dtype=bool)
+            explained[at[valid]] = True
+            open_ = ~explained & (high - low > SPLIT_TOLERANCE)
+            if not open_.any():
+                break
+            low, width = low[open_], (high - low)[open_]
+            samples.add(np.repeat(samples.path[change[open_]], SPLIT_SECTIONS),
+                        (low[:, None] + width[:, None] * sections).ravel())
+
+    # -- runs ------------------------------------------------------------------------------------
+
+    def runs(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """The paths split where the outcome changes: (path, key, first sample, last sample) per run, in order.
+
+        Degenerate placements right at an event (e.g. a double flush) can give a different
+        outcome on one probe only: such slivers (narrower than MIN_ARC_WIDTH) are left out
+        and their neighbours joined.
+        """
+        samples = self.samples
+        path, u, key = samples.path, samples.u, samples.falls.key
+        start = np.flatnonzero(np.concatenate([[True], (path[1:] != path[:-1]) | (key[1:] != key[:-1])]))
+        last = np.append(start[1:], len(path)) - 1
+        run_path = path[start]
+        per_path = np.bincount(run_path, minlength=len(self.paths.paths))
+        kept = ~((u[last] - u[start] < MIN_ARC_WIDTH) & (per_path[run_path] > 1))
+        start, last, run_path = start[kept], last[kept], run_path[kept]
+        run_key = key[start]
+        joined = np.concatenate([[True], (run_path[1:] != run_path[:-1]) | (run_key[1:] != run_key[:-1])])
+        group = np.flatnonzero(joined)
+        return run_path[group], run_key[group], start[group], np.append(last[group[1:] - 1], last[-1:])
+
+
+def _grids(path: NDArray[np.intp], low: NDArray, high: NDArray, counts: NDArray) -> tuple[NDArray, NDArray]:
+    """``np.linspace(low[k], high[k], counts[k])`` for every k, concatenated, with the path of each point."""
+    rows = np.repeat(np.arange(len(path)), counts)
+    step = np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)
+    u = low[rows] + step * ((high - low) / (counts - 1))[rows]
+    last = np.cumsum(counts) - 1
+    u[last] = high
+    return path[rows], u
+
+
+def _kinks_in_reach(paths: _Paths, path: NDArray, phi: NDArray, beta: NDArray, theta: NDArray,
+                    direction: NDArray) -> tuple[NDArray, NDArray]:
+    """The kinks that decide falls (path, phi, beta, target theta, direction): (their outcome and target, their margin).
+
+    As (paths x states) masks. The target is decided by the kinks between the start and
+    the target, the target and the first beyond it. The margin also by the kinks beyond
+    the target up to the next local maximum of U and the first past it (one of them
+    becoming a minimum moves the maximum: the margin jumps).
+    """
+    outcome = np.zeros((len(paths.paths), len(paths.states)), dtype=bool)
+    margin = np.zeros_like(outcome)
+    if path.size == 0:
+        return outcome, margin
+    two_pi = 2.0 * math.pi
+    psi = np.where(paths.is_left, flush_psi(paths.alphas, Palm.LEFT, phi[:, None]),
+                   flush_psi(paths.alphas, Palm.RIGHT, phi[:, None]))
+    rows = np.arange(len(path))
+    start = psi[rows, paths.source[path]]
+    offsets = np.mod(direction[:, None] * (psi - start[:, None]), two_pi)
+    reach = np.mod(direction * (theta - beta - start), two_pi)
+    ahead = offsets > 1e-12
+    within = ahead & (offsets <= reach[:, None] + 1e-9)
+    beyond = ahead & ~within
+    order = np.argsort(np.where(beyond, offsets, np.inf), axis=1, kind="stable")
+    valid = np.take_along_axis(beyond, order, axis=1)
+    energy = np.take_along_axis(mechanics.potential_energy(paths.part, phi[:, None], beta[:, None], psi), order, axis=1)
+    # U rises from the target to the next maximum: the kinks up to the first that is no higher than the one before.
+    drops = np.zeros_like(valid)
+    drops[:, 1:] = valid[:, 1:] & (energy[:, 1:] <= energy[:, :-1])
+    before = np.cumsum(drops, axis=1) - drops
+    rising = valid & (before == 0)
+    first = np.zeros_like(valid)
+    first[:, 0] = valid[:, 0]
+    r, c = np.nonzero(within)
+    outcome[path[r], c] = True
+    r, c = np.nonzero(first)
+    outcome[path[r], order[r, c]] = True
+    r, c = np.nonzero(rising)
+    margin[path[r], order[r, c]] = True
+    return outcome, margin
+
+
+# Modes of a margin refinement (see _refine_margins).
+_DONE, _PARABOLIC, _PROBE, _GOLDEN_STEPS = range(4)
+
+
+def _margin_ranges(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, first: NDArray,
+                   last: NDArray) -> tuple[NDArray, NDArray]:
+    """Smallest and largest energy margin along runs of falls with one target (all runs together).
+
+    The margin is smooth between events and can jump at them (a kink beyond the target
+    becomes a minimum: a new local maximum appears before the old one). So each run's
+    samples are completed with both sides of every event inside it, and an extreme at a
+    sample between two others with no event in between is refined by
+    :func:`_refine_margins`.
+    """
+    paths, samples = finder.paths, finder.samples
+    runs = len(run_path)
+    u0, u1 = samples.u[first], samples.u[last]
+    # The runs' samples, and both sides of each event root strictly inside a run (if they have its key).
+    lengths = last - first + 1
+    index = np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths) + np.repeat(first, lengths)
+    run_of = np.repeat(np.arange(runs), lengths)
+    mine = samples.falls.key[index] == run_key[run_of]
+    run_of, index = run_of[mine], index[mine]
+    events = finder.events.select(~np.isnan(finder.events.root))
+    at = _locate(run_path, u0, events.path, events.root) - 1
+    valid = at >= 0
+    at = np.where(valid, at, 0)
+    valid &= ((run_path[at] == events.path) & (u0[at] + EVENT_PROBE < events.root)
+              & (events.root < u1[at] - EVENT_PROBE))
+    root_run, root = at[valid], events.root[valid]
+    probe_run = np.repeat(root_run, 2)
+    probes = paths.falls(run_path[probe_run], np.stack([root - EVENT_PROBE, root + EVENT_PROBE], 1).ravel())
+    probe_u = np.stack([root - EVENT_PROBE, root + EVENT_PROBE], 1).ravel()
+    kept = probes.key == run_key[probe_run]
+    run_of = np.concatenate([run_of, probe_run[kept]])
+    u = np.concatenate([samples.u[index], probe_u[kept]])
+    margin = np.concatenate([samples.falls.margin[index], probes.margin[kept]])
+    run_of, u, margin = _sorted_unique(run_of, u, margin)
+    # Two samples only: add the middle.
+    counts = np.bincount(run_of, minlength=runs)
+    starts = np.cumsum(counts) - counts
+    two = np.flatnonzero((counts == 2) & (u[starts + 1] - u[starts] > SPLIT_TOLERANCE))
+    if two.size:
+        middle = 0.5 * (u[starts[two]] + u[starts[two] + 1])
+        run_of, u, margin = _sorted_unique(np.concatenate([run_of, two]), np.concatenate([u, middle]),
+                                           np.concatenate([margin, paths.falls(run_path[two], middle).margin]))
+        counts = np.bincount(run_of, minlength=runs)
+        starts = np.cumsum(counts) - counts
+    ends = starts + counts - 1
+    # Which neighbouring samples have an event root between them (the margin may jump there).
+    between = _locate(run_of, u, root_run, root) - 1
+    jump = np.zeros(len(u), dtype=bool)
+    jump[between[between >= 0]] = True
+    extremes = []
+    for sign in (-1.0, 1.0):
+        values = np.where(np.isnan(margin), -np.inf, sign * margin)
+        best_value = np.maximum.reduceat(values, starts)
+        best = np.minimum.reduceat(np.where(values == best_value[run_of], np.arange(len(u)), len(u)), starts)
+        smooth_left = (best > starts) & ~jump[np.maximum(best - 1, 0)]
+        smooth_right = (best < ends) & ~jump[best]
+        extremes.append(sign * _refine_margins(finder, run_path, run_key, sign, u, values, best, smooth_left,
+                                               smooth_right))
+    return extremes[0], extremes[1]
+
+
+def _sorted_unique(run: NDArray, u: NDArray, value: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """(run, u, value) sorted by run, then u, without repeated (run, u)."""
+    order = np.lexsort((u, run))
+    run, u, value = run[order], u[order], value[order]
+    keep = np.ones(len(u), dtype=bool)
+    keep[1:] = (run[1:] != run[:-1]) | (u[1:] != u[:-1])
+    return run[keep], u[keep], value[keep]
+
+
+def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sign: float, u: NDArray,
+                    values: NDArray, best: NDArray, smooth_left: NDArray, smooth_right: NDArray) -> NDArray:
+    """Largest ``sign * margin`` of every run near its best sample ``best`` (all runs together, round by round).
+
+    With smooth sides both ways: safeguarded successive parabolic interpolation (the
+    parabola's vertex when it lies inside the bracket, a golden-section step into the
+    larger side otherwise). With an event (a jump) on one side, the smooth side only: if
+    the margin falls away from the best sample, that sample is the extreme; otherwise
+    golden-section steps towards it until a point beats it (then parabolic interpolation
+    on the bracket found), or the interval is small. A step whose fall has another
+    outcome ends the search.
+    """
+    paths = finder.paths
+    runs = len(best)
+    one_sided = smooth_left != smooth_right
+    other = np.where(smooth_left, best - 1, best + 1)
+    a = np.where(one_sided | ~smooth_left, u[best], u[np.maximum(best - 1, 0)])
+    fa = np.where(one_sided | ~smooth_left, values[best], values[np.maximum(best - 1, 0)])
+    x, fx = u[best].copy(), values[best].copy()
+    b = np.where(one_sided, u[np.clip(other, 0, len(u) - 1)], u[np.minimum(best + 1, len(u) - 1)])
+    fb = np.where(one_sided, values[np.clip(other, 0, len(u) - 1)], values[np.minimum(best + 1, len(u) - 1)])
+    result = values[best].copy()
+    mode = np.where(smooth_left & smooth_right, _PARABOLIC, np.where(one_sided, _PROBE, _DONE))
+    mode[(mode == _PROBE) & (np.abs(b - a) < 2.0 * MARGIN_TOLERANCE)] = _DONE
+    steps = np.zeros(runs, dtype=int)
+    while True:
+        parabolic, golden = mode == _PARABOLIC, mode == _GOLDEN_STEPS
+        finished = parabolic & ((b - a < MARGIN_TOLERANCE) | (steps >= MARGIN_REFINEMENT_STEPS))
+        result[finished], mode[finished] = fx[finished], _DONE
+        finished = golden & ((np.abs(b - a) < MARGIN_TOLERANCE) | (steps >= MARGIN_REFINEMENT_STEPS))
+        result[finished], mode[finished] = fa[finished], _DONE
+        live = np.flatnonzero(mode != _DONE)
+        if live.size == 0:
+            return result
+        la, lfa, lx, lfx, lb, lfb, lmode = a[live], fa[live], x[live], fx[live], b[live], fb[live], mode[live]
+        denominator = (lx - la) * (lfx - lfb) - (lx - lb) * (lfx - lfa)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            vertex = np.where(denominator != 0.0, lx - 0.5 * ((lx - la) ** 2 * (lfx - lfb) - (lx - lb) ** 2
+                                                              * (lfx - lfa)) / denominator, lx)
+        bad = ~((la < vertex) & (vertex < lb)) | (np.abs(vertex - lx) < 0.1 * MARGIN_TOLERANCE)
+        vertex = np.where(bad, lx + _GOLDEN * np.where(lb - lx > lx - la, lb - lx, la - lx), vertex)
+        query = np.select([lmode == _PARABOLIC, lmode == _PROBE],
+                          [vertex, la + np.copysign(MARGIN_TOLERANCE, lb - la)], la + _GOLDEN * (lb - la))
+        falls = paths.falls(run_path[live], query)
+        same = falls.key == run_key[live]
+        value = sign * falls.margin
+        # Parabolic steps.
+        p = lmode == _PARABOLIC
+        stop = p & ~same
+        better = p & same & (value > lfx)
+        worse = p & same & ~better
+        below = query < lx
+        b[live[better & below]], fb[live[better & below]] = lx[better & below], lfx[better & below]
+        a[live[better & ~below]], fa[live[better & ~below]] = lx[better & ~below], lfx[better & ~below]
+        x[live[better]], fx[live[better]] = query[better], value[better]
+        a[live[worse & below]], fa[live[worse & below]] = query[worse & below], value[worse & below]
+        b[live[worse & ~below]], fb[live[worse & ~below]] = query[worse & ~below], value[worse & ~below]
+        # The first step away from a jump.
+        q = lmode == _PROBE
+        away = q & (~same | (value <= lfa))
+        stop |= away
+        mode[live[q & ~away]] = _GOLDEN_STEPS
+        steps[live[q & ~away]] = -1
+        # Golden-section steps towards the jump.
+        g = lmode == _GOLDEN_STEPS
+        stop |= g & ~same
+        beats = g & same & (value > lfa)
+        shrink = g & same & ~beats
+        b[live[shrink]], fb[live[shrink]] = query[shrink], value[shrink]
+        flip = beats & (lb < la)       # the bracket [low, c, high] sorted by u
+        low, flow = np.where(flip, lb, la), np.where(flip, lfb, lfa)
+        high, fhigh = np.where(flip, la, lb), np.where(flip, lfa, lfb)
+        a[live[beats]], fa[live[beats]], b[live[beats]], fb[live[beats]] = \
+            low[beats], flow[beats], high[beats], fhigh[beats]
+        x[live[beats]], fx[live[beats]] = query[beats], value[beats]
+        mode[live[beats]] = _PARABOLIC
+        steps[live[beats]] = -1
+        result[live[stop]] = np.where(p[stop], lfx[stop], lfa[stop])
+        mode[live[stop]] = _DONE
+        steps[live] += 1
 
 
 def transition_arcs(shadows: Mapping[StateId, Shadow], limits: DeviceLimits,
                     overshoot: float = DEFAULT_OVERSHOOT) -> list[TransitionArc]:
     """Every arc leaving the given shadows (transitions, arcs the limits remove, drops, unsupported)."""
-    paths = [path for shadow in shadows.values() for path in boundary_paths(shadow)]
-    if not paths:
+    boundary = [path for shadow in shadows.values() for path in boundary_paths(shadow)]
+    if not boundary:
         return []
-    part = paths[0].part
-    states = tuple(mechanics.all_states(part))
-    alpha = part.edge_normal_angles
-    corners = np.mod(math.pi - np.mod(alpha - np.roll(alpha, 1), 2 * math.pi), 2 * math.pi)
-    phi_events = {state: np.concatenate([palm_limit_openings(part, state, limits.palm_length),
-                                         support_switch_openings(part, state), corners]) for state in states}
-    tables = _PartTables(states, np.array([s.edge_normal_angle for s in states]),
-                         np.array([s.palm is Palm.LEFT for s in states]), phi_events)
+    paths = _Paths(boundary, limits, overshoot)
+    finder = _ArcFinder(paths)
+    finder.run()
+    run_path, run_key, first, last = finder.runs()
+    decoded = [paths.decode(int(key)) for key in run_key]
+    outcome = np.array([d[0] for d in decoded], dtype=np.intp)
+    arcs_at = np.flatnonzero((outcome != _OUTSIDE) & (outcome != _REST))
+    run_path, run_key, first, last, outcome = (a[arcs_at] for a in (run_path, run_key, first, last, outcome))
+    decoded = [decoded[k] for k in arcs_at]
+    margin_min, margin_max = np.full(len(arcs_at), np.nan), np.full(len(arcs_at), np.nan)
+    fallen = np.flatnonzero(outcome == _FALL)
+    margin_min[fallen], margin_max[fallen] = _margin_ranges(finder, run_path[fallen], run_key[fallen],
+                                                            first[fallen], last[fallen])
+    u_start, u_end = finder.samples.u[first], finder.samples.u[last]
+    tilt = paths.tilt[run_path]
+    ends = [paths.boundary_points(run_path, u) for u in (u_start, u_end)]
+    other = np.sort(np.stack([np.where(tilt, phi, beta) for phi, beta in ends], 1), axis=1)
+    u_middle = 0.5 * (u_start + u_end)
+    squeeze = np.flatnonzero(~tilt & ~paths.vertical[run_path])     # u is phi on a curve: invert beta(u)
+    if squeeze.size:
+        on, level = run_path[squeeze], 0.5 * (other[squeeze, 0] + other[squeeze, 1])
+        u_middle[squeeze] = solve_brackets(lambda x, k: paths.curve_betas(on[k], x) - level[k],
+                                           paths.u_start[on], paths.u_end[on])
+    middle_phi, middle_beta = paths.boundary_points(run_path, u_middle)
+    moved = np.where(tilt, middle_beta, middle_phi)
+    release_phi, release_beta = paths.release_points(run_path, u_middle)
     arcs = []
-    for path in paths:
-        sampler = _PathSampler(path, limits, overshoot, tables)
-        for run in sampler.runs():
-            arc = _arc_of_run(sampler, run)
-            if arc is not None:
-                arcs.append(arc)
+    for k, (code, target, target_stable, crosses, inside) in enumerate(decoded):
+        path = boundary[run_path[k]]
+        if code == _FALL:
+            kind = ArcOutcome.FALL if target_stable else ArcOutcome.UNSUPPORTED
+        else:
+            kind = ArcOutcome.DROP if code == _DROP else ArcOutcome.UNSUPPORTED
+        reasons = []
+        if not inside:
+            reasons.append(limits.violation(float(release_phi[k]), float(release_beta[k]))
+                           or "outside the device limits")
+        if crosses and limits.forbid_hinge_crossing:
+            reasons.append(HINGE_CROSSING_REASON)
+        falls = code == _FALL
+        arcs.append(TransitionArc(path.source, path.motion, path.boundary.kind,
+                                  (float(other[k, 0]), float(other[k, 1])), float(moved[k]), kind,
+                                  paths.states[target] if target >= 0 else None,
+                                  float(margin_min[k]) if falls else None, float(margin_max[k]) if falls else None,
+                                  crosses, "; ".join(reasons), overshoot, limits.palm_length, path,
+                                  (float(u_start[k]), float(u_end[k]))))
     return arcs
 
 

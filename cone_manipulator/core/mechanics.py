@@ -306,11 +306,20 @@ def _flush(geo: _Geometry, cand: ArrayLike | slice, phi: ArrayLike) -> _Flush:
                   s_cg * cos_phi + height * sin_phi + along_other, slopes)
 
 
-def _is_minimum(slopes: tuple[NDArray, ...], beta: float) -> NDArray[np.bool_]:
-    """Condition 2 from the flush slopes: left derivative < 0 < right derivative."""
+def _slope_values(slopes: tuple[NDArray, ...], beta: ArrayLike) -> tuple[NDArray, NDArray]:
+    """U's left and right psi-derivatives at the flush orientation at tilt beta (vectorised over beta)."""
     a_left, b_left, a_right, b_right = slopes
-    sin_b, cos_b = math.sin(beta), math.cos(beta)
-    return (a_left * sin_b + b_left * cos_b < 0.0) & (a_right * sin_b + b_right * cos_b > 0.0)
+    if np.ndim(beta) == 0:
+        sin_b, cos_b = math.sin(beta), math.cos(beta)  # type: ignore[arg-type]
+    else:
+        sin_b, cos_b = np.sin(beta), np.cos(beta)
+    return a_left * sin_b + b_left * cos_b, a_right * sin_b + b_right * cos_b
+
+
+def _is_minimum(slopes: tuple[NDArray, ...], beta: ArrayLike) -> NDArray[np.bool_]:
+    """Condition 2 from the flush slopes: left derivative < 0 < right derivative (vectorised over beta)."""
+    left, right = _slope_values(slopes, beta)
+    return (left < 0.0) & (right > 0.0)
 
 
 def _on_palm(flush: _Flush, palm_length: float) -> NDArray[np.bool_] | bool:
@@ -318,6 +327,13 @@ def _on_palm(flush: _Flush, palm_length: float) -> NDArray[np.bool_] | bool:
     if math.isinf(palm_length):
         return True
     return np.maximum(np.maximum(flush.s_first, flush.s_second), flush.s_other) <= palm_length
+
+
+def _stable_at(geo: _Geometry, cand: ArrayLike, phi: ArrayLike, beta: ArrayLike,
+               palm_length: float) -> NDArray[np.bool_]:
+    """All three conditions for candidates ``cand`` at (phi, beta), elementwise (broadcast)."""
+    flush = _flush(geo, cand, phi)
+    return (np.abs(beta) < catch_limit(phi)) & _is_minimum(flush.slopes, beta) & _on_palm(flush, palm_length)
 
 
 def _check_phi(phi: float) -> None:
@@ -354,6 +370,11 @@ def state_id(part: Part, edge_index: int, palm: Palm | str) -> StateId:
 def all_states(part: Part) -> list[StateId]:
     """All 2N candidate states: every hull edge on the left palm, then every edge on the right."""
     return list(_geometry(part).states)
+
+
+def state_index(part: Part, state: StateId) -> int:
+    """Index of ``state`` in :func:`all_states` (checked against the part's edge normals)."""
+    return _resolve(part, state)
 
 
 def _resolve(part: Part, state: StateId) -> int:
@@ -432,6 +453,20 @@ def flush_slopes(part: Part, edge_index: int, palm: Palm | str,
     return _flush(geo, cand, np.asarray(phi, dtype=float)).slopes
 
 
+def state_slopes(part: Part, index: ArrayLike, phi: ArrayLike) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """:func:`flush_slopes` of states ``index`` (indices into :func:`all_states`), elementwise over index and phi."""
+    return _flush(_geometry(part), np.asarray(index), np.asarray(phi, dtype=float)).slopes
+
+
+def kink_slopes(part: Part, index: ArrayLike, phi: ArrayLike, beta: ArrayLike) -> tuple[NDArray, NDArray]:
+    """U's left and right psi-derivatives (m/rad) at the flush orientations of states ``index`` at (phi, beta).
+
+    ``index`` indexes :func:`all_states`; elementwise (broadcast) over index, phi and beta:
+    :func:`flush_slopes` of many states, evaluated at their beta (condition 2 is left < 0 < right).
+    """
+    return _slope_values(state_slopes(part, index, phi), np.asarray(beta, dtype=float))
+
+
 def rest_pose(part: Part, state: StateId, phi: float, beta: float) -> RestPose:
     """The flush placement of ``state`` at (phi, beta), whether stable or not."""
     _check_phi(phi)
@@ -467,11 +502,7 @@ def stable_along(part: Part, state: StateId, phi: ArrayLike, beta: ArrayLike,
     phi, beta = np.broadcast_arrays(np.asarray(phi, dtype=float), np.asarray(beta, dtype=float))
     if np.any((phi <= 0.0) | (phi >= math.pi)):
         raise ValueError("cone opening phi must be in (0, pi)")
-    flush = _flush(_geometry(part), _resolve(part, state), phi)
-    a_left, b_left, a_right, b_right = flush.slopes
-    sin_b, cos_b = np.sin(beta), np.cos(beta)
-    minimum = (a_left * sin_b + b_left * cos_b < 0.0) & (a_right * sin_b + b_right * cos_b > 0.0)
-    return (np.abs(beta) < catch_limit(phi)) & minimum & _on_palm(flush, palm_length)
+    return _stable_at(_geometry(part), _resolve(part, state), phi, beta, palm_length)
 
 
 def stable_states(part: Part, phi: float, beta: float, palm_length: float = math.inf) -> list[RestPose]:
@@ -544,66 +575,175 @@ def stable_beta_intervals(part: Part, state: StateId, phi: float, palm_length: f
 # ----------------------------------------------------------------------------------------------
 # Falls.
 
-def _contact_palm_coordinates(part: Part, phi: float, psi: float) -> NDArray[np.float64]:
-    """Palm coordinates s of every vertex touching a palm line at orientation psi."""
+#: The outcomes of :class:`FallBatch`, by their code.
+BATCH_OUTCOMES = (OUTCOME_DROP, OUTCOME_UNSUPPORTED, OUTCOME_REST, OUTCOME_FALL)
+_DROP, _UNSUPPORTED, _REST, _FALL = range(4)
+
+
+class FallBatch(NamedTuple):
+    """Falls at many release points (see :func:`falls`), as arrays; row p is :func:`fall` at point p.
+
+    ``outcome`` indexes ("drop", "unsupported", "rest", "fall"); ``target`` is the target's
+    candidate index in :func:`all_states` order (-1 for none); ``theta`` and ``margin`` are NaN
+    where there is no target.
+    """
+
+    outcome: NDArray[np.intp]
+    target: NDArray[np.intp]
+    theta: NDArray[np.float64]
+    stable: NDArray[np.bool_]
+    margin: NDArray[np.float64]
+    direction: NDArray[np.intp]
+
+    def result(self, part: Part, index: int) -> FallResult:
+        """Row ``index`` as a :class:`FallResult`."""
+        outcome = BATCH_OUTCOMES[int(self.outcome[index])]
+        if outcome in (OUTCOME_DROP, OUTCOME_UNSUPPORTED):
+            return FallResult(outcome)
+        geo = _geometry(part)
+        margin = float(self.margin[index])
+        return FallResult(outcome, geo.states[int(self.target[index])], float(self.theta[index]),
+                          bool(self.stable[index]), margin, int(self.direction[index]), margin / geo.radius)
+
+    def results(self, part: Part) -> list[FallResult]:
+        """Every row as a :class:`FallResult`."""
+        return [self.result(part, index) for index in range(len(self.outcome))]
+
+
+def _unsupported(part: Part, phi: NDArray, psi: NDArray, palm_length: float) -> NDArray[np.bool_]:
+    """A vertex touching a palm line at orientation psi lies beyond ``palm_length`` (per point)."""
+    beyond = np.zeros(phi.shape, dtype=bool)
+    if math.isinf(palm_length) or phi.size == 0:
+        return beyond
     geo = _geometry(part)
     t = cg_position(part, phi, psi)
-    points = t + geo.vertices @ rotation(psi).T
+    # Every palm coordinate is at most |t| + radius: only the rows that could exceed it are checked.
+    rows = np.flatnonzero(np.hypot(t[:, 0], t[:, 1]) + geo.radius > palm_length)
+    if rows.size == 0:
+        return beyond
+    phi, t = phi[rows], t[rows]
+    cos_psi, sin_psi = np.cos(psi[rows])[:, None], np.sin(psi[rows])[:, None]
+    vx, vy = geo.vertices[:, 0], geo.vertices[:, 1]
+    x = t[:, 0, None] + cos_psi * vx - sin_psi * vy
+    y = t[:, 1, None] + sin_psi * vx + cos_psi * vy
     tol = TOUCH_TOLERANCE * geo.radius
-    coordinates = []
     for palm in (Palm.LEFT, Palm.RIGHT):
-        touching = points @ palm_normal(phi, palm) <= tol
-        coordinates.append(points[touching] @ palm_direction(phi, palm))
-    return np.concatenate(coordinates)
+        normal, direction = palm_normal(phi, palm), palm_direction(phi, palm)
+        touching = x * normal[:, 0, None] + y * normal[:, 1, None] <= tol
+        s = x * direction[:, 0, None] + y * direction[:, 1, None]
+        beyond[rows] |= np.any(touching & (s > palm_length), axis=1)
+    return beyond
 
 
-class _Landscape(NamedTuple):
-    """U over one turn from psi0: kinks at psi0 + kink[m], segment m = [kink[m], kink[m+1]]."""
+def _next_maxima(slope_start: NDArray, slope_end: NDArray, height: NDArray, after_kink: NDArray,
+                 forward: NDArray) -> NDArray[np.float64]:
+    """U at the first local maximum beyond kink ``after_kink[p]``, towards +psi where ``forward[p]``.
 
-    kink: NDArray           # M+1 offsets from psi0, ascending, kink[M] = kink[0] + 2pi
-    cand: NDArray           # candidate flush at each kink (M)
-    coeff_a: NDArray        # U = A cos psi + B sin psi on segment m (M)
-    coeff_b: NDArray
-    slope_start: NDArray    # dU/dpsi at the start of segment m (M)
-    slope_end: NDArray      # dU/dpsi at the end of segment m (M)
+    Row p of the (P, M) arrays is one landscape; ``height[p, m]`` is the maximum hypot(A, B)
+    of segment m's sinusoid.
+    """
+    rows, m = slope_start.shape
+    row = np.arange(rows)[:, None]
+    steps = np.arange(m)
+    forward = forward[:, None]
+    segments = np.where(forward, after_kink[:, None] + steps, after_kink[:, None] - 1 - steps) % m
+    found = np.where(forward, slope_end[row, segments] <= 0.0, slope_start[row, segments] >= 0.0)
+    return height[row[:, 0], segments[row[:, 0], np.argmax(found, axis=1)]]
 
 
-def _landscape(part: Part, phi: float, beta: float, psi0: float) -> _Landscape:
-    """Kinks and sinusoid segments of U(psi) over one turn starting at psi0."""
+def _falls_with_kinks(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, offsets: NDArray,
+                      cands: NDArray) -> tuple[NDArray, ...]:
+    """The falls of rows whose U has the same number M of kinks (after merging).
+
+    ``offsets`` (P, M) are the kinks' offsets from psi0 (ascending, the first 0 at a kink),
+    ``cands`` (P, M) their candidates. Between kinks U is A cos psi + B sin psi; returns
+    (is rest, target candidate, offset of the target's kink, margin, direction) per row.
+    """
     geo = _geometry(part)
-    offsets = np.mod(_flush_psis(geo, slice(None), phi) - psi0, TWO_PI)
-    offsets[(offsets < KINK_SNAP) | (offsets > TWO_PI - KINK_SNAP)] = 0.0
-    order = np.argsort(offsets, kind="stable")
-    offsets = offsets[order]
-    keep = np.concatenate([[True], np.diff(offsets) > KINK_MERGE])
-    kink = np.append(offsets[keep], offsets[0] + TWO_PI)
-    cand = order[keep]
-    middle = psi0 + 0.5 * (kink[:-1] + kink[1:])
-    left, right = support_vertices(part, phi, middle)
+    rows, m = offsets.shape
+    row = np.arange(rows)
+    kink = np.concatenate([offsets, offsets[:, :1] + TWO_PI], axis=1)
+    left, right = support_vertices(part, phi[:, None], psi0[:, None] + 0.5 * (kink[:, :-1] + kink[:, 1:]))
     lam_left, lam_right = gravity_weights(phi, beta)
-    g_left, g_right = lam_left * palm_normal(phi, Palm.LEFT), lam_right * palm_normal(phi, Palm.RIGHT)
-    v_left, v_right = geo.vertices[left], geo.vertices[right]
+    g_left = lam_left[:, None] * palm_normal(phi, Palm.LEFT)
+    g_right = lam_right[:, None] * palm_normal(phi, Palm.RIGHT)
+    v = geo.vertices
+    lx, ly, rx, ry = v[left, 0], v[left, 1], v[right, 0], v[right, 1]
     # U = -(g_L . R(psi) v_L + g_R . R(psi) v_R) and R(psi) v = cos(psi) v + sin(psi) J v.
-    coeff_a = -(v_left @ g_left + v_right @ g_right)
-    coeff_b = -(v_left[:, 0] * g_left[1] - v_left[:, 1] * g_left[0]
-                + v_right[:, 0] * g_right[1] - v_right[:, 1] * g_right[0])
-    start, end = psi0 + kink[:-1], psi0 + kink[1:]
+    coeff_a = -(lx * g_left[:, 0, None] + ly * g_left[:, 1, None] + rx * g_right[:, 0, None]
+                + ry * g_right[:, 1, None])
+    coeff_b = -(lx * g_left[:, 1, None] - ly * g_left[:, 0, None] + rx * g_right[:, 1, None]
+                - ry * g_right[:, 0, None])
+    start, end = psi0[:, None] + kink[:, :-1], psi0[:, None] + kink[:, 1:]
     slope_start = -coeff_a * np.sin(start) + coeff_b * np.cos(start)
     slope_end = -coeff_a * np.sin(end) + coeff_b * np.cos(end)
-    return _Landscape(kink, cand, coeff_a, coeff_b, slope_start, slope_end)
+    height = np.hypot(coeff_a, coeff_b)
+    at_kink = kink[:, 0] == 0.0
+    is_minimum = (np.concatenate([slope_end[:, -1:], slope_end[:, :-1]], axis=1) < 0.0) & (slope_start > 0.0)
+    # psi0 lies on the last segment (which ends at psi0 + 2pi, or at kink 0 when not at a kink).
+    a_start, b_start = coeff_a[:, -1], coeff_b[:, -1]
+    u_start = a_start * np.cos(psi0) + b_start * np.sin(psi0)
+    rest = at_kink & is_minimum[:, 0]
+    forward = np.where(at_kink, slope_start[:, 0], -a_start * np.sin(psi0) + b_start * np.cos(psi0)) <= 0.0
+    steps = np.arange(m)
+    candidates = np.where(forward[:, None], (steps + at_kink[:, None]) % m, (m - 1 - steps) % m)
+    target_kink = candidates[row, np.argmax(is_minimum[row[:, None], candidates], axis=1)]
+    target_kink[rest] = 0
+    if not np.all(is_minimum[row, target_kink]):
+        raise RuntimeError(f"no local minimum of U found for part {part.name!r}")
+    margin = _next_maxima(slope_start, slope_end, height, target_kink, forward) - u_start
+    if rest.any():      # the depth of the well: the lower of its two maxima
+        zero, ones = np.zeros(rows, dtype=np.intp), np.ones(rows, dtype=bool)
+        depth = np.minimum(_next_maxima(slope_start, slope_end, height, zero, ones),
+                           _next_maxima(slope_start, slope_end, height, zero, ~ones)) - u_start
+        margin = np.where(rest, depth, margin)
+    direction = np.where(rest, 0, np.where(forward, 1, -1))
+    return rest, cands[row, target_kink], kink[row, target_kink], margin, direction
 
 
-def _next_maximum(land: _Landscape, after_kink: int, direction: int) -> float:
-    """U at the first local maximum beyond kink ``after_kink`` in ``direction``."""
-    m = len(land.cand)
-    if direction > 0:
-        segments = (after_kink + np.arange(m)) % m
-        found = land.slope_end[segments] <= 0.0
-    else:
-        segments = (after_kink - 1 - np.arange(m)) % m
-        found = land.slope_start[segments] >= 0.0
-    segment = segments[int(np.argmax(found))]
-    return float(math.hypot(land.coeff_a[segment], land.coeff_b[segment]))
+def falls(part: Part, phi: ArrayLike, beta: ArrayLike, theta_start: ArrayLike,
+          palm_length: float = math.inf) -> FallBatch:
+    """:func:`fall` at many release points at once (vectorised, broadcast over phi, beta, theta_start).
+
+    Row p of the result is ``fall(part, phi[p], beta[p], theta_start[p], palm_length)``
+    (flattened); the scalar :func:`fall` is this with one point.
+    """
+    phi, beta, theta_start = (np.ravel(x) for x in np.broadcast_arrays(
+        np.asarray(phi, dtype=float), np.asarray(beta, dtype=float), np.asarray(theta_start, dtype=float)))
+    outside = (phi <= 0.0) | (phi >= math.pi)
+    if outside.any():
+        _check_phi(float(phi[outside][0]))
+    geo = _geometry(part)
+    count = phi.size
+    outcome = np.full(count, _DROP)
+    target = np.full(count, -1)
+    theta, margin = np.full(count, np.nan), np.full(count, np.nan)
+    direction = np.zeros(count, dtype=np.intp)
+    psi0 = wrap_angle(theta_start - beta)
+    caught = np.flatnonzero(np.abs(beta) < catch_limit(phi))
+    unsupported = _unsupported(part, phi[caught], psi0[caught], palm_length)
+    outcome[caught[unsupported]] = _UNSUPPORTED
+    live = caught[~unsupported]
+    if live.size:
+        offsets = np.mod(_flush_psis(geo, slice(None), phi[live, None]) - psi0[live, None], TWO_PI)
+        offsets[(offsets < KINK_SNAP) | (offsets > TWO_PI - KINK_SNAP)] = 0.0
+        order = np.argsort(offsets, axis=1, kind="stable")
+        offsets = offsets[np.arange(live.size)[:, None], order]
+        # Flush orientations closer than KINK_MERGE are one kink: rows are grouped by their kink count.
+        keep = np.concatenate([np.ones((live.size, 1), dtype=bool), np.diff(offsets, axis=1) > KINK_MERGE], axis=1)
+        kinks = keep.sum(axis=1)
+        for m in np.unique(kinks).tolist():
+            group = np.flatnonzero(kinks == m)
+            rows, mask = live[group], keep[group]
+            rest, cand, offset, well, sense = _falls_with_kinks(
+                part, phi[rows], beta[rows], psi0[rows], offsets[group][mask].reshape(-1, m),
+                order[group][mask].reshape(-1, m))
+            outcome[rows] = np.where(rest, _REST, _FALL)
+            target[rows], margin[rows], direction[rows] = cand, well, sense
+            theta[rows] = wrap_angle(psi0[rows] + offset + beta[rows])
+    stable = np.zeros(count, dtype=bool)
+    stable[live] = _stable_at(geo, target[live], phi[live], beta[live], palm_length)
+    return FallBatch(outcome, target, theta, stable, margin, direction)
 
 
 def fall(part: Part, phi: float, beta: float, theta_start: float, palm_length: float = math.inf) -> FallResult:
@@ -619,44 +759,24 @@ def fall(part: Part, phi: float, beta: float, theta_start: float, palm_length: f
       exactly at a smooth maximum of U falls towards +psi.
 
     The target's ``target_stable`` checks all three conditions with ``palm_length``.
+    One row of :func:`falls`.
     """
-    _check_phi(phi)
-    if not is_caught(phi, beta):
-        return FallResult(OUTCOME_DROP)
-    psi0 = float(wrap_angle(theta_start - beta))
-    if not math.isinf(palm_length) and np.max(_contact_palm_coordinates(part, phi, psi0)) > palm_length:
-        return FallResult(OUTCOME_UNSUPPORTED)
-    land = _landscape(part, phi, beta, psi0)
-    m = len(land.cand)
-    at_kink = land.kink[0] == 0.0
-    right_slope = land.slope_start                      # at kink m, from above
-    left_slope = np.roll(land.slope_end, 1)             # at kink m, from below
-    is_minimum = (left_slope < 0.0) & (right_slope > 0.0)
-    # psi0 lies on the last segment (which ends at psi0 + 2pi, or at kink 0 when not at a kink).
-    a_start, b_start = float(land.coeff_a[-1]), float(land.coeff_b[-1])
-    u_start = a_start * math.cos(psi0) + b_start * math.sin(psi0)
+    return falls(part, phi, beta, theta_start, palm_length).result(part, 0)
+
+
+def releases_from_states(part: Part, index: ArrayLike, phi: ArrayLike, beta: ArrayLike,
+                         palm_length: float = math.inf) -> FallBatch:
+    """:func:`release_from_state` at many configurations at once (vectorised :func:`falls`).
+
+    Row p releases the part in state ``all_states(part)[index[p]]`` at (phi[p], beta[p]) (broadcast).
+    """
+    index, phi, beta = np.broadcast_arrays(np.asarray(index), np.asarray(phi, dtype=float),
+                                           np.asarray(beta, dtype=float))
     geo = _geometry(part)
-    if at_kink and is_minimum[0]:
-        depth = min(_next_maximum(land, 0, +1), _next_maximum(land, 0, -1)) - u_start
-        state = geo.states[int(land.cand[0])]
-        return FallResult(OUTCOME_REST, state, float(wrap_angle(psi0 + beta)),
-                          check_state(part, state, phi, beta, palm_length).stable, depth, 0, depth / geo.radius)
-    if at_kink:
-        direction = 1 if right_slope[0] <= 0.0 else -1
-    else:
-        direction = 1 if -a_start * math.sin(psi0) + b_start * math.cos(psi0) <= 0.0 else -1
-    if direction > 0:
-        order = (np.arange(m) + (1 if at_kink else 0)) % m
-    else:
-        order = (m - 1 - np.arange(m)) % m
-    target_kink = int(order[int(np.argmax(is_minimum[order]))])
-    if not is_minimum[target_kink]:
-        raise RuntimeError(f"no local minimum of U found for part {part.name!r} at phi={phi}, beta={beta}")
-    margin = _next_maximum(land, target_kink, direction) - u_start
-    state = geo.states[int(land.cand[target_kink])]
-    return FallResult(OUTCOME_FALL, state, float(wrap_angle(psi0 + land.kink[target_kink] + beta)),
-                      check_state(part, state, phi, beta, palm_length).stable, margin, direction,
-                      margin / geo.radius)
+    alpha = np.asarray(part.edge_normal_angles, dtype=float)[geo.edge[index]]
+    left = geo.is_left[index]
+    psi = np.where(left, flush_psi(alpha, Palm.LEFT, phi), flush_psi(alpha, Palm.RIGHT, phi))
+    return falls(part, phi, beta, wrap_angle(beta + psi), palm_length)
 
 
 def release_from_state(part: Part, state: StateId, phi: float, beta: float,

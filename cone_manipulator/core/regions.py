@@ -210,7 +210,8 @@ class BoundaryCurve:
 
         Its closed form, which extends past [phi_start, phi_end] within the smooth span.
         """
-        return _candidate_value(self.part, self.state, self.kind, self.side, phi, self.span, self.level)
+        return curve_betas(self.part, mechanics.state_index(self.part, self.state), CURVE_KIND_CODES[self.kind],
+                           self.side is Side.UPPER, phi, self.span[0], self.span[1], self.level)
 
     @property
     def phi_mid(self) -> float:
@@ -242,19 +243,31 @@ class PhiBoundary:
                 f"beta=[{self.beta_start:.6f}, {self.beta_end:.6f}])")
 
 
-def _candidate_value(part: Part, state: StateId, kind: BoundaryKind, side: Side, phi: ArrayLike,
-                     span: tuple[float, float], level: float = 0.0) -> NDArray[np.float64]:
-    """Closed form of one bounding condition's beta at ``phi`` (phi clamped into the span)."""
+#: Codes of the kinds of boundary curves in :func:`curve_betas`.
+CURVE_KIND_CODES = {BoundaryKind.CATCH: 0, BoundaryKind.LEFT_SLOPE: 1, BoundaryKind.RIGHT_SLOPE: 2,
+                    BoundaryKind.DEVICE_LIMIT: 3}
+
+
+def curve_betas(part: Part, state_index: ArrayLike, kind: ArrayLike, upper: ArrayLike, phi: ArrayLike,
+                span_low: ArrayLike, span_high: ArrayLike, level: ArrayLike) -> NDArray[np.float64]:
+    """Closed forms of many boundary curves' beta at ``phi`` (elementwise, broadcast; phi clamped into the span).
+
+    Curve k is of state ``all_states(part)[state_index[k]]``, of kind ``kind[k]`` (see
+    :data:`CURVE_KIND_CODES`), an upper curve where ``upper[k]``, in the smooth span
+    [span_low[k], span_high[k]], at constant ``level[k]`` for a DEVICE_LIMIT curve.
+    """
     phi = np.asarray(phi, dtype=float)
-    sign = -1.0 if side is Side.LOWER else 1.0
-    if kind is BoundaryKind.CATCH:
-        return sign * np.asarray(catch_limit(phi), dtype=float)
-    if kind is BoundaryKind.DEVICE_LIMIT:
-        return np.full(phi.shape, level)
-    a_left, b_left, a_right, b_right = mechanics.flush_slopes(part, state.edge_index, state.palm, _inside(phi, span))
-    a, b = (a_left, b_left) if kind is BoundaryKind.LEFT_SLOPE else (a_right, b_right)
+    kind = np.asarray(kind)
+    inside = np.clip(phi, np.asarray(span_low) + SPAN_INSET, np.asarray(span_high) - SPAN_INSET)
+    a_left, b_left, a_right, b_right = mechanics.state_slopes(part, state_index, inside)
+    left = kind == CURVE_KIND_CODES[BoundaryKind.LEFT_SLOPE]
+    a, b = np.where(left, a_left, a_right), np.where(left, b_left, b_right)
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.arctan(-b / a)        # where the slope vanishes (see slope_bounds)
+        slope_zero = np.arctan(-b / a)        # where the slope vanishes (see slope_bounds)
+    catch = np.where(upper, 1.0, -1.0) * np.asarray(catch_limit(phi), dtype=float)
+    return np.select([kind == CURVE_KIND_CODES[BoundaryKind.CATCH],
+                      kind == CURVE_KIND_CODES[BoundaryKind.DEVICE_LIMIT]],
+                     [catch, np.broadcast_to(level, phi.shape)], slope_zero)
 
 
 # ----------------------------------------------------------------------------------------------
