@@ -44,7 +44,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, field, fields
-from typing import Any, Iterator, Mapping, NamedTuple
+from typing import Any, Callable, Iterable, Iterator, Mapping, NamedTuple
 
 import networkx as nx
 import numpy as np
@@ -54,8 +54,8 @@ from . import mechanics
 from .conventions import Palm, StateId, flush_psi
 from .part import Part
 from .conventions import catch_limit
-from .regions import (BETA_DOMAIN, CURVE_KIND_CODES, PHI_DOMAIN, BoundaryCurve, BoundaryKind, PhiBoundary, Shadow,
-                      Side, compute_shadows, curve_betas, palm_limit_openings, solve_brackets,
+from .regions import (BETA_DOMAIN, CURVE_KIND_CODES, PHI_DOMAIN, ROOT_TOLERANCE, BoundaryCurve, BoundaryKind,
+                      PhiBoundary, Shadow, Side, compute_shadows, curve_betas, palm_limit_openings,
                       support_switch_openings)
 
 #: How far past a boundary (rad of the moving joint) an arc is evaluated. Small enough that
@@ -315,7 +315,8 @@ class BoundaryPath:
         ends = curve.beta(np.array([self.u_start, self.u_end]))
         if not min(ends) - 1e-12 <= other_joint <= max(ends) + 1e-12:
             raise ValueError(f"beta {other_joint} is outside this boundary's range [{min(ends)}, {max(ends)}]")
-        root = solve_brackets(lambda x, _: curve.beta(x) - other_joint, [self.u_start], [self.u_end])
+        root = _section_roots(lambda x, _: curve.beta(x) - other_joint, np.array([self.u_start]),
+                              np.array([self.u_end]), ROOT_TOLERANCE)
         return float(root[0])
 
 
@@ -404,28 +405,34 @@ class TransitionArc:
 
 
 
-def boundary_paths(shadow: Shadow) -> list[BoundaryPath]:
-    """Every (boundary piece, motion) pair that leaves ``shadow`` (not across DEVICE_LIMIT boundaries).
+def boundary_paths(shadows: Iterable[Shadow]) -> list[BoundaryPath]:
+    """Every (boundary piece, motion) pair that leaves the shadows (not across DEVICE_LIMIT boundaries).
 
     Tilts cross every lower / upper curve; opening crosses the parts of an upper curve
     that fall with phi and of a lower curve that rise, closing the others; vertical
     boundaries are crossed by opening (at the high-phi end) or closing (at the low end).
+    Shadow by shadow, in order.
     """
+    shadows = list(shadows)
+    curves = [curve for shadow in shadows for curve in shadow.curves if curve.kind is not BoundaryKind.DEVICE_LIMIT]
+    pieces = iter(_monotone_pieces(curves))
     paths = []
-    for curve in shadow.curves:
-        if curve.kind is BoundaryKind.DEVICE_LIMIT:
-            continue
-        tilt = Motion.TILT_UP if curve.side is Side.UPPER else Motion.TILT_DOWN
-        paths.append(BoundaryPath(shadow.part, shadow.state, curve, tilt, curve.phi_start, curve.phi_end))
-        for start, end, increasing in _monotone_pieces(curve):
-            opens = (curve.side is Side.UPPER) != increasing
-            paths.append(BoundaryPath(shadow.part, shadow.state, curve, Motion.OPEN if opens else Motion.CLOSE,
-                                      start, end))
-    for vertical in shadow.phi_boundaries:
-        if vertical.kind is BoundaryKind.DEVICE_LIMIT:
-            continue
-        motion = Motion.OPEN if vertical.side is Side.PHI_HIGH else Motion.CLOSE
-        paths.append(BoundaryPath(shadow.part, shadow.state, vertical, motion, vertical.beta_start, vertical.beta_end))
+    for shadow in shadows:
+        for curve in shadow.curves:
+            if curve.kind is BoundaryKind.DEVICE_LIMIT:
+                continue
+            tilt = Motion.TILT_UP if curve.side is Side.UPPER else Motion.TILT_DOWN
+            paths.append(BoundaryPath(shadow.part, shadow.state, curve, tilt, curve.phi_start, curve.phi_end))
+            for start, end, increasing in next(pieces):
+                opens = (curve.side is Side.UPPER) != increasing
+                paths.append(BoundaryPath(shadow.part, shadow.state, curve, Motion.OPEN if opens else Motion.CLOSE,
+                                          start, end))
+        for vertical in shadow.phi_boundaries:
+            if vertical.kind is BoundaryKind.DEVICE_LIMIT:
+                continue
+            motion = Motion.OPEN if vertical.side is Side.PHI_HIGH else Motion.CLOSE
+            paths.append(BoundaryPath(shadow.part, shadow.state, vertical, motion, vertical.beta_start,
+                                      vertical.beta_end))
     return paths
 
 
@@ -435,29 +442,88 @@ EXTREMUM_SAMPLE_SPACING = 0.02
 #: Step (rad) of the central differences whose zeros are a curve's extrema.
 _DERIVATIVE_STEP = 1e-6
 
+#: Points per bracket and round of :func:`_section_roots`.
+ROOT_SECTIONS = 15
 
-def _monotone_pieces(curve: BoundaryCurve) -> list[tuple[float, float, bool]]:
-    """Split a boundary curve where it turns: (phi_start, phi_end, increasing) pieces.
 
-    The turns are the zeros of the curve's derivative (central differences of its closed
+def _section_roots(func: Callable[[NDArray, NDArray], NDArray], low: NDArray, high: NDArray,
+                   tolerance: float) -> NDArray[np.float64]:
+    """Roots of a family of functions, one per bracket [low[k], high[k]] over which it changes sign (vectorised).
+
+    ``func(x, index)`` gives the functions of brackets ``index`` at ``x``. k-section: each
+    round evaluates :data:`ROOT_SECTIONS` interior points of every bracket still wider
+    than ``tolerance`` and keeps the first part over which the sign changes. A jump is
+    found like a root, in log_16(width / tolerance) rounds for every bracket (Illinois
+    needs many more at a jump, and rounds, not evaluations, are the cost here).
+    """
+    a, b = np.array(low, dtype=float), np.array(high, dtype=float)
+    sign = np.sign(func(a, np.arange(a.size)))
+    sections = np.arange(1, ROOT_SECTIONS + 1) / (ROOT_SECTIONS + 1)
+    while True:
+        live = np.flatnonzero(b - a > tolerance)
+        if live.size == 0:
+            return 0.5 * (a + b)
+        x = a[live, None] + (b - a)[live, None] * sections
+        change = np.sign(func(x.ravel(), np.repeat(live, ROOT_SECTIONS))).reshape(x.shape) != sign[live, None]
+        first = np.argmax(change, axis=1)
+        rows = np.arange(live.size)
+        found = change[rows, first]
+        a[live] = np.where(found, np.where(first > 0, x[rows, first - 1], a[live]), x[:, -1])
+        b[live] = np.where(found, x[rows, first], b[live])
+
+
+def _monotone_pieces(curves: list[BoundaryCurve]) -> list[list[tuple[float, float, bool]]]:
+    """Split boundary curves where they turn: (phi_start, phi_end, increasing) pieces of each (all together).
+
+    The turns are the zeros of a curve's derivative (central differences of its closed
     form), bracketed on a grid that includes the curve's ends.
     """
-    if curve.kind is BoundaryKind.CATCH:       # -(pi/2 - phi/2) rises, +(pi/2 - phi/2) falls
-        return [(curve.phi_start, curve.phi_end, curve.side is Side.LOWER)]
-    step = min(_DERIVATIVE_STEP, 0.25 * (curve.phi_end - curve.phi_start))
+    if not curves:
+        return []
+    table = _CurveTable(curves)
+    start, end = np.array([c.phi_start for c in curves]), np.array([c.phi_end for c in curves])
+    step = np.minimum(_DERIVATIVE_STEP, 0.25 * (end - start))
 
-    def slope(x: NDArray, _: NDArray | None = None) -> NDArray:
-        x = np.clip(x, curve.phi_start + step, curve.phi_end - step)
-        return curve.beta(x + step) - curve.beta(x - step)
+    def slope(x: NDArray, index: NDArray) -> NDArray:
+        x = np.clip(x, start[index] + step[index], end[index] - step[index])
+        return table.betas(index, x + step[index]) - table.betas(index, x - step[index])
 
-    count = max(9, int(math.ceil((curve.phi_end - curve.phi_start) / EXTREMUM_SAMPLE_SPACING)) + 1)
-    phi = np.linspace(curve.phi_start, curve.phi_end, count)
-    rising = slope(phi) > 0.0
-    turns = np.flatnonzero(rising[:-1] != rising[1:])
-    extrema = solve_brackets(slope, phi[turns], phi[turns + 1], tolerance=1e-10).tolist() if turns.size else []
-    cuts = [curve.phi_start, *extrema, curve.phi_end]
-    directions = [bool(rising[0]), *(bool(rising[t + 1]) for t in turns)]
-    return [(a, b, up) for a, b, up in zip(cuts[:-1], cuts[1:], directions) if b - a > SPLIT_TOLERANCE]
+    counts = np.maximum(9, np.ceil((end - start) / EXTREMUM_SAMPLE_SPACING).astype(int) + 1)
+    index, phi = _grids(np.arange(len(curves)), start, end, counts)
+    rising = slope(phi, index) > 0.0
+    turns = np.flatnonzero((index[:-1] == index[1:]) & (rising[:-1] != rising[1:]))
+    turning = index[turns]
+    extrema = _section_roots(lambda x, k: slope(x, turning[k]), phi[turns], phi[turns + 1], 1e-10)
+    firsts = np.cumsum(counts) - counts
+    result = []
+    for k, curve in enumerate(curves):
+        if curve.kind is BoundaryKind.CATCH:       # -(pi/2 - phi/2) rises, +(pi/2 - phi/2) falls
+            result.append([(curve.phi_start, curve.phi_end, curve.side is Side.LOWER)])
+            continue
+        mine = turning == k
+        cuts = [curve.phi_start, *extrema[mine].tolist(), curve.phi_end]
+        directions = [bool(rising[firsts[k]]), *(bool(rising[t + 1]) for t in turns[mine])]
+        result.append([(a, b, up) for a, b, up in zip(cuts[:-1], cuts[1:], directions) if b - a > SPLIT_TOLERANCE])
+    return result
+
+
+class _CurveTable:
+    """Boundary curves as arrays, evaluated together (None stands for a vertical boundary: not evaluated)."""
+
+    def __init__(self, curves: list[BoundaryCurve | None]) -> None:
+        known = next(c for c in curves if c is not None) if any(c is not None for c in curves) else None
+        self.part = known.part if known is not None else None
+        states = {s: k for k, s in enumerate(mechanics.all_states(self.part))} if known is not None else {}
+        self.state = np.array([0 if c is None else states[c.state] for c in curves], dtype=np.intp)
+        self.kind = np.array([0 if c is None else CURVE_KIND_CODES[c.kind] for c in curves], dtype=np.intp)
+        self.upper = np.array([c is not None and c.side is Side.UPPER for c in curves])
+        self.span = np.array([(0.0, math.pi) if c is None else c.span for c in curves]).reshape(-1, 2)
+        self.level = np.array([0.0 if c is None else c.level for c in curves])
+
+    def betas(self, index: NDArray, phi: NDArray) -> NDArray:
+        """Curves ``index``'s beta at ``phi`` (elementwise; see :meth:`BoundaryCurve.beta`)."""
+        return curve_betas(self.part, self.state[index], self.kind[index], self.upper[index], phi,
+                           self.span[index, 0], self.span[index, 1], self.level[index])
 
 
 #: Runs of one outcome narrower than this (rad of the path parameter) are slivers at a
@@ -536,11 +602,7 @@ class _Paths:
         self.step = np.where([p.motion in (Motion.TILT_UP, Motion.OPEN) for p in paths], overshoot, -overshoot)
         curves = [None if isinstance(p.boundary, PhiBoundary) else p.boundary for p in paths]
         self.phi_fixed = np.array([p.boundary.phi if c is None else 0.0 for p, c in zip(paths, curves)])
-        self.curve_state = np.array([0 if c is None else index[c.state] for c in curves])
-        self.curve_kind = np.array([0 if c is None else CURVE_KIND_CODES[c.kind] for c in curves])
-        self.curve_upper = np.array([c is not None and c.side is Side.UPPER for c in curves])
-        self.span = np.array([(0.0, math.pi) if c is None else c.span for c in curves]).reshape(-1, 2)
-        self.level = np.array([0.0 if c is None else c.level for c in curves])
+        self.curves = _CurveTable(curves)
         self.u_start = np.array([p.u_start for p in paths])
         self.u_end = np.array([p.u_end for p in paths])
         low, high = np.minimum(self.u_start, self.u_end), np.maximum(self.u_start, self.u_end)
@@ -548,18 +610,13 @@ class _Paths:
         self.low, self.high = low + inset, high - inset
         self.key_base = 5 * (len(self.states) + 1)
 
-    def curve_betas(self, path: NDArray, phi: NDArray) -> NDArray:
-        """The boundary curves of (curve) paths ``path`` at ``phi``."""
-        return curve_betas(self.part, self.curve_state[path], self.curve_kind[path], self.curve_upper[path], phi,
-                           self.span[path, 0], self.span[path, 1], self.level[path])
-
     def boundary_points(self, path: NDArray, u: NDArray) -> tuple[NDArray, NDArray]:
         """Boundary points (phi, beta) of paths ``path`` at parameters ``u`` (elementwise)."""
         vertical = self.vertical[path]
         beta = np.array(u, dtype=float)
         curve = ~vertical
         if curve.any():
-            beta[curve] = self.curve_betas(path[curve], beta[curve])
+            beta[curve] = self.curves.betas(path[curve], beta[curve])
         return np.where(vertical, self.phi_fixed[path], u), beta
 
     def release_points(self, path: NDArray, u: NDArray) -> tuple[NDArray, NDArray]:
@@ -812,7 +869,7 @@ class _ArcFinder:
         def value(x: NDArray, index: NDArray) -> NDArray:
             return paths.row_values(event_path[index], row[index], x)
 
-        root = solve_brackets(value, low, high, tolerance=0.1 * EVENT_PROBE)
+        root = _section_roots(value, low, high, 0.1 * EVENT_PROBE)
         tables.append(_Events(event_path, low, high, row, margin_only, root))
         self.events = _Events.join(tables)
 
@@ -1112,7 +1169,7 @@ def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sig
 def transition_arcs(shadows: Mapping[StateId, Shadow], limits: DeviceLimits,
                     overshoot: float = DEFAULT_OVERSHOOT) -> list[TransitionArc]:
     """Every arc leaving the given shadows (transitions, arcs the limits remove, drops, unsupported)."""
-    boundary = [path for shadow in shadows.values() for path in boundary_paths(shadow)]
+    boundary = boundary_paths(shadows.values())
     if not boundary:
         return []
     paths = _Paths(boundary, limits, overshoot)
@@ -1136,8 +1193,8 @@ def transition_arcs(shadows: Mapping[StateId, Shadow], limits: DeviceLimits,
     squeeze = np.flatnonzero(~tilt & ~paths.vertical[run_path])     # u is phi on a curve: invert beta(u)
     if squeeze.size:
         on, level = run_path[squeeze], 0.5 * (other[squeeze, 0] + other[squeeze, 1])
-        u_middle[squeeze] = solve_brackets(lambda x, k: paths.curve_betas(on[k], x) - level[k],
-                                           paths.u_start[on], paths.u_end[on])
+        u_middle[squeeze] = _section_roots(lambda x, k: paths.curves.betas(on[k], x) - level[k],
+                                           paths.u_start[on], paths.u_end[on], ROOT_TOLERANCE)
     middle_phi, middle_beta = paths.boundary_points(run_path, u_middle)
     moved = np.where(tilt, middle_beta, middle_phi)
     release_phi, release_beta = paths.release_points(run_path, u_middle)
