@@ -1063,16 +1063,24 @@ def _margin_ranges(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, firs
     between = _locate(run_of, u, root_run, root) - 1
     jump = np.zeros(len(u), dtype=bool)
     jump[between[between >= 0]] = True
-    extremes = []
+    starts_of = []
     for sign in (-1.0, 1.0):
         values = np.where(np.isnan(margin), -np.inf, sign * margin)
         best_value = np.maximum.reduceat(values, starts)
         best = np.minimum.reduceat(np.where(values == best_value[run_of], np.arange(len(u)), len(u)), starts)
         smooth_left = (best > starts) & ~jump[np.maximum(best - 1, 0)]
         smooth_right = (best < ends) & ~jump[best]
-        extremes.append(sign * _refine_margins(finder, run_path, run_key, sign, u, values, best, smooth_left,
-                                               smooth_right))
-    return extremes[0], extremes[1]
+        # Parabolic: (a, x, b) = (left, best, right); one-sided: a the best, b its smooth neighbour.
+        one_sided = smooth_left != smooth_right
+        before = np.where(smooth_left & ~one_sided, best - 1, best)
+        after = np.where(one_sided, np.where(smooth_left, best - 1, best + 1), np.minimum(best + 1, ends))
+        mode = np.where(smooth_left & smooth_right, _PARABOLIC, np.where(one_sided, _PROBE, _DONE))
+        mode[(mode == _PROBE) & (np.abs(u[after] - u[before]) < 2.0 * MARGIN_TOLERANCE)] = _DONE
+        starts_of.append((np.full(runs, sign), u[before], values[before], u[best], values[best], u[after],
+                          values[after], mode))
+    problems = [np.concatenate(column) for column in zip(*starts_of)]
+    best = _refine_margins(finder, np.tile(run_path, 2), np.tile(run_key, 2), *problems)
+    return -best[:runs], best[runs:]
 
 
 def _sorted_unique(run: NDArray, u: NDArray, value: NDArray) -> tuple[NDArray, NDArray, NDArray]:
@@ -1084,31 +1092,23 @@ def _sorted_unique(run: NDArray, u: NDArray, value: NDArray) -> tuple[NDArray, N
     return run[keep], u[keep], value[keep]
 
 
-def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sign: float, u: NDArray,
-                    values: NDArray, best: NDArray, smooth_left: NDArray, smooth_right: NDArray) -> NDArray:
-    """Largest ``sign * margin`` of every run near its best sample ``best`` (all runs together, round by round).
+def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sign: NDArray, a: NDArray, fa: NDArray,
+                    x: NDArray, fx: NDArray, b: NDArray, fb: NDArray, mode: NDArray) -> NDArray:
+    """Largest ``sign * margin`` of runs near their best sample x (values f: sign * margin), all together.
 
-    With smooth sides both ways: safeguarded successive parabolic interpolation (the
-    parabola's vertex when it lies inside the bracket, a golden-section step into the
-    larger side otherwise). With an event (a jump) on one side, the smooth side only: if
-    the margin falls away from the best sample, that sample is the extreme; otherwise
-    golden-section steps towards it until a point beats it (then parabolic interpolation
-    on the bracket found), or the interval is small. A step whose fall has another
-    outcome ends the search.
+    Search ``mode`` _PARABOLIC (both sides smooth, a < x < b): safeguarded successive
+    parabolic interpolation (the parabola's vertex when it lies inside the bracket, a
+    golden-section step into the larger side otherwise). _PROBE (an event, a jump, on
+    one side; a = x is the best sample, b its smooth neighbour): if the margin falls
+    away from a, a is the extreme; otherwise golden-section steps towards it until a
+    point beats it (then parabolic interpolation on the bracket found), or the interval
+    is small. _DONE: x is the extreme. A step whose fall has another outcome ends the
+    search. One round evaluates one point of every search.
     """
     paths = finder.paths
-    runs = len(best)
-    one_sided = smooth_left != smooth_right
-    other = np.where(smooth_left, best - 1, best + 1)
-    a = np.where(one_sided | ~smooth_left, u[best], u[np.maximum(best - 1, 0)])
-    fa = np.where(one_sided | ~smooth_left, values[best], values[np.maximum(best - 1, 0)])
-    x, fx = u[best].copy(), values[best].copy()
-    b = np.where(one_sided, u[np.clip(other, 0, len(u) - 1)], u[np.minimum(best + 1, len(u) - 1)])
-    fb = np.where(one_sided, values[np.clip(other, 0, len(u) - 1)], values[np.minimum(best + 1, len(u) - 1)])
-    result = values[best].copy()
-    mode = np.where(smooth_left & smooth_right, _PARABOLIC, np.where(one_sided, _PROBE, _DONE))
-    mode[(mode == _PROBE) & (np.abs(b - a) < 2.0 * MARGIN_TOLERANCE)] = _DONE
-    steps = np.zeros(runs, dtype=int)
+    a, fa, x, fx, b, fb, mode = (array.copy() for array in (a, fa, x, fx, b, fb, mode))
+    result = fx.copy()
+    steps = np.zeros(len(a), dtype=int)
     while True:
         parabolic, golden = mode == _PARABOLIC, mode == _GOLDEN_STEPS
         finished = parabolic & ((b - a < MARGIN_TOLERANCE) | (steps >= MARGIN_REFINEMENT_STEPS))
@@ -1129,7 +1129,7 @@ def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sig
                           [vertex, la + np.copysign(MARGIN_TOLERANCE, lb - la)], la + _GOLDEN * (lb - la))
         falls = paths.falls(run_path[live], query)
         same = falls.key == run_key[live]
-        value = sign * falls.margin
+        value = sign[live] * falls.margin
         # Parabolic steps.
         p = lmode == _PARABOLIC
         stop = p & ~same
