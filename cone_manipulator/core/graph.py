@@ -54,9 +54,8 @@ from . import mechanics
 from .conventions import Palm, StateId, flush_psi
 from .part import Part
 from .conventions import catch_limit
-from .regions import (BETA_DOMAIN, CURVE_KIND_CODES, PHI_DOMAIN, ROOT_TOLERANCE, BoundaryCurve, BoundaryKind,
-                      PhiBoundary, Shadow, Side, compute_shadows, curve_betas, palm_limit_openings,
-                      support_switch_openings)
+from .regions import (BETA_DOMAIN, CURVE_KIND_CODES, PHI_DOMAIN, BoundaryCurve, BoundaryKind, PhiBoundary, Shadow,
+                      Side, compute_shadows, curve_betas, palm_limit_openings, solve_brackets, support_switch_openings)
 
 #: How far past a boundary (rad of the moving joint) an arc is evaluated. Small enough that
 #: the outcome is the one at the boundary itself (except within this of a split point), far
@@ -315,8 +314,7 @@ class BoundaryPath:
         ends = curve.beta(np.array([self.u_start, self.u_end]))
         if not min(ends) - 1e-12 <= other_joint <= max(ends) + 1e-12:
             raise ValueError(f"beta {other_joint} is outside this boundary's range [{min(ends)}, {max(ends)}]")
-        root = _section_roots(lambda x, _: curve.beta(x) - other_joint, np.array([self.u_start]),
-                              np.array([self.u_end]), ROOT_TOLERANCE)
+        root = solve_brackets(lambda x, _: curve.beta(x) - other_joint, [self.u_start], [self.u_end])
         return float(root[0])
 
 
@@ -442,8 +440,8 @@ EXTREMUM_SAMPLE_SPACING = 0.02
 #: Step (rad) of the central differences whose zeros are a curve's extrema.
 _DERIVATIVE_STEP = 1e-6
 
-#: Points per bracket and round of :func:`_section_roots`.
-ROOT_SECTIONS = 15
+#: Points per bracket and round of :func:`_section_roots`: few, as each costs a release point.
+ROOT_SECTIONS = 3
 
 
 def _section_roots(func: Callable[[NDArray, NDArray], NDArray], low: NDArray, high: NDArray,
@@ -452,9 +450,10 @@ def _section_roots(func: Callable[[NDArray, NDArray], NDArray], low: NDArray, hi
 
     ``func(x, index)`` gives the functions of brackets ``index`` at ``x``. k-section: each
     round evaluates :data:`ROOT_SECTIONS` interior points of every bracket still wider
-    than ``tolerance`` and keeps the first part over which the sign changes. A jump is
-    found like a root, in log_16(width / tolerance) rounds for every bracket (Illinois
-    needs many more at a jump, and rounds, not evaluations, are the cost here).
+    than ``tolerance`` and keeps the first part over which the sign changes. A jump (an
+    event function's slope jumps at a support switch) is found like a root, in
+    log_4(width / tolerance) rounds; Illinois (:func:`regions.solve_brackets`) needs
+    several times more there, and every round is a vectorised evaluation of all brackets.
     """
     a, b = np.array(low, dtype=float), np.array(high, dtype=float)
     sign = np.sign(func(a, np.arange(a.size)))
@@ -493,7 +492,7 @@ def _monotone_pieces(curves: list[BoundaryCurve]) -> list[list[tuple[float, floa
     rising = slope(phi, index) > 0.0
     turns = np.flatnonzero((index[:-1] == index[1:]) & (rising[:-1] != rising[1:]))
     turning = index[turns]
-    extrema = _section_roots(lambda x, k: slope(x, turning[k]), phi[turns], phi[turns + 1], 1e-10)
+    extrema = solve_brackets(lambda x, k: slope(x, turning[k]), phi[turns], phi[turns + 1], tolerance=1e-10)
     firsts = np.cumsum(counts) - counts
     result = []
     for k, curve in enumerate(curves):
@@ -1193,8 +1192,8 @@ def transition_arcs(shadows: Mapping[StateId, Shadow], limits: DeviceLimits,
     squeeze = np.flatnonzero(~tilt & ~paths.vertical[run_path])     # u is phi on a curve: invert beta(u)
     if squeeze.size:
         on, level = run_path[squeeze], 0.5 * (other[squeeze, 0] + other[squeeze, 1])
-        u_middle[squeeze] = _section_roots(lambda x, k: paths.curves.betas(on[k], x) - level[k],
-                                           paths.u_start[on], paths.u_end[on], ROOT_TOLERANCE)
+        u_middle[squeeze] = solve_brackets(lambda x, k: paths.curves.betas(on[k], x) - level[k],
+                                           paths.u_start[on], paths.u_end[on])
     middle_phi, middle_beta = paths.boundary_points(run_path, u_middle)
     moved = np.where(tilt, middle_beta, middle_phi)
     release_phi, release_beta = paths.release_points(run_path, u_middle)
