@@ -687,6 +687,7 @@ class _Samples:
         self.path = np.zeros(0, dtype=np.intp)
         self.u = np.zeros(0)
         self.falls = paths.falls(self.path, self.u)
+        self.reached = np.zeros(0, dtype=bool)      # the sample's targets and kinks are in the reach tables
 
     def add(self, path: NDArray, u: NDArray) -> None:
         """Sample at (path, u) where not sampled yet."""
@@ -706,6 +707,7 @@ class _Samples:
         take = slot[order]
         self.path, self.u = all_path[order], all_u[order]
         self.falls = _Falls(*(np.concatenate([old, added])[take] for old, added in zip(self.falls, fresh)))
+        self.reached = np.concatenate([self.reached, np.zeros(new.size, dtype=bool)])[take]
 
     def pairs(self) -> tuple[NDArray, NDArray]:
         """Neighbouring samples of one path: (index of the left one, their keys differ)."""
@@ -795,12 +797,14 @@ class _ArcFinder:
     def _update_reach(self, first: bool) -> NDArray[np.intp]:
         """Add the targets and kinks the samples reach; the paths that saw new ones (all on the first pass)."""
         paths, samples = self.paths, self.samples
-        falls = samples.falls
+        fresh = np.flatnonzero(~samples.reached)
+        samples.reached[:] = True
+        falls, path = samples.falls, samples.path
         targets = np.zeros_like(self.targets)
-        seen = falls.target >= 0
-        targets[samples.path[seen], falls.target[seen]] = True
-        fallen = np.flatnonzero(falls.outcome == _FALL)
-        kinks, margin_kinks = _kinks_in_reach(paths, samples.path[fallen], falls.phi[fallen], falls.beta[fallen],
+        seen = fresh[falls.target[fresh] >= 0]
+        targets[path[seen], falls.target[seen]] = True
+        fallen = fresh[falls.outcome[fresh] == _FALL]
+        kinks, margin_kinks = _kinks_in_reach(paths, path[fallen], falls.phi[fallen], falls.beta[fallen],
                                               falls.theta[fallen], falls.direction[fallen])
         new = ((targets & ~self.targets) | (kinks & ~self.kinks) | (margin_kinks & ~self.margin_kinks)).any(axis=1)
         self.targets |= targets
@@ -967,6 +971,10 @@ def _grids(path: NDArray[np.intp], low: NDArray, high: NDArray, counts: NDArray)
     return path[rows], u
 
 
+#: Kinks beyond a fall's target whose U is computed at first (all of them where U still rises there).
+_REACH_KINKS = 4
+
+
 def _kinks_in_reach(paths: _Paths, path: NDArray, phi: NDArray, beta: NDArray, theta: NDArray,
                     direction: NDArray) -> tuple[NDArray, NDArray]:
     """The kinks that decide falls (path, phi, beta, target theta, direction): (their outcome and target, their margin).
@@ -992,8 +1000,17 @@ def _kinks_in_reach(paths: _Paths, path: NDArray, phi: NDArray, beta: NDArray, t
     beyond = ahead & ~within
     order = np.argsort(np.where(beyond, offsets, np.inf), axis=1, kind="stable")
     valid = np.take_along_axis(beyond, order, axis=1)
-    energy = np.take_along_axis(mechanics.potential_energy(paths.part, phi[:, None], beta[:, None], psi), order, axis=1)
-    # U rises from the target to the next maximum: the kinks up to the first that is no higher than the one before.
+    # U rises from the target to the next maximum: the kinks up to the first that is no higher than the one
+    # before. U at the first few kinks beyond the target, at all of them where it still rises there.
+    psi_beyond = np.take_along_axis(psi, order, axis=1)
+    first_few = min(_REACH_KINKS, psi.shape[1])
+    energy = np.full(psi.shape, np.nan)
+    energy[:, :first_few] = mechanics.potential_energy(paths.part, phi[:, None], beta[:, None],
+                                                       psi_beyond[:, :first_few])
+    rises = valid[:, first_few - 1] & np.all(np.diff(energy[:, :first_few], axis=1) > 0.0, axis=1)
+    if rises.any() and first_few < psi.shape[1]:
+        energy[rises, first_few:] = mechanics.potential_energy(paths.part, phi[rises, None], beta[rises, None],
+                                                               psi_beyond[rises, first_few:])
     drops = np.zeros_like(valid)
     drops[:, 1:] = valid[:, 1:] & (energy[:, 1:] <= energy[:, :-1])
     before = np.cumsum(drops, axis=1) - drops
