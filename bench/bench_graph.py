@@ -1,9 +1,10 @@
 """Benchmark: shadows and the full transition graph, per library part and for growing vertex counts.
 
 Run: ``python bench/bench_graph.py [--repeats N] [--graph-max-vertices N]``. Prints medians
-of repeated runs (wall clock, seconds) and how many quasi-static falls
-(``mechanics.release_from_state`` calls) a graph needs: with the mechanics' scalar fall at
-about 0.2 ms a call, those dominate the graph's cost.
+of repeated runs (wall clock, milliseconds), how many quasi-static falls a graph evaluates
+(release points) and in how many vectorised ``mechanics.falls`` calls: the graph finds the
+arcs of all boundary paths together, stage by stage, so the calls (each with a fixed
+overhead) stay few while the release points grow with the part.
 """
 
 from __future__ import annotations
@@ -33,22 +34,23 @@ def median_time(action: Callable[[], object], repeats: int) -> float:
     return statistics.median(times)
 
 
-def counted_falls(action: Callable[[], object]) -> int:
-    """How many falls ``action`` asks the mechanics for."""
-    original = mechanics.release_from_state
-    count = 0
+def counted_falls(action: Callable[[], object]) -> tuple[int, int]:
+    """How many release points ``action`` asks the mechanics' vectorised fall for, and in how many calls."""
+    original = mechanics.falls
+    points = calls = 0
 
-    def counting(*args, **kwargs):
-        nonlocal count
-        count += 1
-        return original(*args, **kwargs)
+    def counting(part, phi, *args, **kwargs):
+        nonlocal points, calls
+        calls += 1
+        points += int(np.size(phi))
+        return original(part, phi, *args, **kwargs)
 
-    mechanics.release_from_state = counting
+    mechanics.falls = counting
     try:
         action()
     finally:
-        mechanics.release_from_state = original
-    return count
+        mechanics.falls = original
+    return points, calls
 
 
 def near_regular_part(vertices: int, seed: int) -> Part:
@@ -71,9 +73,9 @@ def report(part: Part, repeats: int, with_graph: bool) -> None:
     if with_graph:
         graph = build_transition_graph(part, LIMITS)
         seconds = median_time(lambda: build_transition_graph(part, LIMITS), repeats)
-        falls = counted_falls(lambda: build_transition_graph(part, LIMITS))
-        line += (f" {seconds * 1e3:>10.1f} {falls:>7} {len(graph.all_arcs):>6} {len(graph.arcs):>5}"
-                 f" {1e6 * seconds / falls:>8.0f}")
+        points, calls = counted_falls(lambda: build_transition_graph(part, LIMITS))
+        line += (f" {seconds * 1e3:>10.1f} {points:>8} {calls:>6} {len(graph.all_arcs):>6} {len(graph.arcs):>5}"
+                 f" {1e6 * seconds / points:>8.1f}")
     print(line, flush=True)
 
 
@@ -83,8 +85,8 @@ def main() -> None:
     parser.add_argument("--graph-max-vertices", type=int, default=32,
                         help="largest vertex count whose full graph is timed (shadows are timed up to 256)")
     args = parser.parse_args()
-    header = (f"{'part':<18} {'hull':>4} {'shadows ms':>10} {'graph ms':>10} {'falls':>7} {'arcs':>6} {'kept':>5}"
-              f" {'us/fall':>8}")
+    header = (f"{'part':<18} {'hull':>4} {'shadows ms':>10} {'graph ms':>10} {'falls':>8} {'calls':>6} {'arcs':>6}"
+              f" {'kept':>5} {'us/fall':>8}")
     print("Library parts (default device limits):")
     print(header)
     for part in load_parts_library().values():

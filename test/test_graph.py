@@ -14,7 +14,8 @@ from cone_manipulator import figures
 from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import flush_psi
 from cone_manipulator.core.graph import (HINGE_CROSSING_REASON, ArcOutcome, DeviceLimits, Motion,
-                                         build_transition_graph, corner_arcs, fall_crosses_hinge)
+                                         build_transition_graph, corner_arcs, fall_crosses_hinge,
+                                         falls_cross_hinge)
 from cone_manipulator.core.mechanics import Condition, check_state
 from cone_manipulator.core.part import load_parts_library, make_part
 from cone_manipulator.core.regions import BoundaryKind
@@ -192,6 +193,36 @@ def test_hinge_crossing_means_a_vertex_passes_through_the_hinge(example_graph):
         assert through_hinge == fall_crosses_hinge(part, phi, psi_start, fall.target_theta - beta, fall.direction)
         seen.add(through_hinge)
     assert seen == {True, False}
+
+
+def test_hinge_crossing_of_many_falls_at_once_is_each_fall_alone():
+    part = LIBRARY["hex_nut"]
+    rng = np.random.default_rng(3)
+    phi, start, target = rng.uniform(0.1, 3.0, 200), rng.uniform(-4, 4, 200), rng.uniform(-4, 4, 200)
+    direction = rng.choice([-1, 1], 200)
+    many = falls_cross_hinge(part, phi, start, target, direction)
+    alone = []
+    for p, a, b, d in zip(phi, start, target, direction):
+        two_pi, extent = 2 * math.pi, ((b - a) * d) % (2 * math.pi)
+        crossed = False
+        for _, arc_start, length in corner_arcs(part, p):       # the definition, one corner arc at a time
+            begin = ((arc_start - a) if d > 0 else (a - (arc_start + length))) % two_pi
+            crossed |= (0.0 if begin > two_pi - 1e-9 else begin) + length <= extent + 1e-9
+        alone.append(crossed)
+    assert many.tolist() == alone and 0 < sum(alone) < 200
+    assert [fall_crosses_hinge(part, *args) for args in zip(phi, start, target, direction)] == alone
+
+
+def test_event_roots_are_found_at_jumps_too():
+    from cone_manipulator.core.graph import _section_roots
+    low, high = np.array([0.0, 0.0, 1.0]), np.array([1.0, 2.0, 3.0])
+    jump = 1.0 / 3.0
+
+    def func(x, index):
+        return np.select([index == 0, index == 1], [np.where(x < jump, -1.0, 2.0), x ** 2 - 2.0], np.cos(x))
+
+    roots = _section_roots(func, low, high, 1e-12)
+    assert roots == pytest.approx([jump, math.sqrt(2.0), 0.5 * math.pi], abs=1e-12)
 
 
 def test_corner_arcs_exist_only_when_the_cone_is_wider_than_the_vertex():

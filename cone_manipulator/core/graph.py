@@ -9,18 +9,25 @@ change.
 
 How an arc is evaluated (as the conformance vectors' exits are): at a boundary point,
 the joint that moves is pushed :data:`DEFAULT_OVERSHOOT` past the boundary, the part is
-released at rest in the old state's flush orientation there, and
-:func:`mechanics.release_from_state` gives the outcome, target and energy margin. Along
+released at rest in the old state's flush orientation there, and the quasi-static fall
+(:func:`mechanics.release_from_state`) gives the outcome, target and energy margin. Along
 a boundary piece the outcome (and target, hinge crossing, device-limit status) changes
-only at events known in closed form (see :class:`_PathSampler`): the piece is sampled on
-a grid, the events are tested on either side, a change no event explains is bisected to
+only at events known in closed form (see :class:`_ArcFinder`): the piece is sampled on a
+grid, the events are tested on either side, a change no event explains is k-sectioned to
 :data:`SPLIT_TOLERANCE`. The energy margin's smallest and largest values along an arc
 are found from those samples, both sides of every event (the margin can jump there) and
 a short refinement of interior extremes.
 
-Performance: each sample is one scalar :func:`mechanics.release_from_state` call (about
-0.2 ms), and a graph needs thousands (see ``bench/bench_graph.py``): those calls are the
-cost of a graph. A fall vectorised over release points would remove it.
+Performance: all boundary paths of a part (about 130 for a library part, tens of
+thousands for 64 hull vertices) are processed together, stage by stage: the grids of all
+paths, the events of all paths on one fine grid, all event roots in one vectorised
+k-section, the falls of a stage in one :func:`mechanics.falls` call over every release
+point, every margin search advanced one step per round. A library part's graph takes
+about 30 to 45 vectorised fall calls over 2,000 to 4,000 release points (50 to 110 ms of
+CPU), 20 to 40 times less than one scalar fall per sample; the overhead of the stages'
+numpy calls is now as large as the falls themselves. The number of arcs grows with the
+square of the hull's vertex count and each fall with the vertex count, so a 64-vertex
+part needs minutes (``bench/bench_graph.py``).
 
 Arcs are computed on the shadows over the whole joint domain; device limits then remove
 arcs (kept, with the reason, in :attr:`TransitionGraph.removed`): an arc whose release
@@ -296,18 +303,8 @@ class BoundaryPath:
         phi, beta = self.release_points(np.array([u]), overshoot)
         return float(phi[0]), float(beta[0])
 
-    def other_joint(self, u: float) -> float:
-        """The other joint's value at u: phi for a tilt, beta for a squeeze."""
-        phi, beta = self.point(u)
-        return phi if self.motion.is_tilt else beta
-
-    def moved_joint(self, u: float) -> float:
-        """The moving joint's value at the boundary point at u."""
-        phi, beta = self.point(u)
-        return beta if self.motion.is_tilt else phi
-
     def parameter(self, other_joint: float) -> float:
-        """The u at which the other joint has the given value (inverse of :meth:`other_joint`)."""
+        """The u at which the other joint (phi for a tilt, beta for a squeeze) has the given value."""
         if self.motion.is_tilt or isinstance(self.boundary, PhiBoundary):
             return float(other_joint)
         curve = self.boundary
@@ -551,9 +548,8 @@ MARGIN_TOLERANCE = 1e-6
 
 _GOLDEN = 0.381966
 
-# Outcome codes of a sample: those of mechanics.FallBatch, and a release point outside 0 < phi < pi.
+# Outcome codes of a sample: those of mechanics.FallBatch (BATCH_OUTCOMES), and a release point outside 0 < phi < pi.
 _DROP, _UNSUPPORTED, _REST, _FALL, _OUTSIDE = range(5)
-_OUTCOME_NAMES = (*mechanics.BATCH_OUTCOMES, None)
 
 # Rows of event functions: the device's beta limits, the catch limit (both signs), then U's
 # left and right slope at the flush orientation of state k: rows _SLOPE_ROWS + 2k and + 2k + 1.
