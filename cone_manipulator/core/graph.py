@@ -23,11 +23,11 @@ thousands for 64 hull vertices) are processed together, stage by stage: the grid
 paths, the events of all paths on one fine grid, all event roots in one vectorised
 k-section, the falls of a stage in one :func:`mechanics.falls` call over every release
 point, every margin search advanced one step per round. A library part's graph takes
-about 30 to 45 vectorised fall calls over 2,000 to 4,000 release points (50 to 110 ms of
-CPU), 20 to 40 times less than one scalar fall per sample; the overhead of the stages'
-numpy calls is now as large as the falls themselves. The number of arcs grows with the
-square of the hull's vertex count and each fall with the vertex count, so a 64-vertex
-part needs minutes (``bench/bench_graph.py``).
+some 13 to 30 vectorised fall calls over 1,400 to 6,600 release points (60 to 130 ms),
+15 to 30 times less than one scalar fall per sample; what remains is about 30 us per
+release point plus the stages' numpy overhead. The number of arcs grows with the square
+of the hull's vertex count and each fall with the vertex count, so a 64-vertex part
+needs minutes (``bench/bench_graph.py``).
 
 Arcs are computed on the shadows over the whole joint domain; device limits then remove
 arcs (kept, with the reason, in :attr:`TransitionGraph.removed`): an arc whose release
