@@ -207,6 +207,7 @@ class _Geometry:
         n = len(v)
         alpha = np.array(part.edge_normal_angles, dtype=float)
         self.vertices = v
+        self.z = v[:, 0] + 1j * v[:, 1]    # complex vertices, for U's sinusoid segments
         self.count = n
         self.radius = part.radius
         self.alpha0 = float(alpha[0])
@@ -637,18 +638,19 @@ def _unsupported(part: Part, phi: NDArray, psi: NDArray, palm_length: float) -> 
 
 def _next_maxima(slope_start: NDArray, slope_end: NDArray, height: NDArray, after_kink: NDArray,
                  forward: NDArray) -> NDArray[np.float64]:
-    """U at the first local maximum beyond kink ``after_kink[p]``, towards +psi where ``forward[p]``.
+    """U at the first local maximum beyond kink ``after_kink[..., p]``, towards +psi where ``forward[..., p]``.
 
-    Row p of the (P, M) arrays is one landscape; ``height[p, m]`` is the maximum hypot(A, B)
-    of segment m's sinusoid.
+    Row p of the (P, M) arrays is one landscape; ``height[p, m]`` is the maximum |W| of
+    segment m's sinusoid. ``after_kink`` and ``forward`` broadcast to (..., P), the result's shape.
     """
     rows, m = slope_start.shape
-    row = np.arange(rows)[:, None]
-    steps = np.arange(m)
-    forward = forward[:, None]
-    segments = np.where(forward, after_kink[:, None] + steps, after_kink[:, None] - 1 - steps) % m
-    found = np.where(forward, slope_end[row, segments] <= 0.0, slope_start[row, segments] >= 0.0)
-    return height[row[:, 0], segments[row[:, 0], np.argmax(found, axis=1)]]
+    row = np.arange(rows)
+    sense = np.where(forward, 1, -1)
+    base = after_kink + (sense - 1) // 2        # the first segment: kink's own ahead, the one before it behind
+    segments = (base[..., None] + sense[..., None] * np.arange(m)) % m
+    found = np.where(forward[..., None], slope_end[row[:, None], segments] <= 0.0,
+                     slope_start[row[:, None], segments] >= 0.0)
+    return height[row, (base + sense * np.argmax(found, axis=-1)) % m]
 
 
 def _falls_with_kinks(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, offsets: NDArray,
@@ -656,8 +658,9 @@ def _falls_with_kinks(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, of
     """The falls of rows whose U has the same number M of kinks (after merging).
 
     ``offsets`` (P, M) are the kinks' offsets from psi0 (ascending, the first 0 at a kink),
-    ``cands`` (P, M) their candidates. Between kinks U is A cos psi + B sin psi; returns
-    (is rest, target candidate, offset of the target's kink, margin, direction) per row.
+    ``cands`` (P, M) their candidates. Between kinks U = -Re(exp(i psi) W) = A cos psi + B sin psi
+    (W complex per segment, so dU/dpsi = Im(exp(i psi) W) and the segment's maximum is |W|);
+    returns (is rest, target candidate, offset of the target's kink, margin, direction) per row.
     """
     geo = _geometry(part)
     rows, m = offsets.shape
@@ -665,40 +668,60 @@ def _falls_with_kinks(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, of
     kink = np.concatenate([offsets, offsets[:, :1] + TWO_PI], axis=1)
     left, right = support_vertices(part, phi[:, None], psi0[:, None] + 0.5 * (kink[:, :-1] + kink[:, 1:]))
     lam_left, lam_right = gravity_weights(phi, beta)
-    g_left = lam_left[:, None] * palm_normal(phi, Palm.LEFT)
-    g_right = lam_right[:, None] * palm_normal(phi, Palm.RIGHT)
-    v = geo.vertices
-    lx, ly, rx, ry = v[left, 0], v[left, 1], v[right, 0], v[right, 1]
-    # U = -(g_L . R(psi) v_L + g_R . R(psi) v_R) and R(psi) v = cos(psi) v + sin(psi) J v.
-    coeff_a = -(lx * g_left[:, 0, None] + ly * g_left[:, 1, None] + rx * g_right[:, 0, None]
-                + ry * g_right[:, 1, None])
-    coeff_b = -(lx * g_left[:, 1, None] - ly * g_left[:, 0, None] + rx * g_right[:, 1, None]
-                - ry * g_right[:, 0, None])
-    start, end = psi0[:, None] + kink[:, :-1], psi0[:, None] + kink[:, 1:]
-    slope_start = -coeff_a * np.sin(start) + coeff_b * np.cos(start)
-    slope_end = -coeff_a * np.sin(end) + coeff_b * np.cos(end)
-    height = np.hypot(coeff_a, coeff_b)
+    # With complex vertices z = x + iy and gravity g_P = lam_P n_P (palm_normal: n_L = exp(i(pi/2 - phi/2)) i.e.
+    # (cos(phi/2), sin(phi/2)), n_R = (-cos(phi/2), sin(phi/2))), g . R(psi) v = Re(conj(g) exp(i psi) z).
+    half_turn = np.exp(0.5j * phi)
+    w = (lam_left * half_turn.conj())[:, None] * geo.z[left] - (lam_right * half_turn)[:, None] * geo.z[right]
+    turn = np.exp(1j * (psi0[:, None] + kink))
+    slope_start = (turn[:, :-1] * w).imag
+    slope_end = (turn[:, 1:] * w).imag
+    height = np.abs(w)
     at_kink = kink[:, 0] == 0.0
     is_minimum = (np.concatenate([slope_end[:, -1:], slope_end[:, :-1]], axis=1) < 0.0) & (slope_start > 0.0)
     # psi0 lies on the last segment (which ends at psi0 + 2pi, or at kink 0 when not at a kink).
-    a_start, b_start = coeff_a[:, -1], coeff_b[:, -1]
-    u_start = a_start * np.cos(psi0) + b_start * np.sin(psi0)
+    start = np.exp(1j * psi0) * w[:, -1]
     rest = at_kink & is_minimum[:, 0]
-    forward = np.where(at_kink, slope_start[:, 0], -a_start * np.sin(psi0) + b_start * np.cos(psi0)) <= 0.0
+    forward = np.where(at_kink, slope_start[:, 0], start.imag) <= 0.0
     steps = np.arange(m)
     candidates = np.where(forward[:, None], (steps + at_kink[:, None]) % m, (m - 1 - steps) % m)
     target_kink = candidates[row, np.argmax(is_minimum[row[:, None], candidates], axis=1)]
     target_kink[rest] = 0
-    if not np.all(is_minimum[row, target_kink]):
+    if not is_minimum[row, target_kink].all():
         raise RuntimeError(f"no local minimum of U found for part {part.name!r}")
-    margin = _next_maxima(slope_start, slope_end, height, target_kink, forward) - u_start
-    if rest.any():      # the depth of the well: the lower of its two maxima
-        zero, ones = np.zeros(rows, dtype=np.intp), np.ones(rows, dtype=bool)
-        depth = np.minimum(_next_maxima(slope_start, slope_end, height, zero, ones),
-                           _next_maxima(slope_start, slope_end, height, zero, ~ones)) - u_start
-        margin = np.where(rest, depth, margin)
+    # The next maximum in the fall direction, and the other way (from a rest kink: the well's two sides).
+    ahead, behind = _next_maxima(slope_start, slope_end, height, target_kink, np.stack([forward, ~forward]))
+    margin = np.where(rest, np.minimum(ahead, behind), ahead) + start.real
     direction = np.where(rest, 0, np.where(forward, 1, -1))
     return rest, cands[row, target_kink], kink[row, target_kink], margin, direction
+
+
+def _supported_falls(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray,
+                     palm_length: float) -> tuple[NDArray, ...]:
+    """The falls of caught, supported release points: (is rest, target, theta, stable, margin, direction)."""
+    geo = _geometry(part)
+    rows = phi.size
+    offsets = np.mod(_flush_psis(geo, slice(None), phi[:, None]) - psi0[:, None], TWO_PI)
+    offsets[(offsets < KINK_SNAP) | (offsets > TWO_PI - KINK_SNAP)] = 0.0
+    order = np.argsort(offsets, axis=1, kind="stable")
+    offsets = offsets[np.arange(rows)[:, None], order]
+    # Flush orientations closer than KINK_MERGE are one kink: rows are grouped by their kink count.
+    merged = offsets[:, 1:] - offsets[:, :-1] <= KINK_MERGE
+    if not merged.any():
+        rest, cand, offset, margin, direction = _falls_with_kinks(part, phi, beta, psi0, offsets, order)
+    else:
+        keep = np.concatenate([np.ones((rows, 1), dtype=bool), ~merged], axis=1)
+        kinks = keep.sum(axis=1)
+        rest, cand = np.empty(rows, dtype=bool), np.empty(rows, dtype=np.intp)
+        offset, margin, direction = np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.intp)
+        for m in np.unique(kinks).tolist():
+            group = np.flatnonzero(kinks == m)
+            mask = keep[group]
+            rest[group], cand[group], offset[group], margin[group], direction[group] = _falls_with_kinks(
+                part, phi[group], beta[group], psi0[group], offsets[group][mask].reshape(-1, m),
+                order[group][mask].reshape(-1, m))
+    flush = _flush(geo, cand, phi)      # the target's three conditions (the points are caught)
+    stable = _is_minimum(flush.slopes, beta) & _on_palm(flush, palm_length)
+    return rest, cand, wrap_angle(psi0 + offset + beta), stable, margin, direction
 
 
 def falls(part: Part, phi: ArrayLike, beta: ArrayLike, theta_start: ArrayLike,
@@ -713,37 +736,23 @@ def falls(part: Part, phi: ArrayLike, beta: ArrayLike, theta_start: ArrayLike,
     outside = (phi <= 0.0) | (phi >= math.pi)
     if outside.any():
         _check_phi(float(phi[outside][0]))
-    geo = _geometry(part)
-    count = phi.size
-    outcome = np.full(count, _DROP)
-    target = np.full(count, -1)
-    theta, margin = np.full(count, np.nan), np.full(count, np.nan)
-    direction = np.zeros(count, dtype=np.intp)
     psi0 = wrap_angle(theta_start - beta)
-    caught = np.flatnonzero(np.abs(beta) < catch_limit(phi))
-    unsupported = _unsupported(part, phi[caught], psi0[caught], palm_length)
-    outcome[caught[unsupported]] = _UNSUPPORTED
-    live = caught[~unsupported]
-    if live.size:
-        offsets = np.mod(_flush_psis(geo, slice(None), phi[live, None]) - psi0[live, None], TWO_PI)
-        offsets[(offsets < KINK_SNAP) | (offsets > TWO_PI - KINK_SNAP)] = 0.0
-        order = np.argsort(offsets, axis=1, kind="stable")
-        offsets = offsets[np.arange(live.size)[:, None], order]
-        # Flush orientations closer than KINK_MERGE are one kink: rows are grouped by their kink count.
-        keep = np.concatenate([np.ones((live.size, 1), dtype=bool), np.diff(offsets, axis=1) > KINK_MERGE], axis=1)
-        kinks = keep.sum(axis=1)
-        for m in np.unique(kinks).tolist():
-            group = np.flatnonzero(kinks == m)
-            rows, mask = live[group], keep[group]
-            rest, cand, offset, well, sense = _falls_with_kinks(
-                part, phi[rows], beta[rows], psi0[rows], offsets[group][mask].reshape(-1, m),
-                order[group][mask].reshape(-1, m))
-            outcome[rows] = np.where(rest, _REST, _FALL)
-            target[rows], margin[rows], direction[rows] = cand, well, sense
-            theta[rows] = wrap_angle(psi0[rows] + offset + beta[rows])
-    stable = np.zeros(count, dtype=bool)
-    stable[live] = _stable_at(geo, target[live], phi[live], beta[live], palm_length)
-    return FallBatch(outcome, target, theta, stable, margin, direction)
+    caught = np.abs(beta) < catch_limit(phi)
+    unsupported = _unsupported(part, phi, psi0, palm_length) & caught
+    live = caught & ~unsupported
+    if live.all():      # the common case (and a single point): no row selection
+        rest, target, theta, stable, margin, direction = _supported_falls(part, phi, beta, psi0, palm_length)
+        return FallBatch(np.where(rest, _REST, _FALL), target, theta, stable, margin, direction)
+    count = phi.size
+    batch = FallBatch(np.where(caught, _UNSUPPORTED, _DROP), np.full(count, -1), np.full(count, np.nan),
+                      np.zeros(count, dtype=bool), np.full(count, np.nan), np.zeros(count, dtype=np.intp))
+    if live.any():
+        rows = np.flatnonzero(live)
+        rest, *values = _supported_falls(part, phi[rows], beta[rows], psi0[rows], palm_length)
+        batch.outcome[rows] = np.where(rest, _REST, _FALL)
+        for column, value in zip(batch[1:], values):
+            column[rows] = value
+    return batch
 
 
 def fall(part: Part, phi: float, beta: float, theta_start: float, palm_length: float = math.inf) -> FallResult:
