@@ -241,6 +241,7 @@ class _Geometry:
         self.x_flat = self.x_table.ravel()
         self.y_flat = self.y_table.ravel()
         self.row_offset = rows * n
+        self.edge_zero = np.array([0, n])                           # edge 0's candidates (left, right)
 
     def support_offsets(self, direction_offset: NDArray) -> NDArray[np.intp]:
         """Support vertex for part-frame directions given as offsets from edge 0's normal.
@@ -248,7 +249,7 @@ class _Geometry:
         For a direction exactly on an edge normal it is the edge's start vertex (the
         support just below that direction).
         """
-        return np.searchsorted(self.normal_offsets, np.mod(direction_offset, TWO_PI), side="left") % self.count
+        return self.normal_offsets.searchsorted(np.mod(direction_offset, TWO_PI), side="left") % self.count
 
     def candidate(self, edge_index: int, palm: Palm | str) -> int:
         """Candidate index of (edge, palm)."""
@@ -617,12 +618,15 @@ def _unsupported(part: Part, phi: NDArray, psi: NDArray, palm_length: float) -> 
     if math.isinf(palm_length) or phi.size == 0:
         return beyond
     geo = _geometry(part)
-    t = cg_position(part, phi, psi)
-    # Every palm coordinate is at most |t| + radius: only the rows that could exceed it are checked.
-    rows = np.flatnonzero(np.hypot(t[:, 0], t[:, 1]) + geo.radius > palm_length)
+    # Every palm coordinate is at most |t| + radius, and the CG is within the radius of both palm lines, so
+    # |t| <= radius max(2 cos(phi/2), 1) / sin(phi): only the rows that could exceed it are placed and checked.
+    reach = geo.radius * (1.0 + np.maximum(2.0 * np.cos(0.5 * phi), 1.0) / np.sin(phi))
+    rows = np.flatnonzero(reach > palm_length)
     if rows.size == 0:
         return beyond
-    phi, t = phi[rows], t[rows]
+    t = cg_position(part, phi[rows], psi[rows])
+    near = np.hypot(t[:, 0], t[:, 1]) + geo.radius > palm_length
+    rows, phi, t = rows[near], phi[rows[near]], t[near]
     cos_psi, sin_psi = np.cos(psi[rows])[:, None], np.sin(psi[rows])[:, None]
     vx, vy = geo.vertices[:, 0], geo.vertices[:, 1]
     x = t[:, 0, None] + cos_psi * vx - sin_psi * vy
@@ -636,29 +640,38 @@ def _unsupported(part: Part, phi: NDArray, psi: NDArray, palm_length: float) -> 
     return beyond
 
 
+def _first_along(flags: NDArray, start: NDArray, sense: NDArray) -> NDArray[np.intp]:
+    """Index of the first True of ``flags[..., p, :]`` walking cyclically from ``start[..., p]`` in ``sense`` (+-1).
+
+    ``flags`` (..., P, M); ``start`` and ``sense`` broadcast to (..., P) (any integers: taken mod M).
+    Returns the walk's start where a row has no True.
+    """
+    m = flags.shape[-1]
+    distance = (sense[..., None] * (np.arange(m) - start[..., None])) % m
+    return np.where(flags, distance, m).argmin(axis=-1)
+
+
 def _next_maxima(slope_start: NDArray, slope_end: NDArray, height: NDArray, after_kink: NDArray,
-                 forward: NDArray) -> NDArray[np.float64]:
-    """U at the first local maximum beyond kink ``after_kink[..., p]``, towards +psi where ``forward[..., p]``.
+                 sense: NDArray) -> NDArray[np.float64]:
+    """U at the first local maximum beyond kink ``after_kink[..., p]``, towards +psi where ``sense[..., p]`` is +1.
 
     Row p of the (P, M) arrays is one landscape; ``height[p, m]`` is the maximum |W| of
-    segment m's sinusoid. ``after_kink`` and ``forward`` broadcast to (..., P), the result's shape.
+    segment m's sinusoid. ``after_kink`` and ``sense`` (+-1) broadcast to (..., P), the result's shape.
     """
-    rows, m = slope_start.shape
-    row = np.arange(rows)
-    sense = np.where(forward, 1, -1)
-    base = after_kink + (sense - 1) // 2        # the first segment: kink's own ahead, the one before it behind
-    segments = (base[..., None] + sense[..., None] * np.arange(m)) % m
-    found = np.where(forward[..., None], slope_end[row[:, None], segments] <= 0.0,
-                     slope_start[row[:, None], segments] >= 0.0)
-    return height[row, (base + sense * np.argmax(found, axis=-1)) % m]
+    forward = sense[..., None] > 0
+    peaks = np.where(forward, slope_end <= 0.0, slope_start >= 0.0)
+    # The walk starts on the kink's own segment ahead, on the one before it behind.
+    first = _first_along(peaks, np.where(forward[..., 0], after_kink, after_kink - 1), sense)
+    return height[np.arange(len(height)), first]
 
 
 def _falls_with_kinks(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, offsets: NDArray,
-                      cands: NDArray) -> tuple[NDArray, ...]:
+                      cands: NDArray, edge_zero: NDArray) -> tuple[NDArray, ...]:
     """The falls of rows whose U has the same number M of kinks (after merging).
 
     ``offsets`` (P, M) are the kinks' offsets from psi0 (ascending, the first 0 at a kink),
-    ``cands`` (P, M) their candidates. Between kinks U = -Re(exp(i psi) W) = A cos psi + B sin psi
+    ``cands`` (P, M) their candidates, ``edge_zero`` (P, 2) the offsets (unsnapped) at which edge 0
+    is flush on the left and on the right palm. Between kinks U = -Re(exp(i psi) W) = A cos psi + B sin psi
     (W complex per segment, so dU/dpsi = Im(exp(i psi) W) and the segment's maximum is |W|);
     returns (is rest, target candidate, offset of the target's kink, margin, direction) per row.
     """
@@ -666,7 +679,10 @@ def _falls_with_kinks(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, of
     rows, m = offsets.shape
     row = np.arange(rows)
     kink = np.concatenate([offsets, offsets[:, :1] + TWO_PI], axis=1)
-    left, right = support_vertices(part, phi[:, None], psi0[:, None] + 0.5 * (kink[:, :-1] + kink[:, 1:]))
+    # The touching vertices on each segment (support_vertices at its middle, psi0 + t): the outward normal -n_P
+    # is at edge_zero_P - t from edge 0's normal, since it is edge 0's normal when edge 0 lies flush on P.
+    middle = 0.5 * (kink[:, :-1] + kink[:, 1:])
+    left, right = geo.support_offsets(edge_zero[:, :1] - middle), geo.support_offsets(edge_zero[:, 1:] - middle)
     lam_left, lam_right = gravity_weights(phi, beta)
     # With complex vertices z = x + iy and gravity g_P = lam_P n_P (palm_normal: n_L = exp(i(pi/2 - phi/2)) i.e.
     # (cos(phi/2), sin(phi/2)), n_R = (-cos(phi/2), sin(phi/2))), g . R(psi) v = Re(conj(g) exp(i psi) z).
@@ -682,16 +698,15 @@ def _falls_with_kinks(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, of
     start = np.exp(1j * psi0) * w[:, -1]
     rest = at_kink & is_minimum[:, 0]
     forward = np.where(at_kink, slope_start[:, 0], start.imag) <= 0.0
-    steps = np.arange(m)
-    candidates = np.where(forward[:, None], (steps + at_kink[:, None]) % m, (m - 1 - steps) % m)
-    target_kink = candidates[row, np.argmax(is_minimum[row[:, None], candidates], axis=1)]
-    target_kink[rest] = 0
-    if not is_minimum[row, target_kink].all():
+    sense = np.where(forward, 1, -1)
+    # Kinks in the fall direction from psi0: ahead the one at psi0 (for a rest) or the next, behind the last.
+    target_kink = _first_along(is_minimum, np.where(rest, 0, np.where(forward, at_kink, -1)), sense)
+    if not is_minimum.any(axis=1).all():
         raise RuntimeError(f"no local minimum of U found for part {part.name!r}")
     # The next maximum in the fall direction, and the other way (from a rest kink: the well's two sides).
-    ahead, behind = _next_maxima(slope_start, slope_end, height, target_kink, np.stack([forward, ~forward]))
+    ahead, behind = _next_maxima(slope_start, slope_end, height, target_kink, sense * np.array([[1], [-1]]))
     margin = np.where(rest, np.minimum(ahead, behind), ahead) + start.real
-    direction = np.where(rest, 0, np.where(forward, 1, -1))
+    direction = np.where(rest, 0, sense)
     return rest, cands[row, target_kink], kink[row, target_kink], margin, direction
 
 
@@ -701,13 +716,14 @@ def _supported_falls(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray,
     geo = _geometry(part)
     rows = phi.size
     offsets = np.mod(_flush_psis(geo, slice(None), phi[:, None]) - psi0[:, None], TWO_PI)
+    edge_zero = offsets[:, geo.edge_zero]
     offsets[(offsets < KINK_SNAP) | (offsets > TWO_PI - KINK_SNAP)] = 0.0
-    order = np.argsort(offsets, axis=1, kind="stable")
+    order = offsets.argsort(axis=1, kind="stable")
     offsets = offsets[np.arange(rows)[:, None], order]
     # Flush orientations closer than KINK_MERGE are one kink: rows are grouped by their kink count.
     merged = offsets[:, 1:] - offsets[:, :-1] <= KINK_MERGE
     if not merged.any():
-        rest, cand, offset, margin, direction = _falls_with_kinks(part, phi, beta, psi0, offsets, order)
+        rest, cand, offset, margin, direction = _falls_with_kinks(part, phi, beta, psi0, offsets, order, edge_zero)
     else:
         keep = np.concatenate([np.ones((rows, 1), dtype=bool), ~merged], axis=1)
         kinks = keep.sum(axis=1)
@@ -718,7 +734,7 @@ def _supported_falls(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray,
             mask = keep[group]
             rest[group], cand[group], offset[group], margin[group], direction[group] = _falls_with_kinks(
                 part, phi[group], beta[group], psi0[group], offsets[group][mask].reshape(-1, m),
-                order[group][mask].reshape(-1, m))
+                order[group][mask].reshape(-1, m), edge_zero[group])
     flush = _flush(geo, cand, phi)      # the target's three conditions (the points are caught)
     stable = _is_minimum(flush.slopes, beta) & _on_palm(flush, palm_length)
     return rest, cand, wrap_angle(psi0 + offset + beta), stable, margin, direction
@@ -731,11 +747,12 @@ def falls(part: Part, phi: ArrayLike, beta: ArrayLike, theta_start: ArrayLike,
     Row p of the result is ``fall(part, phi[p], beta[p], theta_start[p], palm_length)``
     (flattened); the scalar :func:`fall` is this with one point.
     """
-    phi, beta, theta_start = (np.ravel(x) for x in np.broadcast_arrays(
-        np.asarray(phi, dtype=float), np.asarray(beta, dtype=float), np.asarray(theta_start, dtype=float)))
-    outside = (phi <= 0.0) | (phi >= math.pi)
-    if outside.any():
-        _check_phi(float(phi[outside][0]))
+    points = (np.asarray(phi, dtype=float), np.asarray(beta, dtype=float), np.asarray(theta_start, dtype=float))
+    if not points[0].shape == points[1].shape == points[2].shape:
+        points = np.broadcast_arrays(*points)
+    phi, beta, theta_start = (x.ravel() for x in points)
+    if phi.size and not 0.0 < phi.min() <= phi.max() < math.pi:
+        _check_phi(float(phi[(phi <= 0.0) | (phi >= math.pi) | np.isnan(phi)][0]))
     psi0 = wrap_angle(theta_start - beta)
     caught = np.abs(beta) < catch_limit(phi)
     unsupported = _unsupported(part, phi, psi0, palm_length) & caught
