@@ -783,14 +783,18 @@ class Planner:
             return None
         return side
 
+    def _releases(self, source: StateId, points: Sequence[Point]) -> list[mechanics.FallResult]:
+        """:func:`mechanics.release_from_state` from ``source`` at each of ``points``, in one vectorised call."""
+        table = np.asarray(points, dtype=float).reshape(-1, 2)
+        return mechanics.releases_from_states(self.part, mechanics.state_index(self.part, source), table[:, 0],
+                                              table[:, 1], self.settings.limits.palm_length).results(self.part)
+
     def _falls_into(self, arc: TransitionArc, points: Sequence[Point]) -> list[mechanics.FallResult] | None:
         """The falls from ``points`` when all of them reach the arc's target, stable there; else None."""
-        falls = []
-        for phi, beta in points:        # stops at the first fall that misses
-            fall = mechanics.release_from_state(self.part, arc.source, phi, beta, self.settings.limits.palm_length)
-            if fall.outcome != mechanics.OUTCOME_FALL or fall.target != arc.target or not fall.target_stable:
-                return None
-            falls.append(fall)
+        falls = self._releases(arc.source, points)
+        if any(fall.outcome != mechanics.OUTCOME_FALL or fall.target != arc.target or not fall.target_stable
+               for fall in falls):
+            return None
         return falls
 
     def _crossing_at(self, arc: TransitionArc, q: float, mu_max: float) -> Crossing | None:
@@ -845,7 +849,7 @@ class Planner:
             return None
         settings = self.settings
         source, target, target_shadow = arc.source, arc.target, self.shadow(arc.target)
-        part, palm_length = self.part, settings.limits.palm_length
+        part = self.part
         overshoots = 1e-6 + _LETGO_STEP * np.arange(int((settings.max_overshoot - 1e-6) // _LETGO_STEP) + 1)
         offsets = np.arange(0.002, overshoots[-1] + 1e-9, 0.002)
         direction = np.zeros(2)
@@ -866,11 +870,16 @@ class Planner:
                 can_stop[i, j] = _fall_can_stop(part, *points[i], flush[i], falls[i], float(mus[j]))
             return can_stop[i, j]
 
+        # The let-go points up to the first outside the limits or the target's shadow (where this fails), and
+        # their releases in one vectorised call.
+        let_go_points: list[Point] = []
         for overshoot, index in zip(overshoots, line_index):
             point = side.past(float(overshoot))
             if not self._within_limits(point) or (index >= 0 and not in_target[index]):
-                return None
-            fall = mechanics.release_from_state(part, source, point[0], point[1], palm_length)
+                break
+            let_go_points.append(point)
+        releases = self._releases(source, let_go_points) if let_go_points else []
+        for overshoot, point, fall in zip(overshoots, let_go_points, releases):
             frictionless = overshoot <= settings.min_overshoot    # where a part with (almost) no friction falls
             if fall.outcome != mechanics.OUTCOME_FALL or fall.target != target or not fall.target_stable \
                     or fall.normalised_margin < (settings.friction_min_margin if frictionless else 1e-9) \
