@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import re
 import struct
@@ -15,10 +16,10 @@ from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import flush_psi
 from cone_manipulator.core.graph import (HINGE_CROSSING_REASON, ArcOutcome, DeviceLimits, Motion,
                                          build_transition_graph, corner_arcs, fall_crosses_hinge,
-                                         falls_cross_hinge)
+                                         falls_cross_hinge, transition_arcs)
 from cone_manipulator.core.mechanics import Condition, check_state
 from cone_manipulator.core.part import load_parts_library, make_part
-from cone_manipulator.core.regions import BoundaryKind
+from cone_manipulator.core.regions import BoundaryKind, compute_shadow
 from conftest import conformance_parts
 
 REPO = Path(__file__).resolve().parents[1]
@@ -252,6 +253,31 @@ def test_conformance_exits_match_the_tilt_arcs():
                     assert arc.target.matches(expected["edge_normal_angle"], expected["palm"])
                 checked += 1
     assert checked == 48
+
+
+def test_a_target_next_to_a_kink_swap_is_found():
+    """On the 64-vertex bench part's e9/left LEFT_SLOPE piece e33/right is the target on a 7e-4 wide stretch.
+
+    It lies inside e10/left's arcs, between the opening where the e10/left and e33/right kinks swap
+    order (their slopes jump) and, next to it, e10/left's left slope crossing zero: both in one cell of
+    the event grid. Every arc of the piece agrees with the scalar fall inside it.
+    """
+    spec = importlib.util.spec_from_file_location("bench_graph", REPO / "bench" / "bench_graph.py")
+    bench_graph = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench_graph)
+    part = bench_graph.near_regular_part(64, seed=64)
+    state, limits = mechanics.state_id(part, 9, "left"), DeviceLimits()
+    arcs = transition_arcs({state: compute_shadow(part, state, limits.palm_length)}, limits)
+    for motion in (Motion.TILT_UP, Motion.CLOSE):
+        piece = [a for a in arcs if a.motion is motion and a.path.boundary.kind is BoundaryKind.LEFT_SLOPE
+                 and a.path.u_start < 0.9 < a.path.u_end]
+        targets = [(a.target.edge_index, a.target.palm.value) for a in piece]
+        assert targets == [(32, 1), (33, 1), (10, 0), (33, 1), (10, 0), (32, 1), (33, 1)], motion
+        sliver = piece[3].u_range
+        assert 0.931 < sliver[0] < sliver[1] < 0.934 and sliver[1] - sliver[0] > 5e-4
+        for arc in piece:
+            for other in _interior(arc):
+                assert arc.fall_at(other).target == arc.target, (arc.describe(), other)
 
 
 def test_invalid_overshoot_is_rejected():

@@ -815,6 +815,7 @@ class _ArcFinder:
         paths = self.paths
         tables = [self.events.select(~np.isin(self.events.path, active))]
         curves = active[~paths.vertical[active]]
+        phi_path, phi_u = np.zeros(0, dtype=np.intp), np.zeros(0)
         if curves.size:       # phi events of the source and the targets seen (and the device's phi limits)
             owner = self.phi_event_owner
             wanted = (owner < 0) | (owner == paths.source[curves, None]) | self.targets[curves][:, np.maximum(owner, 0)]
@@ -827,14 +828,25 @@ class _ArcFinder:
             path, u = path[order], u[order]
             keep = np.ones(len(u), dtype=bool)
             keep[1:] = (path[1:] != path[:-1]) | (u[1:] != u[:-1])
-            path, u = path[keep], u[keep]
-            tables.append(_Events(path, u, u, np.full(len(u), _FIXED), np.zeros(len(u), dtype=bool), u))
+            phi_path, phi_u = path[keep], u[keep]
+            tables.append(_Events(phi_path, phi_u, phi_u, np.full(len(phi_u), _FIXED), np.zeros(len(phi_u), dtype=bool),
+                                  phi_u))
         # Sign changes on a fine grid: device limits and catch limit, the source's slopes (the
         # fall's direction follows the right one; both negative-positive means still at rest),
         # and where a kink in reach becomes or stops being a minimum of U.
         counts = np.maximum(17, np.ceil((paths.high[active] - paths.low[active]) / EVENT_SAMPLE_SPACING)
                             .astype(int) + 1)
         path, u = _grids(active, paths.low[active], paths.high[active], counts)
+        # The kink slopes jump at the phi events (kinks swap order there): the grid is cut at each, EVENT_PROBE
+        # either side, so that a slope crossing zero next to a jump is bracketed on its own side of it (a
+        # cell holding both would show no sign change); the cell across the jump is not searched.
+        cut = np.zeros(len(u), dtype=bool)
+        if phi_u.size:
+            path = np.concatenate([path, np.repeat(phi_path, 2)])
+            u = np.concatenate([u, (phi_u[:, None] + np.array([-EVENT_PROBE, EVENT_PROBE])).ravel()])
+            cut = np.concatenate([cut, np.tile([True, False], len(phi_u))])
+            order = np.lexsort((u, path))
+            path, u, cut = path[order], u[order], cut[order]
         phi, beta = paths.release_points(path, u)
         catch = np.asarray(catch_limit(phi), dtype=float)
         limits = self.paths.limits
@@ -842,7 +854,7 @@ class _ArcFinder:
         source = paths.source[path]
         left, right = mechanics.kink_slopes(paths.part, source, np.clip(phi, 1e-9, math.pi - 1e-9), beta)
         values = np.concatenate([fixed_rows, left[None], right[None]])
-        same = np.append(path[:-1] == path[1:], False)
+        same = np.append((path[:-1] == path[1:]) & ~cut[:-1], False)
         row, cell = np.nonzero((np.sign(values[:, :-1]) * np.sign(values[:, 1:]) < 0) & same[:-1])
         row = np.where(row < 4, row, _SLOPE_ROWS + 2 * source[cell] + row - 4)
         found = [(cell, row, np.zeros(len(cell), dtype=bool))]
@@ -883,7 +895,8 @@ class _ArcFinder:
         """Between two samples with one outcome and several events, sample the gaps between the events."""
         samples = self.samples
         events = self.events.select(~self.events.margin_only & np.isin(self.events.path, active))
-        centre = 0.5 * (events.low + events.high)
+        # An event lies at its root (the middle of its bracket where none was found).
+        centre = np.where(np.isnan(events.root), 0.5 * (events.low + events.high), events.root)
         order = np.lexsort((centre, events.path))
         path, centre = events.path[order], centre[order]
         right = _locate(samples.path, samples.u, path, centre)
@@ -894,7 +907,8 @@ class _ArcFinder:
         valid &= ((samples.path[left] == path) & (samples.path[right] == path) & (samples.u[left] < centre)
                   & (centre < samples.u[right]) & (key[left] == key[right]))
         path, centre, left = path[valid], centre[valid], left[valid]
-        pair = np.flatnonzero(left[:-1] == left[1:])
+        # (Events at one place have no gap: its middle would be the degenerate placement at the event.)
+        pair = np.flatnonzero((left[:-1] == left[1:]) & (centre[1:] - centre[:-1] > 2.0 * EVENT_PROBE))
         samples.add(path[pair], 0.5 * (centre[pair] + centre[pair + 1]))
 
     def _resolve(self, active: NDArray[np.intp]) -> None:
