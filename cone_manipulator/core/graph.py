@@ -826,8 +826,9 @@ class _ArcFinder:
             path, u = path[inside], u[inside]
             order = np.lexsort((u, path))
             path, u = path[order], u[order]
+            # One event per place: openings of several states that coincide (to rounding) are one event.
             keep = np.ones(len(u), dtype=bool)
-            keep[1:] = (path[1:] != path[:-1]) | (u[1:] != u[:-1])
+            keep[1:] = (path[1:] != path[:-1]) | (u[1:] - u[:-1] > EVENT_PROBE)
             phi_path, phi_u = path[keep], u[keep]
             tables.append(_Events(phi_path, phi_u, phi_u, np.full(len(phi_u), _FIXED), np.zeros(len(phi_u), dtype=bool),
                                   phi_u))
