@@ -9,7 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cone_manipulator.core.conventions import catch_limit, flush_theta, rotation
-from cone_manipulator.core.mechanics import all_states, check_state, fall, falls, potential_energy, stable_states
+from cone_manipulator.core.mechanics import (all_states, cg_position, check_state, fall, falls, potential_energy,
+                                             stable_states)
 from cone_manipulator.core.part import Part, make_part
 
 PSI_GRID = np.linspace(-math.pi, math.pi, 20000, endpoint=False)
@@ -112,3 +113,12 @@ def test_falls_at_many_points_are_the_falls_one_at_a_time(part, palm_length, poi
     assert len(batch) == len(points)
     for k in range(len(points)):
         assert _same_fall(batch[k], fall(part, phi[k], beta[k], theta[k], palm_length))
+
+
+@SETTINGS
+@given(part=convex_parts(), phi=st.floats(0.01, math.pi - 0.01), psi=st.floats(-math.pi, math.pi))
+def test_the_cg_is_within_the_unsupported_checks_bound(part, phi, psi):
+    """|t| <= radius max(2 cos(phi/2), 1) / sin(phi): the bound by which falls skip the palm-length check."""
+    t = cg_position(part, phi, psi)
+    bound = part.radius * max(2.0 * math.cos(0.5 * phi), 1.0) / math.sin(phi)
+    assert math.hypot(*t) <= bound * (1.0 + 1e-9)
