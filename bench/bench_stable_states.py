@@ -2,7 +2,8 @@
 
 Each query is one call at a (phi, beta) drawn at random with the part caught (palm length
 0.25 m); the medians are over ``--queries`` configurations, each timed as the mean of
-``--inner`` back-to-back calls. Also times ``fall`` and ``stable_beta_intervals``.
+``--inner`` back-to-back calls. Also times ``fall`` (no palm length), ``release_from_state`` (a
+random state, palm length 0.25 m: what the planner and tracker call) and ``stable_beta_intervals``.
 
 Run: ``PYTHONPATH=. python bench/bench_stable_states.py [--queries N] [--inner N]`` from the repository root.
 """
@@ -17,7 +18,7 @@ import time
 import numpy as np
 
 from cone_manipulator.core.conventions import catch_limit
-from cone_manipulator.core.mechanics import all_states, fall, stable_beta_intervals, stable_states
+from cone_manipulator.core.mechanics import all_states, fall, release_from_state, stable_beta_intervals, stable_states
 from cone_manipulator.core.part import Part, load_parts_library, make_part
 
 PALM_LENGTH = 0.25
@@ -61,18 +62,23 @@ def main() -> None:
     configs = configurations(rng, args.queries)
     print(f"median microseconds per call over {args.queries} random caught (phi, beta), "
           f"palm length {PALM_LENGTH} m (target for stable_states: < {TARGET_US:.0f} us)")
-    print(f"{'part':<16} {'N':>4} {'stable_states':>14} {'states':>7} {'fall':>9} {'beta_intervals':>15}")
+    print(f"{'part':<16} {'N':>4} {'stable_states':>14} {'states':>7} {'fall':>9} {'release':>9} "
+          f"{'beta_intervals':>15}")
     for part in parts:
         state = all_states(part)[0]
         thetas = rng.uniform(-math.pi, math.pi, len(configs))
         theta_of = dict(zip(configs, thetas))
         t_stable = median_us(lambda phi, beta: stable_states(part, phi, beta, PALM_LENGTH), configs, args.inner)
         t_fall = median_us(lambda phi, beta: fall(part, phi, beta, theta_of[(phi, beta)]), configs, args.inner)
+        states = all_states(part)
+        state_of = dict(zip(configs, (states[k] for k in rng.integers(0, len(states), len(configs)))))
+        t_release = median_us(lambda phi, beta: release_from_state(part, state_of[(phi, beta)], phi, beta, PALM_LENGTH),
+                              configs, args.inner)
         t_intervals = median_us(lambda phi, beta: stable_beta_intervals(part, state, phi, PALM_LENGTH),
                                 configs, args.inner)
         mean_states = statistics.mean(len(stable_states(part, phi, beta, PALM_LENGTH)) for phi, beta in configs)
         print(f"{part.name:<16} {part.vertex_count:>4} {t_stable:>14.1f} {mean_states:>7.1f} {t_fall:>9.1f} "
-              f"{t_intervals:>15.1f}")
+              f"{t_release:>9.1f} {t_intervals:>15.1f}")
 
 
 if __name__ == "__main__":

@@ -23,9 +23,9 @@ thousands for 64 hull vertices) are processed together, stage by stage: the grid
 paths, the events of all paths on one fine grid, all event roots in one vectorised
 k-section, the falls of a stage in one :func:`mechanics.falls` call over every release
 point, every margin search advanced one step per round. A library part's graph takes
-some 13 to 30 vectorised fall calls over 1,400 to 6,600 release points (60 to 130 ms),
-15 to 30 times less than one scalar fall per sample; what remains is about 30 us per
-release point plus the stages' numpy overhead. The number of arcs grows with the square
+some 7 to 26 vectorised fall calls over 1,300 to 3,600 release points (40 to 80 ms),
+15 to 30 times less than one scalar fall per sample; what remains is about 20 to 30 us
+per release point plus the stages' numpy overhead. The number of arcs grows with the square
 of the hull's vertex count and each fall with the vertex count, so a 64-vertex part
 needs minutes (``bench/bench_graph.py``).
 
