@@ -684,8 +684,8 @@ def _falls_with_kinks(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, of
     middle = 0.5 * (kink[:, :-1] + kink[:, 1:])
     left, right = geo.support_offsets(edge_zero[:, :1] - middle), geo.support_offsets(edge_zero[:, 1:] - middle)
     lam_left, lam_right = gravity_weights(phi, beta)
-    # With complex vertices z = x + iy and gravity g_P = lam_P n_P (palm_normal: n_L = exp(i(pi/2 - phi/2)) i.e.
-    # (cos(phi/2), sin(phi/2)), n_R = (-cos(phi/2), sin(phi/2))), g . R(psi) v = Re(conj(g) exp(i psi) z).
+    # With complex vertices z = x + iy and gravity g_P = lam_P n_P (palm_normal: n_L = (cos(phi/2), sin(phi/2)) =
+    # exp(i phi/2), n_R = (-cos(phi/2), sin(phi/2)) = -exp(-i phi/2)), g . R(psi) v = Re(conj(g) exp(i psi) z).
     half_turn = np.exp(0.5j * phi)
     w = (lam_left * half_turn.conj())[:, None] * geo.z[left] - (lam_right * half_turn)[:, None] * geo.z[right]
     turn = np.exp(1j * (psi0[:, None] + kink))
