@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import re
 import struct
@@ -14,10 +15,11 @@ from cone_manipulator import figures
 from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import flush_psi
 from cone_manipulator.core.graph import (HINGE_CROSSING_REASON, ArcOutcome, DeviceLimits, Motion,
-                                         build_transition_graph, corner_arcs, fall_crosses_hinge)
+                                         build_transition_graph, corner_arcs, fall_crosses_hinge,
+                                         falls_cross_hinge, transition_arcs)
 from cone_manipulator.core.mechanics import Condition, check_state
 from cone_manipulator.core.part import load_parts_library, make_part
-from cone_manipulator.core.regions import BoundaryKind
+from cone_manipulator.core.regions import BoundaryKind, compute_shadow
 from conftest import conformance_parts
 
 REPO = Path(__file__).resolve().parents[1]
@@ -194,6 +196,36 @@ def test_hinge_crossing_means_a_vertex_passes_through_the_hinge(example_graph):
     assert seen == {True, False}
 
 
+def test_hinge_crossing_of_many_falls_at_once_is_each_fall_alone():
+    part = LIBRARY["hex_nut"]
+    rng = np.random.default_rng(3)
+    phi, start, target = rng.uniform(0.1, 3.0, 200), rng.uniform(-4, 4, 200), rng.uniform(-4, 4, 200)
+    direction = rng.choice([-1, 1], 200)
+    many = falls_cross_hinge(part, phi, start, target, direction)
+    alone = []
+    for p, a, b, d in zip(phi, start, target, direction):
+        two_pi, extent = 2 * math.pi, ((b - a) * d) % (2 * math.pi)
+        crossed = False
+        for _, arc_start, length in corner_arcs(part, p):       # the definition, one corner arc at a time
+            begin = ((arc_start - a) if d > 0 else (a - (arc_start + length))) % two_pi
+            crossed |= (0.0 if begin > two_pi - 1e-9 else begin) + length <= extent + 1e-9
+        alone.append(crossed)
+    assert many.tolist() == alone and 0 < sum(alone) < 200
+    assert [fall_crosses_hinge(part, *args) for args in zip(phi, start, target, direction)] == alone
+
+
+def test_event_roots_are_found_at_jumps_too():
+    from cone_manipulator.core.graph import _section_roots
+    low, high = np.array([0.0, 0.0, 1.0]), np.array([1.0, 2.0, 3.0])
+    jump = 1.0 / 3.0
+
+    def func(x, index):
+        return np.select([index == 0, index == 1], [np.where(x < jump, -1.0, 2.0), x ** 2 - 2.0], np.cos(x))
+
+    roots = _section_roots(func, low, high, 1e-12)
+    assert roots == pytest.approx([jump, math.sqrt(2.0), 0.5 * math.pi], abs=1e-12)
+
+
 def test_corner_arcs_exist_only_when_the_cone_is_wider_than_the_vertex():
     part = LIBRARY["rectangle_2to1"]          # right angles everywhere
     assert corner_arcs(part, math.pi / 2 - 0.01) == []
@@ -221,6 +253,31 @@ def test_conformance_exits_match_the_tilt_arcs():
                     assert arc.target.matches(expected["edge_normal_angle"], expected["palm"])
                 checked += 1
     assert checked == 48
+
+
+def test_a_target_next_to_a_kink_swap_is_found():
+    """On the 64-vertex bench part's e9/left LEFT_SLOPE piece e33/right is the target on a 7e-4 wide stretch.
+
+    It lies inside e10/left's arcs, between the opening where the e10/left and e33/right kinks swap
+    order (their slopes jump) and, next to it, e10/left's left slope crossing zero: both in one cell of
+    the event grid. Every arc of the piece agrees with the scalar fall inside it.
+    """
+    spec = importlib.util.spec_from_file_location("bench_graph", REPO / "bench" / "bench_graph.py")
+    bench_graph = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench_graph)
+    part = bench_graph.near_regular_part(64, seed=64)
+    state, limits = mechanics.state_id(part, 9, "left"), DeviceLimits()
+    arcs = transition_arcs({state: compute_shadow(part, state, limits.palm_length)}, limits)
+    for motion in (Motion.TILT_UP, Motion.CLOSE):
+        piece = [a for a in arcs if a.motion is motion and a.path.boundary.kind is BoundaryKind.LEFT_SLOPE
+                 and a.path.u_start < 0.9 < a.path.u_end]
+        targets = [(a.target.edge_index, a.target.palm.value) for a in piece]
+        assert targets == [(32, 1), (33, 1), (10, 0), (33, 1), (10, 0), (32, 1), (33, 1)], motion
+        sliver = piece[3].u_range
+        assert 0.931 < sliver[0] < sliver[1] < 0.934 and sliver[1] - sliver[0] > 5e-4
+        for arc in piece:
+            for other in _interior(arc):
+                assert arc.fall_at(other).target == arc.target, (arc.describe(), other)
 
 
 def test_invalid_overshoot_is_rejected():

@@ -207,6 +207,7 @@ class _Geometry:
         n = len(v)
         alpha = np.array(part.edge_normal_angles, dtype=float)
         self.vertices = v
+        self.z = v[:, 0] + 1j * v[:, 1]    # complex vertices, for U's sinusoid segments
         self.count = n
         self.radius = part.radius
         self.alpha0 = float(alpha[0])
@@ -240,6 +241,7 @@ class _Geometry:
         self.x_flat = self.x_table.ravel()
         self.y_flat = self.y_table.ravel()
         self.row_offset = rows * n
+        self.edge_zero = np.array([0, n])                           # edge 0's candidates (left, right)
 
     def support_offsets(self, direction_offset: NDArray) -> NDArray[np.intp]:
         """Support vertex for part-frame directions given as offsets from edge 0's normal.
@@ -247,7 +249,7 @@ class _Geometry:
         For a direction exactly on an edge normal it is the edge's start vertex (the
         support just below that direction).
         """
-        return np.searchsorted(self.normal_offsets, np.mod(direction_offset, TWO_PI), side="left") % self.count
+        return self.normal_offsets.searchsorted(np.mod(direction_offset, TWO_PI), side="left") % self.count
 
     def candidate(self, edge_index: int, palm: Palm | str) -> int:
         """Candidate index of (edge, palm)."""
@@ -313,11 +315,20 @@ def _one_sided_slope(x: NDArray, along_other: NDArray, sign: NDArray, two_cos: N
     return (x + along_other) / two_cos, sign * (along_other - x) / two_sin
 
 
-def _is_minimum(slopes: tuple[NDArray, ...], beta: float) -> NDArray[np.bool_]:
-    """Condition 2 from the flush slopes: left derivative < 0 < right derivative."""
+def _slope_values(slopes: tuple[NDArray, ...], beta: ArrayLike) -> tuple[NDArray, NDArray]:
+    """U's left and right psi-derivatives at the flush orientation at tilt beta (vectorised over beta)."""
     a_left, b_left, a_right, b_right = slopes
-    sin_b, cos_b = math.sin(beta), math.cos(beta)
-    return (a_left * sin_b + b_left * cos_b < 0.0) & (a_right * sin_b + b_right * cos_b > 0.0)
+    if np.ndim(beta) == 0:
+        sin_b, cos_b = math.sin(beta), math.cos(beta)  # type: ignore[arg-type]
+    else:
+        sin_b, cos_b = np.sin(beta), np.cos(beta)
+    return a_left * sin_b + b_left * cos_b, a_right * sin_b + b_right * cos_b
+
+
+def _is_minimum(slopes: tuple[NDArray, ...], beta: ArrayLike) -> NDArray[np.bool_]:
+    """Condition 2 from the flush slopes: left derivative < 0 < right derivative (vectorised over beta)."""
+    left, right = _slope_values(slopes, beta)
+    return (left < 0.0) & (right > 0.0)
 
 
 def _on_palm(flush: _Flush, palm_length: float) -> NDArray[np.bool_] | bool:
@@ -325,6 +336,13 @@ def _on_palm(flush: _Flush, palm_length: float) -> NDArray[np.bool_] | bool:
     if math.isinf(palm_length):
         return True
     return np.maximum(np.maximum(flush.s_first, flush.s_second), flush.s_other) <= palm_length
+
+
+def _stable_at(geo: _Geometry, cand: ArrayLike, phi: ArrayLike, beta: ArrayLike,
+               palm_length: float) -> NDArray[np.bool_]:
+    """All three conditions for candidates ``cand`` at (phi, beta), elementwise (broadcast)."""
+    flush = _flush(geo, cand, phi)
+    return (np.abs(beta) < catch_limit(phi)) & _is_minimum(flush.slopes, beta) & _on_palm(flush, palm_length)
 
 
 def _check_phi(phi: float) -> None:
@@ -361,6 +379,11 @@ def state_id(part: Part, edge_index: int, palm: Palm | str) -> StateId:
 def all_states(part: Part) -> list[StateId]:
     """All 2N candidate states: every hull edge on the left palm, then every edge on the right."""
     return list(_geometry(part).states)
+
+
+def state_index(part: Part, state: StateId) -> int:
+    """Index of ``state`` in :func:`all_states` (checked against the part's edge normals)."""
+    return _resolve(part, state)
 
 
 def _resolve(part: Part, state: StateId) -> int:
@@ -460,6 +483,20 @@ def flush_slope_levels(part: Part, state: StateId, phi: ArrayLike, right: ArrayL
         return np.arctan(-b / a)
 
 
+def state_slopes(part: Part, index: ArrayLike, phi: ArrayLike) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """:func:`flush_slopes` of states ``index`` (indices into :func:`all_states`), elementwise over index and phi."""
+    return _flush(_geometry(part), np.asarray(index), np.asarray(phi, dtype=float)).slopes
+
+
+def kink_slopes(part: Part, index: ArrayLike, phi: ArrayLike, beta: ArrayLike) -> tuple[NDArray, NDArray]:
+    """U's left and right psi-derivatives (m/rad) at the flush orientations of states ``index`` at (phi, beta).
+
+    ``index`` indexes :func:`all_states`; elementwise (broadcast) over index, phi and beta:
+    :func:`flush_slopes` of many states, evaluated at their beta (condition 2 is left < 0 < right).
+    """
+    return _slope_values(state_slopes(part, index, phi), np.asarray(beta, dtype=float))
+
+
 def rest_pose(part: Part, state: StateId, phi: float, beta: float) -> RestPose:
     """The flush placement of ``state`` at (phi, beta), whether stable or not."""
     _check_phi(phi)
@@ -495,11 +532,7 @@ def stable_along(part: Part, state: StateId, phi: ArrayLike, beta: ArrayLike,
     phi, beta = np.broadcast_arrays(np.asarray(phi, dtype=float), np.asarray(beta, dtype=float))
     if np.any((phi <= 0.0) | (phi >= math.pi)):
         raise ValueError("cone opening phi must be in (0, pi)")
-    flush = _flush(_geometry(part), _resolve(part, state), phi)
-    a_left, b_left, a_right, b_right = flush.slopes
-    sin_b, cos_b = np.sin(beta), np.cos(beta)
-    minimum = (a_left * sin_b + b_left * cos_b < 0.0) & (a_right * sin_b + b_right * cos_b > 0.0)
-    return (np.abs(beta) < catch_limit(phi)) & minimum & _on_palm(flush, palm_length)
+    return _stable_at(_geometry(part), _resolve(part, state), phi, beta, palm_length)
 
 
 def stable_states(part: Part, phi: float, beta: float, palm_length: float = math.inf) -> list[RestPose]:
@@ -572,66 +605,199 @@ def stable_beta_intervals(part: Part, state: StateId, phi: float, palm_length: f
 # ----------------------------------------------------------------------------------------------
 # Falls.
 
-def _contact_palm_coordinates(part: Part, phi: float, psi: float) -> NDArray[np.float64]:
-    """Palm coordinates s of every vertex touching a palm line at orientation psi."""
+#: The outcomes of :class:`FallBatch`, by their code.
+BATCH_OUTCOMES = (OUTCOME_DROP, OUTCOME_UNSUPPORTED, OUTCOME_REST, OUTCOME_FALL)
+_DROP, _UNSUPPORTED, _REST, _FALL = range(4)
+
+
+class FallBatch(NamedTuple):
+    """Falls at many release points (see :func:`falls`), as arrays; row p is :func:`fall` at point p.
+
+    ``outcome`` indexes ("drop", "unsupported", "rest", "fall"); ``target`` is the target's
+    candidate index in :func:`all_states` order (-1 for none); ``theta`` and ``margin`` are NaN
+    where there is no target.
+    """
+
+    outcome: NDArray[np.intp]
+    target: NDArray[np.intp]
+    theta: NDArray[np.float64]
+    stable: NDArray[np.bool_]
+    margin: NDArray[np.float64]
+    direction: NDArray[np.intp]
+
+    def result(self, part: Part, index: int) -> FallResult:
+        """Row ``index`` as a :class:`FallResult`."""
+        outcome = BATCH_OUTCOMES[int(self.outcome[index])]
+        if outcome in (OUTCOME_DROP, OUTCOME_UNSUPPORTED):
+            return FallResult(outcome)
+        geo = _geometry(part)
+        margin = float(self.margin[index])
+        return FallResult(outcome, geo.states[int(self.target[index])], float(self.theta[index]),
+                          bool(self.stable[index]), margin, int(self.direction[index]), margin / geo.radius)
+
+    def results(self, part: Part) -> list[FallResult]:
+        """Every row as a :class:`FallResult`."""
+        return [self.result(part, index) for index in range(len(self.outcome))]
+
+
+def _unsupported(part: Part, phi: NDArray, psi: NDArray, palm_length: float) -> NDArray[np.bool_]:
+    """A vertex touching a palm line at orientation psi lies beyond ``palm_length`` (per point)."""
+    beyond = np.zeros(phi.shape, dtype=bool)
+    if math.isinf(palm_length) or phi.size == 0:
+        return beyond
     geo = _geometry(part)
-    t = cg_position(part, phi, psi)
-    points = t + geo.vertices @ rotation(psi).T
+    # Every palm coordinate is at most |t| + radius, and the CG is within the radius of both palm lines, so
+    # |t| <= radius max(2 cos(phi/2), 1) / sin(phi): only the rows that could exceed it are placed and checked.
+    reach = geo.radius * (1.0 + np.maximum(2.0 * np.cos(0.5 * phi), 1.0) / np.sin(phi))
+    rows = np.flatnonzero(reach > palm_length)
+    if rows.size == 0:
+        return beyond
+    t = cg_position(part, phi[rows], psi[rows])
+    near = np.hypot(t[:, 0], t[:, 1]) + geo.radius > palm_length
+    rows, phi, t = rows[near], phi[rows[near]], t[near]
+    cos_psi, sin_psi = np.cos(psi[rows])[:, None], np.sin(psi[rows])[:, None]
+    vx, vy = geo.vertices[:, 0], geo.vertices[:, 1]
+    x = t[:, 0, None] + cos_psi * vx - sin_psi * vy
+    y = t[:, 1, None] + sin_psi * vx + cos_psi * vy
     tol = TOUCH_TOLERANCE * geo.radius
-    coordinates = []
     for palm in (Palm.LEFT, Palm.RIGHT):
-        touching = points @ palm_normal(phi, palm) <= tol
-        coordinates.append(points[touching] @ palm_direction(phi, palm))
-    return np.concatenate(coordinates)
+        normal, direction = palm_normal(phi, palm), palm_direction(phi, palm)
+        touching = x * normal[:, 0, None] + y * normal[:, 1, None] <= tol
+        s = x * direction[:, 0, None] + y * direction[:, 1, None]
+        beyond[rows] |= np.any(touching & (s > palm_length), axis=1)
+    return beyond
 
 
-class _Landscape(NamedTuple):
-    """U over one turn from psi0: kinks at psi0 + kink[m], segment m = [kink[m], kink[m+1]]."""
+def _first_along(flags: NDArray, start: NDArray, sense: NDArray) -> NDArray[np.intp]:
+    """Index of the first True of ``flags[..., p, :]`` walking cyclically from ``start[..., p]`` in ``sense`` (+-1).
 
-    kink: NDArray           # M+1 offsets from psi0, ascending, kink[M] = kink[0] + 2pi
-    cand: NDArray           # candidate flush at each kink (M)
-    coeff_a: NDArray        # U = A cos psi + B sin psi on segment m (M)
-    coeff_b: NDArray
-    slope_start: NDArray    # dU/dpsi at the start of segment m (M)
-    slope_end: NDArray      # dU/dpsi at the end of segment m (M)
+    ``flags`` (..., P, M); ``start`` and ``sense`` broadcast to (..., P) (any integers: taken mod M).
+    Returns the walk's start where a row has no True.
+    """
+    m = flags.shape[-1]
+    distance = (sense[..., None] * (np.arange(m) - start[..., None])) % m
+    return np.where(flags, distance, m).argmin(axis=-1)
 
 
-def _landscape(part: Part, phi: float, beta: float, psi0: float) -> _Landscape:
-    """Kinks and sinusoid segments of U(psi) over one turn starting at psi0."""
+def _next_maxima(slope_start: NDArray, slope_end: NDArray, height: NDArray, after_kink: NDArray,
+                 sense: NDArray) -> NDArray[np.float64]:
+    """U at the first local maximum beyond kink ``after_kink[..., p]``, towards +psi where ``sense[..., p]`` is +1.
+
+    Row p of the (P, M) arrays is one landscape; ``height[p, m]`` is the maximum |W| of
+    segment m's sinusoid. ``after_kink`` and ``sense`` (+-1) broadcast to (..., P), the result's shape.
+    """
+    forward = sense[..., None] > 0
+    peaks = np.where(forward, slope_end <= 0.0, slope_start >= 0.0)
+    # The walk starts on the kink's own segment ahead, on the one before it behind.
+    first = _first_along(peaks, np.where(forward[..., 0], after_kink, after_kink - 1), sense)
+    return height[np.arange(len(height)), first]
+
+
+def _falls_with_kinks(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, offsets: NDArray,
+                      cands: NDArray, edge_zero: NDArray) -> tuple[NDArray, ...]:
+    """The falls of rows whose U has the same number M of kinks (after merging).
+
+    ``offsets`` (P, M) are the kinks' offsets from psi0 (ascending, the first 0 at a kink),
+    ``cands`` (P, M) their candidates, ``edge_zero`` (P, 2) the offsets (unsnapped) at which edge 0
+    is flush on the left and on the right palm. Between kinks U = -Re(exp(i psi) W) = A cos psi + B sin psi
+    (W complex per segment, so dU/dpsi = Im(exp(i psi) W) and the segment's maximum is |W|);
+    returns (is rest, target candidate, offset of the target's kink, margin, direction) per row.
+    """
     geo = _geometry(part)
-    offsets = np.mod(_flush_psis(geo, slice(None), phi) - psi0, TWO_PI)
-    offsets[(offsets < KINK_SNAP) | (offsets > TWO_PI - KINK_SNAP)] = 0.0
-    order = np.argsort(offsets, kind="stable")
-    offsets = offsets[order]
-    keep = np.concatenate([[True], np.diff(offsets) > KINK_MERGE])
-    kink = np.append(offsets[keep], offsets[0] + TWO_PI)
-    cand = order[keep]
-    middle = psi0 + 0.5 * (kink[:-1] + kink[1:])
-    left, right = support_vertices(part, phi, middle)
+    rows, m = offsets.shape
+    row = np.arange(rows)
+    kink = np.concatenate([offsets, offsets[:, :1] + TWO_PI], axis=1)
+    # The touching vertices on each segment (support_vertices at its middle, psi0 + t): the outward normal -n_P
+    # is at edge_zero_P - t from edge 0's normal, since it is edge 0's normal when edge 0 lies flush on P.
+    middle = 0.5 * (kink[:, :-1] + kink[:, 1:])
+    left, right = geo.support_offsets(edge_zero[:, :1] - middle), geo.support_offsets(edge_zero[:, 1:] - middle)
     lam_left, lam_right = gravity_weights(phi, beta)
-    g_left, g_right = lam_left * palm_normal(phi, Palm.LEFT), lam_right * palm_normal(phi, Palm.RIGHT)
-    v_left, v_right = geo.vertices[left], geo.vertices[right]
-    # U = -(g_L . R(psi) v_L + g_R . R(psi) v_R) and R(psi) v = cos(psi) v + sin(psi) J v.
-    coeff_a = -(v_left @ g_left + v_right @ g_right)
-    coeff_b = -(v_left[:, 0] * g_left[1] - v_left[:, 1] * g_left[0]
-                + v_right[:, 0] * g_right[1] - v_right[:, 1] * g_right[0])
-    start, end = psi0 + kink[:-1], psi0 + kink[1:]
-    slope_start = -coeff_a * np.sin(start) + coeff_b * np.cos(start)
-    slope_end = -coeff_a * np.sin(end) + coeff_b * np.cos(end)
-    return _Landscape(kink, cand, coeff_a, coeff_b, slope_start, slope_end)
+    # With complex vertices z = x + iy and gravity g_P = lam_P n_P (palm_normal: n_L = (cos(phi/2), sin(phi/2)) =
+    # exp(i phi/2), n_R = (-cos(phi/2), sin(phi/2)) = -exp(-i phi/2)), g . R(psi) v = Re(conj(g) exp(i psi) z).
+    half_turn = np.exp(0.5j * phi)
+    w = (lam_left * half_turn.conj())[:, None] * geo.z[left] - (lam_right * half_turn)[:, None] * geo.z[right]
+    turn = np.exp(1j * (psi0[:, None] + kink))
+    slope_start = (turn[:, :-1] * w).imag
+    slope_end = (turn[:, 1:] * w).imag
+    height = np.abs(w)
+    at_kink = kink[:, 0] == 0.0
+    is_minimum = (np.concatenate([slope_end[:, -1:], slope_end[:, :-1]], axis=1) < 0.0) & (slope_start > 0.0)
+    # psi0 lies on the last segment (which ends at psi0 + 2pi, or at kink 0 when not at a kink).
+    start = np.exp(1j * psi0) * w[:, -1]
+    rest = at_kink & is_minimum[:, 0]
+    forward = np.where(at_kink, slope_start[:, 0], start.imag) <= 0.0
+    sense = np.where(forward, 1, -1)
+    # Kinks in the fall direction from psi0: ahead the one at psi0 (for a rest) or the next, behind the last.
+    target_kink = _first_along(is_minimum, np.where(rest, 0, np.where(forward, at_kink, -1)), sense)
+    if not is_minimum.any(axis=1).all():
+        raise RuntimeError(f"no local minimum of U found for part {part.name!r}")
+    # The next maximum in the fall direction, and the other way (from a rest kink: the well's two sides).
+    ahead, behind = _next_maxima(slope_start, slope_end, height, target_kink, sense * np.array([[1], [-1]]))
+    margin = np.where(rest, np.minimum(ahead, behind), ahead) + start.real
+    direction = np.where(rest, 0, sense)
+    return rest, cands[row, target_kink], kink[row, target_kink], margin, direction
 
 
-def _next_maximum(land: _Landscape, after_kink: int, direction: int) -> float:
-    """U at the first local maximum beyond kink ``after_kink`` in ``direction``."""
-    m = len(land.cand)
-    if direction > 0:
-        segments = (after_kink + np.arange(m)) % m
-        found = land.slope_end[segments] <= 0.0
+def _supported_falls(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray,
+                     palm_length: float) -> tuple[NDArray, ...]:
+    """The falls of caught, supported release points: (is rest, target, theta, stable, margin, direction)."""
+    geo = _geometry(part)
+    rows = phi.size
+    offsets = np.mod(_flush_psis(geo, slice(None), phi[:, None]) - psi0[:, None], TWO_PI)
+    edge_zero = offsets[:, geo.edge_zero]
+    offsets[(offsets < KINK_SNAP) | (offsets > TWO_PI - KINK_SNAP)] = 0.0
+    order = offsets.argsort(axis=1, kind="stable")
+    offsets = offsets[np.arange(rows)[:, None], order]
+    # Flush orientations closer than KINK_MERGE are one kink: rows are grouped by their kink count.
+    merged = offsets[:, 1:] - offsets[:, :-1] <= KINK_MERGE
+    if not merged.any():
+        rest, cand, offset, margin, direction = _falls_with_kinks(part, phi, beta, psi0, offsets, order, edge_zero)
     else:
-        segments = (after_kink - 1 - np.arange(m)) % m
-        found = land.slope_start[segments] >= 0.0
-    segment = segments[int(np.argmax(found))]
-    return float(math.hypot(land.coeff_a[segment], land.coeff_b[segment]))
+        keep = np.concatenate([np.ones((rows, 1), dtype=bool), ~merged], axis=1)
+        kinks = keep.sum(axis=1)
+        rest, cand = np.empty(rows, dtype=bool), np.empty(rows, dtype=np.intp)
+        offset, margin, direction = np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.intp)
+        for m in np.unique(kinks).tolist():
+            group = np.flatnonzero(kinks == m)
+            mask = keep[group]
+            rest[group], cand[group], offset[group], margin[group], direction[group] = _falls_with_kinks(
+                part, phi[group], beta[group], psi0[group], offsets[group][mask].reshape(-1, m),
+                order[group][mask].reshape(-1, m), edge_zero[group])
+    flush = _flush(geo, cand, phi)      # the target's three conditions (the points are caught)
+    stable = _is_minimum(flush.slopes, beta) & _on_palm(flush, palm_length)
+    return rest, cand, wrap_angle(psi0 + offset + beta), stable, margin, direction
+
+
+def falls(part: Part, phi: ArrayLike, beta: ArrayLike, theta_start: ArrayLike,
+          palm_length: float = math.inf) -> FallBatch:
+    """:func:`fall` at many release points at once (vectorised, broadcast over phi, beta, theta_start).
+
+    Row p of the result is ``fall(part, phi[p], beta[p], theta_start[p], palm_length)``
+    (flattened); the scalar :func:`fall` is this with one point.
+    """
+    points = (np.asarray(phi, dtype=float), np.asarray(beta, dtype=float), np.asarray(theta_start, dtype=float))
+    if not points[0].shape == points[1].shape == points[2].shape:
+        points = np.broadcast_arrays(*points)
+    phi, beta, theta_start = (x.ravel() for x in points)
+    if phi.size and not 0.0 < phi.min() <= phi.max() < math.pi:
+        _check_phi(float(phi[(phi <= 0.0) | (phi >= math.pi) | np.isnan(phi)][0]))
+    psi0 = wrap_angle(theta_start - beta)
+    caught = np.abs(beta) < catch_limit(phi)
+    unsupported = _unsupported(part, phi, psi0, palm_length) & caught
+    live = caught & ~unsupported
+    if live.all():      # the common case (and a single point): no row selection
+        rest, target, theta, stable, margin, direction = _supported_falls(part, phi, beta, psi0, palm_length)
+        return FallBatch(np.where(rest, _REST, _FALL), target, theta, stable, margin, direction)
+    count = phi.size
+    batch = FallBatch(np.where(caught, _UNSUPPORTED, _DROP), np.full(count, -1), np.full(count, np.nan),
+                      np.zeros(count, dtype=bool), np.full(count, np.nan), np.zeros(count, dtype=np.intp))
+    if live.any():
+        rows = np.flatnonzero(live)
+        rest, *values = _supported_falls(part, phi[rows], beta[rows], psi0[rows], palm_length)
+        batch.outcome[rows] = np.where(rest, _REST, _FALL)
+        for column, value in zip(batch[1:], values):
+            column[rows] = value
+    return batch
 
 
 def fall(part: Part, phi: float, beta: float, theta_start: float, palm_length: float = math.inf) -> FallResult:
@@ -647,44 +813,24 @@ def fall(part: Part, phi: float, beta: float, theta_start: float, palm_length: f
       exactly at a smooth maximum of U falls towards +psi.
 
     The target's ``target_stable`` checks all three conditions with ``palm_length``.
+    One row of :func:`falls`.
     """
-    _check_phi(phi)
-    if not is_caught(phi, beta):
-        return FallResult(OUTCOME_DROP)
-    psi0 = float(wrap_angle(theta_start - beta))
-    if not math.isinf(palm_length) and np.max(_contact_palm_coordinates(part, phi, psi0)) > palm_length:
-        return FallResult(OUTCOME_UNSUPPORTED)
-    land = _landscape(part, phi, beta, psi0)
-    m = len(land.cand)
-    at_kink = land.kink[0] == 0.0
-    right_slope = land.slope_start                      # at kink m, from above
-    left_slope = np.roll(land.slope_end, 1)             # at kink m, from below
-    is_minimum = (left_slope < 0.0) & (right_slope > 0.0)
-    # psi0 lies on the last segment (which ends at psi0 + 2pi, or at kink 0 when not at a kink).
-    a_start, b_start = float(land.coeff_a[-1]), float(land.coeff_b[-1])
-    u_start = a_start * math.cos(psi0) + b_start * math.sin(psi0)
+    return falls(part, phi, beta, theta_start, palm_length).result(part, 0)
+
+
+def releases_from_states(part: Part, index: ArrayLike, phi: ArrayLike, beta: ArrayLike,
+                         palm_length: float = math.inf) -> FallBatch:
+    """:func:`release_from_state` at many configurations at once (vectorised :func:`falls`).
+
+    Row p releases the part in state ``all_states(part)[index[p]]`` at (phi[p], beta[p]) (broadcast).
+    """
+    index, phi, beta = np.broadcast_arrays(np.asarray(index), np.asarray(phi, dtype=float),
+                                           np.asarray(beta, dtype=float))
     geo = _geometry(part)
-    if at_kink and is_minimum[0]:
-        depth = min(_next_maximum(land, 0, +1), _next_maximum(land, 0, -1)) - u_start
-        state = geo.states[int(land.cand[0])]
-        return FallResult(OUTCOME_REST, state, float(wrap_angle(psi0 + beta)),
-                          check_state(part, state, phi, beta, palm_length).stable, depth, 0, depth / geo.radius)
-    if at_kink:
-        direction = 1 if right_slope[0] <= 0.0 else -1
-    else:
-        direction = 1 if -a_start * math.sin(psi0) + b_start * math.cos(psi0) <= 0.0 else -1
-    if direction > 0:
-        order = (np.arange(m) + (1 if at_kink else 0)) % m
-    else:
-        order = (m - 1 - np.arange(m)) % m
-    target_kink = int(order[int(np.argmax(is_minimum[order]))])
-    if not is_minimum[target_kink]:
-        raise RuntimeError(f"no local minimum of U found for part {part.name!r} at phi={phi}, beta={beta}")
-    margin = _next_maximum(land, target_kink, direction) - u_start
-    state = geo.states[int(land.cand[target_kink])]
-    return FallResult(OUTCOME_FALL, state, float(wrap_angle(psi0 + land.kink[target_kink] + beta)),
-                      check_state(part, state, phi, beta, palm_length).stable, margin, direction,
-                      margin / geo.radius)
+    alpha = np.asarray(part.edge_normal_angles, dtype=float)[geo.edge[index]]
+    left = geo.is_left[index]
+    psi = np.where(left, flush_psi(alpha, Palm.LEFT, phi), flush_psi(alpha, Palm.RIGHT, phi))
+    return falls(part, phi, beta, wrap_angle(beta + psi), palm_length)
 
 
 def release_from_state(part: Part, state: StateId, phi: float, beta: float,
