@@ -414,12 +414,16 @@ def test_falls_batch_mixes_landscapes_with_merged_kinks(library):
         assert row == fall(part, phi[k], beta[k], theta[k], 0.25)
 
 
+def _random_state_rows(part, seed: int, count: int, phi_range: tuple[float, float]):
+    """The part's states, and ``count`` random (state index, phi, beta) rows."""
+    rng = np.random.default_rng(seed)
+    states = all_states(part)
+    return states, rng.integers(0, len(states), count), rng.uniform(*phi_range, count), rng.uniform(-1.5, 1.5, count)
+
+
 def test_releases_from_states_are_the_releases_one_at_a_time(library):
     part = library["pentagon"]
-    rng = np.random.default_rng(6)
-    states = all_states(part)
-    index = rng.integers(0, len(states), 60)
-    phi, beta = rng.uniform(0.2, 2.9, 60), rng.uniform(-1.5, 1.5, 60)
+    states, index, phi, beta = _random_state_rows(part, 6, 60, (0.2, 2.9))
     batch = releases_from_states(part, index, phi, beta, 0.05).results(part)
     assert batch == [release_from_state(part, states[i], p, b, 0.05) for i, p, b in zip(index, phi, beta)]
     assert {row.outcome for row in batch} >= {"fall", "drop"}
@@ -427,10 +431,7 @@ def test_releases_from_states_are_the_releases_one_at_a_time(library):
 
 def test_kink_slopes_are_the_flush_slopes_at_beta(library):
     part = library["l_bracket"]
-    rng = np.random.default_rng(7)
-    states = all_states(part)
-    index = rng.integers(0, len(states), 50)
-    phi, beta = rng.uniform(0.1, 3.0, 50), rng.uniform(-1.5, 1.5, 50)
+    states, index, phi, beta = _random_state_rows(part, 7, 50, (0.1, 3.0))
     left, right = kink_slopes(part, index, phi, beta)
     for k in range(50):
         state = states[index[k]]
