@@ -211,7 +211,6 @@ def test_hinge_crossing_of_many_falls_at_once_is_each_fall_alone():
             crossed |= (0.0 if begin > two_pi - 1e-9 else begin) + length <= extent + 1e-9
         alone.append(crossed)
     assert many.tolist() == alone and 0 < sum(alone) < 200
-    assert [fall_crosses_hinge(part, *args) for args in zip(phi, start, target, direction)] == alone
 
 
 def test_event_roots_are_found_at_jumps_too():

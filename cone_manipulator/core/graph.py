@@ -18,16 +18,16 @@ grid, the events are tested on either side, a change no event explains is k-sect
 are found from those samples, both sides of every event (the margin can jump there) and
 a short refinement of interior extremes.
 
-Performance: all boundary paths of a part (about 130 for a library part, tens of
-thousands for 64 hull vertices) are processed together, stage by stage: the grids of all
+Performance: all boundary paths of a part (80 to 250 for a library part, about 16,000
+for 64 hull vertices) are processed together, stage by stage: the grids of all
 paths, the events of all paths on one fine grid, all event roots in one vectorised
 k-section, the falls of a stage in one :func:`mechanics.falls` call over every release
 point, every margin search advanced one step per round. A library part's graph takes
-some 7 to 26 vectorised fall calls over 1,300 to 3,600 release points (40 to 80 ms),
-15 to 30 times less than one scalar fall per sample; what remains is about 20 to 30 us
-per release point plus the stages' numpy overhead. The number of arcs grows with the square
-of the hull's vertex count and each fall with the vertex count, so a 64-vertex part
-needs minutes (``bench/bench_graph.py``).
+some 7 to 26 vectorised fall calls over 1,300 to 3,600 release points, 15 to 50 times
+less than one scalar fall per sample; what remains is about 20 to 30 us per release point
+plus the stages' numpy overhead. The number of arcs grows with the square of the hull's
+vertex count and each fall with the vertex count (timings: README.md, from
+``bench/bench_graph.py``).
 
 Arcs are computed on the shadows over the whole joint domain; device limits then remove
 arcs (kept, with the reason, in :attr:`TransitionGraph.removed`): an arc whose release
