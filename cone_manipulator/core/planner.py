@@ -199,6 +199,9 @@ class PlannerSettings:
             value = getattr(settings, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value}")
+        if settings.flat_start_tilt < MIN_FLAT_START_TILT:
+            raise ValueError(f"flat_start_tilt must be at least {MIN_FLAT_START_TILT} rad, "
+                             f"got {settings.flat_start_tilt}")
         for name in ("max_velocity", "max_acceleration"):
             value = getattr(settings, name)
             if len(value) != 2 or not all(math.isfinite(v) and v > 0 for v in value):
@@ -521,6 +524,9 @@ def is_friction_verified(crossing: Crossing) -> bool:
 # ---------------------------------------------------------------------------------------------
 # The planner.
 
+#: Smallest flat-start tilt, rad: there the hold for the slide (``Planner._flat_slide_time``) is 15 s for a 0.25 m palm.
+MIN_FLAT_START_TILT = 1e-3
+
 #: How many times the search may drop an unrealisable edge and search again.
 MAX_SEARCH_ROUNDS = 50
 #: How many in-shadow paths and segment replays a planner keeps (legs recur from plan to plan).
@@ -764,6 +770,11 @@ class Planner:
                               - 1e-3 * np.abs(phis - phis[touches].mean())))
         phi0 = float(phis[index])
         depth = min(self.settings.flat_start_tilt, 0.5 * float(width[index]))
+        if depth < MIN_FLAT_START_TILT:
+            raise PlanningError(PlanError.INVALID_START,
+                                f"start state {state} cannot be reached from a flat {state.palm.label} palm: its "
+                                f"shadow there is only {float(width[index]):.2e} rad wide (a part lying on the palm "
+                                f"would need a tilt under {MIN_FLAT_START_TILT} rad and a very long hold)")
         inside = float(flat[index]) - depth if state.palm is Palm.LEFT else float(flat[index]) + depth
         return [(phi0, float(flat[index])), (phi0, inside)]
 

@@ -85,7 +85,8 @@ from cone_manipulator_msgs.srv import GetTransitionGraph, Reorient
 from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import JOINT_NAMES, angle_difference
 from cone_manipulator.core.part import InvalidPartError, Part, load_parts_library
-from cone_manipulator.core.planner import Objective, Plan, Planner, PlannerSettings, PlanningError, PlanRequest
+from cone_manipulator.core.planner import (MIN_FLAT_START_TILT, Objective, Plan, Planner, PlannerSettings,
+                                          PlanningError, PlanRequest)
 from cone_manipulator.core.tracker import ModelTracker
 from cone_manipulator.core.trajectory import JointTrajectory
 from cone_manipulator.ros.parameters import ParameterSpec
@@ -159,7 +160,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   0.0, 1.0),
     ParameterSpec("flat_start_tilt", _DEFAULT_SETTINGS.flat_start_tilt,
                   "with a flat start, tilt past flat (rad) at which the palms hold while the part slides to the hinge",
-                  1e-4, 0.5),
+                  MIN_FLAT_START_TILT, 0.5),
     ParameterSpec("simulation_trials", _DEFAULT_SETTINGS.simulation_trials,
                   "simulated trials (pymunk rig, friction mu_max) that check each plan before it is returned; "
                   "0: off, for speed", 0, 1000),
