@@ -190,9 +190,10 @@ class DeviceLimits:
         """The limits as a plain mapping (the inverse of :meth:`from_mapping`)."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
-    def contains(self, phi: float, beta: float) -> bool:
-        """True when (phi, beta) is within the joint limits."""
-        return self.phi_min <= phi <= self.phi_max and self.beta_min <= beta <= self.beta_max
+    def contains(self, phi: ArrayLike, beta: ArrayLike) -> bool | NDArray[np.bool_]:
+        """True where (phi, beta) is within the joint limits (vectorised)."""
+        return (np.greater_equal(phi, self.phi_min) & np.less_equal(phi, self.phi_max)
+                & np.greater_equal(beta, self.beta_min) & np.less_equal(beta, self.beta_max))
 
     def violation(self, phi: float, beta: float) -> str:
         """Which joint limit (phi, beta) violates, as text ('' when none)."""
@@ -549,7 +550,10 @@ MARGIN_TOLERANCE = 1e-6
 _GOLDEN = 0.381966
 
 # Outcome codes of a sample: those of mechanics.FallBatch (BATCH_OUTCOMES), and a release point outside 0 < phi < pi.
-_DROP, _UNSUPPORTED, _REST, _FALL, _OUTSIDE = range(5)
+_DROP, _UNSUPPORTED, _REST, _FALL = (mechanics.BATCH_OUTCOMES.index(name) for name in (
+    mechanics.OUTCOME_DROP, mechanics.OUTCOME_UNSUPPORTED, mechanics.OUTCOME_REST, mechanics.OUTCOME_FALL))
+_OUTSIDE = len(mechanics.BATCH_OUTCOMES)
+_OUTCOME_CODES = _OUTSIDE + 1
 
 # Rows of event functions: the device's beta limits, the catch limit (both signs), then U's
 # left and right slope at the flush orientation of state k: rows _SLOPE_ROWS + 2k and + 2k + 1.
@@ -648,11 +652,10 @@ class _Paths:
         fallen = rows[batch.outcome == _FALL]
         crosses[fallen] = falls_cross_hinge(self.part, phi[fallen], self.source_psi(path[fallen], phi[fallen]),
                                             theta[fallen] - beta[fallen], direction[fallen])
-        inside = ((limits.phi_min <= phi) & (phi <= limits.phi_max) & (limits.beta_min <= beta)
-                  & (beta <= limits.beta_max))
+        inside = limits.contains(phi, beta)
         keyed = outcome != _REST
         flags = np.where(keyed & (outcome != _OUTSIDE), stable + 2 * crosses + 4 * inside, 0)
-        key = outcome + 5 * (np.where(keyed, target, -1) + 1) + self.key_base * flags
+        key = outcome + _OUTCOME_CODES * (np.where(keyed, target, -1) + 1) + self.key_base * flags
         return _Falls(phi, beta, key.astype(np.int64), outcome, target, theta, margin, direction)
 
     def decode(self, key: int) -> tuple[int, int, bool, bool, bool]:

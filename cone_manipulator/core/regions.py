@@ -315,11 +315,11 @@ class _CurveTable:
     #: the other palm's contact vertex over the span.
     CODE, SIGN, LEVEL, INSET_LOW, INSET_HIGH, CURVE_START, CURVE_END, OTHER_VERTEX = range(8)
     #: Codes of the curves' kinds, and of the cells outside the shadow.
-    CATCH, LEFT_SLOPE, RIGHT_SLOPE, DEVICE, NONE = range(5)
+    CATCH, LEFT_SLOPE, RIGHT_SLOPE, DEVICE = (CURVE_KIND_CODES[kind] for kind in (
+        BoundaryKind.CATCH, BoundaryKind.LEFT_SLOPE, BoundaryKind.RIGHT_SLOPE, BoundaryKind.DEVICE_LIMIT))
+    NONE = len(CURVE_KIND_CODES)
 
     def __init__(self, pieces: tuple[ShadowPiece, ...]) -> None:
-        codes = {BoundaryKind.CATCH: self.CATCH, BoundaryKind.LEFT_SLOPE: self.LEFT_SLOPE,
-                 BoundaryKind.RIGHT_SLOPE: self.RIGHT_SLOPE, BoundaryKind.DEVICE_LIMIT: self.DEVICE}
         outside = [float(self.NONE), 0.0, 0.0, 1.0, 1.0, math.inf, -math.inf, 0.0]     # contains no phi
         starts: list[float] = []
         columns: list[list[list[float]]] = []           # per cell: the rows for the lower, the upper curve
@@ -329,7 +329,7 @@ class _CurveTable:
                 rows = []
                 for curves in (piece.lower, piece.upper):
                     c = [c for c in curves if c.phi_start <= x][-1]
-                    rows.append([float(codes[c.kind]), -1.0 if c.side is Side.LOWER else 1.0, c.level,
+                    rows.append([float(CURVE_KIND_CODES[c.kind]), -1.0 if c.side is Side.LOWER else 1.0, c.level,
                                  c.span[0] + SPAN_INSET, c.span[1] - SPAN_INSET, c.phi_start, c.phi_end,
                                  float(_other_vertex(c))])
                 starts.append(max(x, float(np.nextafter(taken, math.inf))))
