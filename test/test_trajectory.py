@@ -224,6 +224,21 @@ def test_merging_stops_at_a_hold_and_at_a_reversal():
     np.testing.assert_array_equal(reversal.sample(reversal.waypoint_times[1])[1], 0.0)
 
 
+def test_a_slow_segment_keeps_its_speed_and_stops_at_both_ends():
+    line = [(0.0, 0.0), (0.5, 0.0), (0.7, 0.1), (1.0, 0.1)]
+    slow = parameterise(line, merge_collinear=True, slow_segments={2: 0.05})
+    assert slow.check_limits((1.0, 1.0), (1.0, 1.0)) == []
+    first, second = slow.waypoint_times[1:3]
+    inside = np.linspace(first, second, 101)
+    assert np.max(np.abs(slow.sample(inside)[1])) <= 0.05 * (1.0 + 1e-12)
+    # The hinge, the faster joint here, cruises at the slow speed: 0.2 rad in 4 s, plus one ramp time (its speed
+    # over its acceleration limit).
+    assert second - first == pytest.approx(0.2 / 0.05 + 0.05 / 1.0, abs=1e-9)
+    np.testing.assert_array_equal(slow.sample(np.array([first, second]))[1], 0.0)
+    fast = parameterise(line, merge_collinear=True)
+    assert fast.waypoint_times[2] - fast.waypoint_times[1] < 1.0
+
+
 def test_zero_length_segments_are_skipped_and_holds_add_time():
     trajectory = parameterise([(0.0, 0.0), (0.0, 0.0), (1.0, 0.0), (1.0, 0.0)], [0.0, 0.5, 0.0, 2.0])
     assert trajectory.duration == pytest.approx(0.5 + 2.0 + 2.0)
@@ -293,6 +308,8 @@ def test_check_limits_finds_a_position_extremum_between_points():
         ({"max_acceleration": (1.0, math.inf)}, "max_acceleration .* finite"),
         ({"max_velocity": (1.0,)}, r"max_velocity .*shape \(2\)"),
         ({"sample_period": 0.0}, "sample_period"),
+        ({"slow_segments": {0: 0.1}}, "not the index of a segment's end"),
+        ({"slow_segments": {1: 0.0}}, "slow segment 1 must be positive"),
     ],
 )
 def test_bad_input_raises_a_clear_value_error(kwargs, message):

@@ -303,8 +303,12 @@ def _holds_per_waypoint(holds: Sequence[float] | Mapping[int, float] | None, cou
     return per_waypoint
 
 
-def _stop_indices(waypoints: NDArray[np.float64], holds: NDArray[np.float64], merge_collinear: bool) -> list[int]:
-    """Indices of the waypoints at which the trajectory comes to rest (always the first and the last)."""
+def _stop_indices(waypoints: NDArray[np.float64], holds: NDArray[np.float64], merge_collinear: bool,
+                  slow_ends: set[int]) -> list[int]:
+    """Indices of the waypoints at which the trajectory comes to rest (always the first and the last).
+
+    A slow segment (ending at an index in ``slow_ends``) stops at both of its ends.
+    """
     count = len(waypoints)
     if not merge_collinear:
         return list(range(count))
@@ -315,7 +319,7 @@ def _stop_indices(waypoints: NDArray[np.float64], holds: NDArray[np.float64], me
     stops = [0]
     for k in range(1, count - 1):
         incoming, outgoing = np.searchsorted(moving, k) - 1, np.searchsorted(moving, k)
-        if holds[k] > 0.0 or incoming < 0 or outgoing >= len(moving):
+        if holds[k] > 0.0 or k in slow_ends or k + 1 in slow_ends or incoming < 0 or outgoing >= len(moving):
             stops.append(k)
             continue
         u, w = directions[incoming], directions[outgoing]
@@ -332,6 +336,7 @@ def time_parameterise(
     max_acceleration: ArrayLike,
     sample_period: float = DEFAULT_SAMPLE_PERIOD,
     merge_collinear: bool = False,
+    slow_segments: Mapping[int, float] | None = None,
 ) -> JointTrajectory:
     """Time-parameterise a straight-segment joint path (N x (phi, beta)) from rest to rest.
 
@@ -340,7 +345,9 @@ def time_parameterise(
     minimum-time trapezoidal profile within the per-joint limits, starting and
     ending at rest; with ``merge_collinear``, consecutive collinear segments
     without a hold between them share one profile (no stop in between).
-    Zero-length segments are skipped.
+    ``slow_segments`` maps a waypoint index k to a lower speed limit (rad/s, of
+    every joint) of the segment that ends at waypoint k (a slow ramp; the
+    segment always stops at both ends). Zero-length segments are skipped.
     """
     points = _read_only(waypoints, (-1, _JOINT_COUNT), "waypoints (N x (phi, beta))")
     if len(points) == 0:
@@ -350,6 +357,12 @@ def time_parameterise(
     a_max = _joint_limits(max_acceleration, "max_acceleration")
     if not (math.isfinite(sample_period) and sample_period > 0.0):
         raise ValueError(f"sample_period must be positive and finite, got {sample_period!r}")
+    slow = dict(slow_segments or {})
+    for index, speed in slow.items():
+        if not (isinstance(index, (int, np.integer)) and 0 < index < len(points)):
+            raise ValueError(f"slow segment index {index!r} is not the index of a segment's end (1..{len(points) - 1})")
+        if not (math.isfinite(speed) and speed > 0.0):
+            raise ValueError(f"the speed of slow segment {index} must be positive and finite, got {speed!r}")
 
     knot_times: list[float] = []
     knot_states: list[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]] = []
@@ -364,11 +377,12 @@ def time_parameterise(
             knot_states.append((here, rest, rest))
             clock += float(hold_times[index])
 
-    stops = _stop_indices(points, hold_times, merge_collinear)
+    stops = _stop_indices(points, hold_times, merge_collinear, set(slow))
     hold(stops[0])
     for first, last in zip(stops[:-1], stops[1:]):
         if np.linalg.norm(points[last] - here) > ZERO_LENGTH_TOLERANCE:
-            profile = _Profile.fastest(here, points[last], v_max, a_max)
+            speed_limit = np.minimum(v_max, slow[last]) if last in slow else v_max
+            profile = _Profile.fastest(here, points[last], speed_limit, a_max)
             for start_time, distance, speed, acceleration in profile.phases():
                 knot_times.append(clock + start_time)
                 knot_states.append((profile.start + profile.direction * distance, profile.direction * speed,
