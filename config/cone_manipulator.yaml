@@ -28,6 +28,10 @@ cone_planner:
     # Flat start: tilt past flat, rad; the palms then hold while the part slides down
     # to the hinge (as long as a frictionless slide of the whole palm takes).
     flat_start_tilt: 0.006
+    # With mu_max > 0, the flat start then ramps the tilt on at this rate, rad/s,
+    # to flat_start_tilt past the friction angle (friction holds a part on a palm
+    # tilted less), so that a part with any friction up to mu_max slides down slowly.
+    flat_start_ramp_rate: 0.02
     # Simulated trials that check each plan on the pymunk rig at friction mu_max
     # before it is returned (0: off, for speed; a trial takes about 0.3 s).
     simulation_trials: 0

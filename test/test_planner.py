@@ -115,6 +115,59 @@ def test_flat_start_tilts_a_little_and_holds_while_the_part_slides_down_the_palm
     assert np.allclose(plan.trajectory.sample(held)[0], [phi1, beta1], atol=1e-12)
 
 
+def test_flat_start_with_friction_ramps_slowly_past_the_friction_angle() -> None:
+    """With mu_max > 0 the tilt goes on, slowly, past the friction angle; then the palms wait for the slowest slide."""
+    part = LIBRARY["example"]
+    planner = Planner(part, SETTINGS)
+    start, goal = mechanics.state_id(part, 0, Palm.LEFT), mechanics.state_id(part, 2, Palm.RIGHT)
+    plan = planner.plan(PlanRequest(start=start, goal=goal, flat_start=True, mu_max=0.25))
+    _check_plan(planner, plan)
+    assert not [w for w in plan.warnings if "flat start" in w]
+    (phi0, flat), (_, first), (phi2, ramped) = plan.waypoints[:3]
+    assert phi2 == phi0 and flat - first == pytest.approx(SETTINGS.flat_start_tilt)
+    friction_angle = math.atan(SETTINGS.friction_release_factor * 0.25)
+    assert flat - ramped == pytest.approx(friction_angle + SETTINGS.flat_start_tilt)
+    begin, end = plan.trajectory.waypoint_times[1:3]
+    speeds = plan.trajectory.sample(np.linspace(begin, end, 200))[1]
+    assert np.max(np.abs(speeds)) <= SETTINGS.flat_start_ramp_rate * (1.0 + 1e-9)
+    assert end - begin >= (flat - ramped - SETTINGS.flat_start_tilt) / SETTINGS.flat_start_ramp_rate
+    # A part with friction 0.25 slides from the far end with the palm past its friction angle by this much.
+    excess = flat - ramped - math.atan(0.25)
+    slide = math.sqrt(2.0 * SETTINGS.limits.palm_length / (9.81 * math.sin(excess)))
+    held = np.linspace(end, end + 2.0 * slide + SETTINGS.settle_time, 50)
+    assert np.allclose(plan.trajectory.sample(held)[0], [phi0, ramped], atol=1e-12)
+    frictionless = planner.plan(PlanRequest(start=start, goal=goal, flat_start=True))
+    assert frictionless.waypoints[2][1] != pytest.approx(ramped)      # no ramp without a friction bound
+
+
+def test_flat_start_that_tips_with_friction_is_not_friction_verified() -> None:
+    """Sliding with friction mu, a part tips over its downhill vertex when that is less than mu CG heights ahead.
+
+    The pentagon's edge 0 on the left palm has it 0.14 heights ahead: fine for mu_max 0.1 (0.11 with the release
+    factor), a warning for 0.25, and a refusal with require_friction_verified.
+    """
+    part = LIBRARY["pentagon"]
+    planner = Planner(part, SETTINGS)
+    strict = Planner(part, PlannerSettings(require_friction_verified=True), graph=planner.graph)
+    start, goal = mechanics.state_id(part, 0, Palm.LEFT), mechanics.state_id(part, 4, Palm.LEFT)
+    low = planner.plan(PlanRequest(start=start, goal=goal, flat_start=True, mu_max=0.1))
+    assert not [w for w in low.warnings if "flat start" in w]
+    high = PlanRequest(start=start, goal=goal, flat_start=True, mu_max=0.25)
+    notes = [w for w in planner.plan(high).warnings if "flat start" in w]
+    assert len(notes) == 1 and "tips over its downhill vertex (0.14 CG heights" in notes[0]
+    with pytest.raises(PlanningError) as refusal:
+        strict.plan(high)
+    assert refusal.value.code is PlanError.UNREACHABLE and "tips over" in refusal.value.reason
+    # Opened to 2.2 rad, the start shadow is too thin at the flat palm for the tilt past the friction angle.
+    thin = planner.plan(PlanRequest(start=start, goal=goal, flat_start=True, mu_max=0.1,
+                                    start_configuration=(2.2, 0.0)))
+    notes = [w for w in thin.warnings if "flat start" in w]
+    assert len(notes) == 1 and "only 0.090 rad past flat" in notes[0] and "0.116 rad" in notes[0]
+    # Not a flat start: the part is placed in its state, nothing slides down the palm.
+    assert not [w for w in planner.plan(PlanRequest(start=start, goal=goal, mu_max=0.25)).warnings
+                if "flat start" in w]
+
+
 def test_flat_start_at_the_devices_opening() -> None:
     part = LIBRARY["example"]
     planner = Planner(part, SETTINGS)
@@ -293,7 +346,7 @@ def test_crossings_with_friction_pause_just_past_the_boundary() -> None:
 
 
 def test_require_friction_verified_refuses_plans_with_unverified_crossings() -> None:
-    """The strict setting turns the warning into a refusal that names the transitions; verified plans still come."""
+    """The strict setting turns the warnings into a refusal that says why; verified plans still come."""
     strict = Planner(LIBRARY["example"], PlannerSettings(require_friction_verified=True))
     lenient = Planner(LIBRARY["example"], SETTINGS, graph=strict.graph)
     refused = served = 0
@@ -301,10 +354,13 @@ def test_require_friction_verified_refuses_plans_with_unverified_crossings() -> 
         request = PlanRequest(start=start, goal=goal, mu_max=0.25)
         plan = lenient.plan(request)
         unverified = lenient.unverified_transitions(plan)
-        if unverified:
+        assert bool(unverified) <= bool(plan.friction_problems)
+        assert all(any(problem in warning for warning in plan.warnings) for problem in plan.friction_problems)
+        if plan.friction_problems:
             with pytest.raises(PlanningError) as refusal:
                 strict.plan(request)
             assert refusal.value.code is PlanError.UNREACHABLE and "friction-verified" in refusal.value.reason
+            assert all(problem in refusal.value.reason for problem in plan.friction_problems)
             assert all(f"{s.from_state.label} -> {s.to_state.label}" in refusal.value.reason for s in unverified)
             refused += 1
         else:

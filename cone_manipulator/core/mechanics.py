@@ -115,11 +115,9 @@ class RestPose:
     @cached_property
     def placement(self) -> FlushPlacement:
         """Palm coordinates of the CG and the contacts, and the contact vertices."""
-        geo = _geometry(self.part)
-        cand = _resolve(self.part, self.state)
-        flush = _flush(geo, cand, self.phi)
-        return FlushPlacement(float(flush.s_cg), float(flush.height), float(flush.s_first), float(flush.s_second),
-                              float(flush.s_other), (self.state.edge_index + 1) % geo.count, int(flush.other_vertex))
+        placement = flush_placements(self.part, self.state, self.phi)
+        return FlushPlacement(*(float(v) for v in placement[:5]), int(placement.second_vertex),
+                              int(placement.other_vertex))
 
     @cached_property
     def cg_cone(self) -> tuple[float, float]:
@@ -277,6 +275,7 @@ class _Flush(NamedTuple):
     s_second: NDArray              # palm coordinate of edge vertex k+1
     s_other: NDArray               # palm coordinate of the other contact
     slopes: tuple[NDArray, NDArray, NDArray, NDArray]
+    y_other: NDArray               # the other contact's offset from the CG along the flush palm's inward normal
 
 
 def _trig(phi: ArrayLike) -> tuple:
@@ -303,7 +302,7 @@ def _flush(geo: _Geometry, cand: ArrayLike | slice, phi: ArrayLike) -> _Flush:
     slopes = (*_one_sided_slope(x_second, along_other, sign, two_cos, two_sin),
               *_one_sided_slope(x_first, along_other, sign, two_cos, two_sin))
     return _Flush(other, s_cg, height, s_cg + x_first, s_cg + x_second,
-                  s_cg * cos_phi + height * sin_phi + along_other, slopes)
+                  s_cg * cos_phi + height * sin_phi + along_other, slopes, y_o)
 
 
 def _one_sided_slope(x: NDArray, along_other: NDArray, sign: NDArray, two_cos: NDArray,
@@ -481,6 +480,30 @@ def flush_slope_levels(part: Part, state: StateId, phi: ArrayLike, right: ArrayL
                             two_cos, two_sin)
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.arctan(-b / a)
+
+
+def flush_placements(part: Part, state: StateId, phi: ArrayLike) -> FlushPlacement:
+    """:attr:`RestPose.placement` at many openings at once: fields are arrays over phi (the tilt changes nothing)."""
+    geo = _geometry(part)
+    flush = _flush(geo, _resolve(part, state), np.asarray(phi, dtype=float))
+    return FlushPlacement(flush.s_cg, flush.height, flush.s_first, flush.s_second, flush.s_other,
+                          (state.edge_index + 1) % geo.count, flush.other_vertex)
+
+
+def flush_sliding_rates(part: Part, state: StateId, phi: ArrayLike) -> tuple[NDArray, NDArray]:
+    """How fast a state's contacts slide along their palms as the cone opens: (edge, other), d s / d phi, m/rad.
+
+    ``edge`` is the rate of both vertices of the flush edge (they slide together), ``other`` that
+    of the vertex on the other palm; vectorised over phi. In the flush palm's frame the other
+    palm turns with phi and ``s_cg = (h + y_o) cot(phi) - x_o`` (h: the CG's height, (x_o, y_o):
+    the other contact relative to the CG), so ``d s_cg / d phi = -(h + y_o) / sin(phi)^2``, and
+    the other contact slides at that times cos(phi). A pure tilt slides nothing: a state's
+    placement in the cone frame depends on phi alone.
+    """
+    phi = np.asarray(phi, dtype=float)
+    flush = _flush(_geometry(part), _resolve(part, state), phi)
+    edge = -(flush.height + flush.y_other) / np.sin(phi) ** 2
+    return edge, edge * np.cos(phi)
 
 
 def state_slopes(part: Part, index: ArrayLike, phi: ArrayLike) -> tuple[NDArray, NDArray, NDArray, NDArray]:

@@ -37,6 +37,12 @@ Choices, and why:
 - A flat start tilts the palm only ``flat_start_tilt`` past flat and holds the
   palms still while the part slides down to the hinge, wherever it lay: the slide
   ends in an impact, and a steeper palm (0.1 rad) tipped parts over on arrival.
+  With ``mu_max`` > 0 the tilt then ramps on slowly (``flat_start_ramp_rate``) to
+  ``flat_start_tilt`` past the friction angle: friction holds a part on a palm
+  tilted less, and on the slow ramp a part starts to slide where the ramp passes
+  its friction angle and arrives slowly. Such a start is friction-verified only
+  if the shadow has room for the ramp and the part cannot tip over while it
+  slides (:meth:`Planner._flat_start_friction_problem`).
 - Inside a shadow, paths keep ``clearance`` (rad of tilt) from its boundary
   where the shadow is wide enough, else half its local width.
 """
@@ -142,6 +148,12 @@ class PlannerSettings:
             :meth:`Planner._flat_slide_time`). Small, because the slide ends in an impact: in the rig,
             sliding 10 cm down a palm tilted 0.02 rad tipped the pentagon over into a neighbouring state
             on arrival; a whole 0.25 m palm at 0.006 rad arrives no faster (0.17 m/s).
+        flat_start_ramp_rate: with a flat start and ``mu_max`` > 0, the tilt rate (rad/s) of the slow
+            ramp from ``flat_start_tilt`` on to ``flat_start_tilt`` past the friction angle of
+            ``friction_release_factor * mu_max`` (friction holds a part on a palm tilted less than
+            its friction angle): a part with friction mu starts sliding where the ramp passes its
+            friction angle and arrives at the hinge about as slowly as a frictionless part on a ramp
+            from flat (0.3 m/s from 0.2 m at 0.02 rad/s).
         simulation_trials: simulated trials that :meth:`Planner.verify_by_simulation` runs (0: off).
         require_friction_verified: with ``mu_max`` > 0, refuse (UNREACHABLE, naming the transitions)
             rather than return a plan whose crossings are not all friction-verified. In the rig the
@@ -163,6 +175,7 @@ class PlannerSettings:
     friction_catch_clearance: float = 0.1
     friction_hinge_clearance: float = 0.1
     flat_start_tilt: float = 0.006
+    flat_start_ramp_rate: float = 0.02
     simulation_trials: int = 0
     require_friction_verified: bool = False
 
@@ -195,7 +208,7 @@ class PlannerSettings:
                   for k, v in values.items()}
         settings = cls(limits=DeviceLimits.from_mapping(limit_keys), **kwargs)
         for name in ("settle_time", "clearance", "min_overshoot", "max_overshoot", "replay_step",
-                     "sample_period", "flat_start_tilt"):
+                     "sample_period", "flat_start_tilt", "flat_start_ramp_rate"):
             value = getattr(settings, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value}")
@@ -288,6 +301,10 @@ class Plan:
         final_state, final_theta, final_configuration: where the part ends, by the model.
         warnings: e.g. that no plan with positive energy margins exists, or which transitions are
             not friction-verified for ``mu_max`` (:meth:`Planner.unverified_transitions`).
+        friction_problems: why the plan is not friction-verified for its ``mu_max`` (each also in
+            ``warnings``): crossings without a friction-verified overshoot, squeezes that lift a
+            contact with friction, a flat start where friction holds or tips the part. Empty
+            when it is verified (always with ``mu_max`` 0).
         planning_time: seconds spent planning (the simulation check, if any, not included).
         simulation: the simulated check of the plan (``settings.simulation_trials`` > 0), else None.
     """
@@ -301,6 +318,7 @@ class Plan:
     warnings: tuple[str, ...] = ()
     planning_time: float = 0.0
     simulation: "VerificationResult | None" = None
+    friction_problems: tuple[str, ...] = ()
 
     @property
     def duration(self) -> float:
@@ -473,6 +491,12 @@ _MU_STEP = 0.05
 _JAM_END = 0.05
 #: The fall into the target must turn the part by at least this (rad): else both states are one pose.
 _MIN_FALL_ROTATION = 0.05
+#: Largest joint step between the samples at which a squeeze is checked for lifting a contact, rad.
+_SQUEEZE_CHECK_STEP = 0.01
+#: With a friction bound, how many openings a flat start the planner places tries (the widest first).
+_FLAT_START_OPENINGS = 6
+#: Tilts tried for the squeeze of a friction-safe route inside a shadow.
+_ROUTE_TILTS = 41
 #: Crossings without a friction-verified overshoot keep the frictionless rule, scored this much lower.
 _UNVERIFIED_SCORE_OFFSET = 10.0
 #: Search cost of taking a crossing that is not verified for the requested mu_max.
@@ -504,6 +528,47 @@ def _friction_can_hold(part: Part, phi: NDArray, beta: NDArray, psi: NDArray, mu
         right = np.broadcast_to(wanted[:, None, :], weights.shape)[solvable]
         weights[solvable] = np.linalg.solve(triples[solvable], right[..., None])[..., 0]
     return np.any(np.all(weights >= -1e-9, axis=-1), axis=-1)
+
+
+def _friction_grid(mu: float) -> NDArray[np.float64]:
+    """The friction values checked up to ``mu``: every ``_MU_STEP`` and ``mu`` itself."""
+    return np.unique(np.round(np.append(np.arange(_MU_STEP, mu, _MU_STEP), mu), 9))
+
+
+def _squeeze_lifts_contact(part: Part, state: StateId, phi: NDArray, beta: NDArray, opening: bool,
+                           mu: float) -> NDArray[np.bool_]:
+    """True where opening (or closing) the cone with friction ``mu`` lifts a contact of ``state`` off its palm.
+
+    As phi changes, the contacts slide along the palms (:func:`mechanics.flush_sliding_rates`)
+    and friction ``mu`` acts on each against its sliding. Quasi-statically the three normal
+    forces that balance gravity with those friction forces are determinate (three contacts,
+    three equations); one below zero means that contact lifts: the part rolls off its state.
+    Frictionless, a state inside its shadow has all three positive. In the rig: the
+    pentagon's edge 0 on the right palm, closed at beta -0.52, lifted its edge at mu >= 0.1
+    (here from mu 0.08 on) and rolled into a neighbouring state; tilted to beta >= 0.2 first,
+    it closes with every normal force positive up to mu 0.25.
+    """
+    phi, beta = np.broadcast_arrays(np.asarray(phi, dtype=float), np.asarray(beta, dtype=float))
+    placement = mechanics.flush_placements(part, state, phi)
+    rates = mechanics.flush_sliding_rates(part, state, phi)
+    along = [palm_direction(phi, state.palm), palm_direction(phi, state.palm.other)]
+    normal = [palm_normal(phi, state.palm), palm_normal(phi, state.palm.other)]
+    cg = placement.s_cg[..., None] * along[0] + placement.height[..., None] * normal[0]
+    columns = []
+    for s_contact, palm, rate in ((placement.s_first, 0, rates[0]), (placement.s_second, 0, rates[0]),
+                                  (placement.s_other, 1, rates[1])):
+        sliding = np.where(np.abs(rate) > 1e-12, np.sign(rate) * (1.0 if opening else -1.0), 0.0)
+        force = normal[palm] - (mu * sliding)[..., None] * along[palm]
+        lever = s_contact[..., None] * along[palm] - cg
+        torque = (lever[..., 0] * force[..., 1] - lever[..., 1] * force[..., 0]) / part.radius
+        columns.append(np.concatenate([force, torque[..., None]], -1))
+    system = np.stack(columns, -1)                                                  # (..., 3, 3)
+    wanted = np.concatenate([world_up_in_cone(beta), np.zeros(beta.shape + (1,))], -1)
+    solvable = np.abs(np.linalg.det(system)) > 1e-12
+    forces = np.full(beta.shape + (3,), -1.0)
+    if solvable.any():
+        forces[solvable] = np.linalg.solve(system[solvable], wanted[solvable][..., None])[..., 0]
+    return np.any(forces < 0.0, axis=-1)
 
 
 def _fall_can_stop(part: Part, phi: float, beta: float, psi_start: float, fall: mechanics.FallResult,
@@ -571,8 +636,43 @@ class Planner:
         began = time.perf_counter()
         if not (math.isfinite(request.mu_max) and request.mu_max >= 0.0):
             raise PlanningError(PlanError.INVALID_REQUEST, f"mu_max must be a finite number >= 0, got {request.mu_max}")
-        start_points = self._start_points(request)
         goal_point = self._goal_point(request)
+        attempt = None
+        for start_points in self._start_candidates(request):
+            found = self._attempt(request, start_points, goal_point)
+            attempt = attempt or found
+            if found is not None and not found.friction_problems:
+                attempt = found
+                break
+        if attempt is None:
+            raise PlanningError(PlanError.UNREACHABLE, self._unreachable_reason(request))
+        if attempt.friction_problems and self.settings.require_friction_verified:
+            raise PlanningError(PlanError.UNREACHABLE,
+                                f"no friction-verified plan exists for mu_max={request.mu_max:g} "
+                                f"(require_friction_verified): " + "; ".join(p for _, p in attempt.friction_problems))
+        warnings = list(attempt.warnings) + [f"{what} for mu_max={request.mu_max:g}: {problem}"
+                                             for what, problem in attempt.friction_problems]
+        start_points, steps, waypoints, holds = attempt.start_points, attempt.steps, attempt.waypoints, attempt.holds
+        ramp = {2: self.settings.flat_start_ramp_rate} if request.flat_start and len(start_points) == 3 else None
+        trajectory = time_parameterise(np.array(waypoints), holds, max_velocity=self.settings.max_velocity,
+                                       max_acceleration=self.settings.max_acceleration,
+                                       sample_period=self.settings.sample_period, merge_collinear=True,
+                                       slow_segments=ramp)
+        steps = self._timed(steps, trajectory)
+        final_theta = mechanics.rest_pose(self.part, request.goal, *waypoints[-1]).theta
+        plan = Plan(request, tuple(steps), np.array(waypoints), trajectory, request.goal, final_theta,
+                    tuple(warnings), time.perf_counter() - began,
+                    friction_problems=tuple(problem for _, problem in attempt.friction_problems))
+        check = self.verify_by_simulation(plan)
+        if check is None:
+            return plan
+        if not check.passed:
+            warnings.append(f"simulation check: only {check.successes} of {check.trials} simulated trials at "
+                            f"mu = {check.mu:g} reached the goal")
+        return replace(plan, warnings=tuple(warnings), simulation=check)
+
+    def _attempt(self, request: PlanRequest, start_points: list[Point], goal_point: Point) -> "_Attempt | None":
+        """The search's plan from ``start_points`` (None: unreachable), with what makes it not friction-verified."""
         warnings: list[str] = []
         result = self._search(request, start_points, goal_point, positive_only=True)
         if result is None:
@@ -581,33 +681,25 @@ class Planner:
                 warnings.append("no plan with positive energy margins exists: this plan has a fall with a "
                                 "margin <= 0, so the part may roll past its target")
         if result is None:
-            raise PlanningError(PlanError.UNREACHABLE, self._unreachable_reason(request))
-        steps, waypoints, holds = result
+            return None
+        steps, waypoints, holds, unsafe_moves = result
+        problems: list[tuple[str, str]] = []
         unverified = self._unverified_steps(request.mu_max, steps)
         if unverified:
             names = ", ".join(f"{s.from_state.label} -> {s.to_state.label}" for s in unverified)
-            if self.settings.require_friction_verified:
-                raise PlanningError(PlanError.UNREACHABLE,
-                                    f"no plan of friction-verified crossings exists for mu_max={request.mu_max:g} "
-                                    f"(require_friction_verified): the best plan needs the transitions {names}, "
-                                    f"whose crossings are not verified to work at friction up to mu_max")
-            warnings.append(f"no sequence of friction-verified crossings was found for mu_max={request.mu_max:g}: "
-                            f"the transitions {names} are not friction-verified and may fail at friction up to "
-                            f"mu_max (the part may stay in its state or stop short of the target)")
-        trajectory = time_parameterise(np.array(waypoints), holds, max_velocity=self.settings.max_velocity,
-                                       max_acceleration=self.settings.max_acceleration,
-                                       sample_period=self.settings.sample_period, merge_collinear=True)
-        steps = self._timed(steps, trajectory)
-        final_theta = mechanics.rest_pose(self.part, request.goal, *waypoints[-1]).theta
-        plan = Plan(request, tuple(steps), np.array(waypoints), trajectory, request.goal, final_theta,
-                    tuple(warnings), time.perf_counter() - began)
-        check = self.verify_by_simulation(plan)
-        if check is None:
-            return plan
-        if not check.passed:
-            warnings.append(f"simulation check: only {check.successes} of {check.trials} simulated trials at "
-                            f"mu = {check.mu:g} reached the goal")
-        return replace(plan, warnings=tuple(warnings), simulation=check)
+            problems.append(("no sequence of friction-verified crossings was found",
+                             f"the transitions {names} are not friction-verified and may fail at friction up to "
+                             f"mu_max (the part may stay in its state or stop short of the target)"))
+        if unsafe_moves:
+            names = ", ".join(dict.fromkeys(state.label for state in unsafe_moves))
+            problems.append(("the plan's squeezes are not friction-safe",
+                             f"opening or closing the cone in {names} lifts a contact with friction up to mu_max "
+                             f"(the part may roll out of its state), and no route that tilts first avoids that"))
+        flat_start_problem = self._flat_start_friction_problem(request, start_points)
+        if flat_start_problem is not None:
+            problems.append(("the flat start is not friction-safe and may not bring the part to its start state",
+                             flat_start_problem))
+        return _Attempt(start_points, steps, waypoints, holds, tuple(warnings), tuple(problems))
 
     def crossings(self, mu_max: float = 0.0) -> list[Crossing]:
         """The best crossing of every arc of the graph for a friction bound (cached per mu_max)."""
@@ -722,15 +814,20 @@ class Planner:
                                 f"device limits {self.settings.limits.describe()}")
         return point
 
-    def _start_points(self, request: PlanRequest) -> list[Point]:
-        """The configurations the joint path starts with (two for a flat start: flat, then inside)."""
+    def _start_candidates(self, request: PlanRequest) -> list[list[Point]]:
+        """The choices of the configurations the joint path starts with, best first.
+
+        One point, or for a flat start two or three (flat, a little inside, the end of the ramp
+        past the friction angle): one choice, except for a flat start with ``mu_max`` > 0 at an
+        opening the planner chooses, which gets a few openings (:meth:`_flat_starts`).
+        """
         shadow = self._endpoint_shadow(request.start, "start", PlanError.INVALID_START)
         if request.flat_start:
-            return self._flat_start(request.start, shadow, None if request.start_configuration is None
-                                    else request.start_configuration[0])
+            return self._flat_starts(request.start, shadow, None if request.start_configuration is None
+                                     else request.start_configuration[0], request.mu_max)
         if request.start_configuration is None:
             point = self._interior(shadow)
-            return [point]
+            return [[point]]
         point = self._requested_point(request.start_configuration, "start", PlanError.INVALID_START)
         check = mechanics.check_state(self.part, request.start, point[0], point[1],
                                       self.settings.limits.palm_length)
@@ -738,19 +835,25 @@ class Planner:
             raise PlanningError(PlanError.INVALID_START,
                                 f"start state {request.start} is not stable at phi={point[0]:.4f}, "
                                 f"beta={point[1]:.4f}: {check.condition.name.lower().replace('_', ' ')}")
-        return [point]
+        return [[point]]
 
     def flat_start_configuration(self, state: StateId) -> Point:
         """Where a flat start of ``state`` begins: its palm horizontal at the planner's choice of phi.
 
         A device (or simulator) places the part there before executing a flat-start plan.
         """
-        return self._flat_start(state, self.shadow(state), None)[0]
+        return self._flat_starts(state, self.shadow(state), None)[0][0]
 
-    def _flat_start(self, state: StateId, shadow: Shadow, phi: float | None) -> list[Point]:
+    def _flat_starts(self, state: StateId, shadow: Shadow, phi: float | None,
+                     mu_max: float = 0.0) -> list[list[Point]]:
         """Flat palm at phi0, then a pure tilt ``flat_start_tilt`` into the shadow: no fall wherever the part lay.
 
-        ``phi`` fixes phi0 (the device's opening); None lets the planner choose the widest slice.
+        With ``mu_max`` > 0 a third point: the end of the slow ramp on to ``flat_start_tilt`` past
+        the friction angle (:meth:`_friction_start_depth`), as far as the shadow allows.
+        ``phi`` fixes phi0 (the device's opening); None lets the planner choose: the widest slice
+        first, and with ``mu_max`` > 0 then up to ``_FLAT_START_OPENINGS`` - 1 other openings
+        spread over the flat palm's range (the moves that follow differ: some squeeze the part
+        where friction lifts a contact).
         """
         extent = shadow.phi_extent
         phis = np.linspace(extent[0], extent[1], 101) if phi is None else np.array([float(phi)])
@@ -766,17 +869,66 @@ class Planner:
                                 f"start state {state} cannot be reached from a flat {state.palm.label} palm {where} "
                                 f"(its shadow does not reach the flat-palm tilt there)")
         width = np.where(touches, upper - lower, -np.inf)
-        index = int(np.argmax(np.minimum(width, 4 * self.settings.clearance)
-                              - 1e-3 * np.abs(phis - phis[touches].mean())))
-        phi0 = float(phis[index])
-        depth = min(self.settings.flat_start_tilt, 0.5 * float(width[index]))
-        if depth < MIN_FLAT_START_TILT:
-            raise PlanningError(PlanError.INVALID_START,
-                                f"start state {state} cannot be reached from a flat {state.palm.label} palm: its "
-                                f"shadow there is only {float(width[index]):.2e} rad wide (a part lying on the palm "
-                                f"would need a tilt under {MIN_FLAT_START_TILT} rad and a very long hold)")
-        inside = float(flat[index]) - depth if state.palm is Palm.LEFT else float(flat[index]) + depth
-        return [(phi0, float(flat[index])), (phi0, inside)]
+        wanted = 4 * self.settings.clearance
+        if mu_max > 0:
+            wanted = max(wanted, self._friction_start_depth(mu_max) + self.settings.clearance)
+        score = np.minimum(width, wanted) - 1e-3 * np.abs(phis - phis[touches].mean())
+        best = int(np.argmax(score))
+        others = np.flatnonzero(touches)[np.linspace(0, touches.sum() - 1, _FLAT_START_OPENINGS - 1).astype(int)]
+        indices = [best] + ([int(i) for i in others[np.argsort(-score[others])] if i != best]
+                            if phi is None and mu_max > 0 else [])
+        into = -1.0 if state.palm is Palm.LEFT else 1.0      # the tilt direction from flat into the shadow
+        starts = []
+        for index in indices:
+            phi0 = float(phis[index])
+            depth = min(self.settings.flat_start_tilt, 0.5 * float(width[index]))
+            if depth < MIN_FLAT_START_TILT:
+                if index == best:
+                    raise PlanningError(PlanError.INVALID_START,
+                                        f"start state {state} cannot be reached from a flat {state.palm.label} palm: "
+                                        f"its shadow there is only {float(width[index]):.2e} rad wide (a part lying "
+                                        f"on the palm would need a tilt under {MIN_FLAT_START_TILT} rad and a very "
+                                        f"long hold)")
+                continue
+            points = [(phi0, float(flat[index])), (phi0, float(flat[index]) + into * depth)]
+            if mu_max > 0:
+                room = float(width[index]) - min(self.settings.clearance, 0.5 * float(width[index]))
+                ramp = min(self._friction_start_depth(mu_max), room)
+                if ramp > depth:
+                    points.append((phi0, float(flat[index]) + into * ramp))
+            starts.append(points)
+        return starts
+
+    def _friction_start_depth(self, mu_max: float) -> float:
+        """How far past flat a flat start's ramp goes so that friction up to ``mu_max`` cannot hold the part, rad."""
+        return math.atan(self.settings.friction_release_factor * mu_max) + self.settings.flat_start_tilt
+
+    def _flat_start_friction_problem(self, request: PlanRequest, start_points: Sequence[Point]) -> str | None:
+        """Why a flat start may fail with friction up to ``request.mu_max`` (None: it is friction-verified).
+
+        Two reasons: the start shadow is too thin for the ramp past the friction angle (friction
+        holds the part on the palm, away from the hinge); or the part tips over while it slides.
+        Sliding on its edge with friction mu, the part's contact force acts mu * h ahead of its
+        CG's projection (h: the CG's height above the palm), so it tips over the downhill vertex
+        when that is nearer than mu * h. In the rig: the pentagon's edges 0 on the left palm and 2 on
+        the right (downhill vertex 0.14 h and 0.18 h ahead) tipped at mu = 0.19 and 0.25 from every
+        start position, and slid into their state at mu <= 0.1.
+        """
+        if not request.flat_start or request.mu_max <= 0:
+            return None
+        (_, flat), (phi0, beta) = start_points[0], start_points[-1]
+        needed = self._friction_start_depth(request.mu_max)
+        if abs(beta - flat) < needed - 1e-12:
+            return (f"the start shadow at the flat {request.start.palm.label} palm lets the tilt go only "
+                    f"{abs(beta - flat):.3f} rad past flat (keeping clear of its boundary), under the {needed:.3f} rad "
+                    f"at which friction up to mu_max cannot hold the part on the palm")
+        placement = mechanics.rest_pose(self.part, request.start, phi0, beta).placement
+        ahead = placement.s_cg - min(placement.s_first, placement.s_second)
+        mu = self.settings.friction_release_factor * request.mu_max
+        if mu * placement.height >= ahead:
+            return (f"sliding down the palm on edge {request.start.edge_index} with friction {mu:.3g}, the part "
+                    f"tips over its downhill vertex ({ahead / placement.height:.2f} CG heights ahead of the CG)")
+        return None
 
     def _interior(self, shadow: Shadow) -> Point:
         """A point well inside ``shadow`` (the default start or goal; cached per state)."""
@@ -933,7 +1085,7 @@ class Planner:
         line = np.asarray(side.boundary) + offsets[:, None] * direction
         in_target = np.logical_and.accumulate(target_shadow.contains(line[:, 0], line[:, 1]))
         line_index = np.searchsorted(offsets, overshoots, side="right") - 1
-        mus = np.unique(np.round(np.append(np.arange(_MU_STEP, mu_max, _MU_STEP), mu_max), 9))
+        mus = _friction_grid(mu_max)
         points: list[Point] = []
         falls: list[mechanics.FallResult] = []
         flush: list[float] = []
@@ -1082,7 +1234,7 @@ class Planner:
 
     def _build(self, request: PlanRequest, start_points: list[Point], goal_point: Point,
                chosen: list[Crossing]):
-        """Waypoints, holds and steps for a crossing sequence.
+        """Steps, waypoints and holds for a crossing sequence, and the states whose moves are not friction-safe.
 
         Raises:
             _BrokenLeg: leg i (from the i-th node of the search path to the next) cannot be
@@ -1091,15 +1243,23 @@ class Planner:
         waypoints: list[Point] = list(start_points)
         holds: list[float] = [0.0] * len(start_points)
         steps: list[PlanStep] = []
+        unsafe_moves: list[StateId] = []
         state, point = request.start, start_points[-1]
         if request.flat_start:
-            holds[-1] = self._flat_slide_time(start_points)
+            first_tilt = abs(start_points[1][1] - start_points[0][1])
+            holds[1] = self._flat_slide_time(first_tilt)
+            if len(start_points) == 3:      # after the ramp: the slide of a part with friction mu_max
+                excess = abs(start_points[2][1] - start_points[0][1]) - math.atan(request.mu_max)
+                holds[2] = self._flat_slide_time(max(excess, first_tilt))
             steps.append(PlanStep(state, state, Motion.STABLE_MOVE, point, 0.0))
         legs = [(c.approach, c) for c in chosen] + [(goal_point, None)]
         for leg, (target_point, crossing) in enumerate(legs):
-            path = self._stable_path(state, point, target_point)
-            if path is None:
+            found = self._stable_path(state, point, target_point, request.mu_max)
+            if found is None:
                 raise _BrokenLeg(leg)
+            path, friction_safe = found
+            if not friction_safe:
+                unsafe_moves.append(state)
             if math.dist(point, target_point) > 1e-9:
                 waypoints += path
                 holds += [0.0] * len(path)
@@ -1121,21 +1281,23 @@ class Planner:
             # The first transition the model does not confirm breaks its leg.
             raise _BrokenLeg(next((i for i, (p, q) in enumerate(zip(predicted, planned)) if p != q),
                                   max(len(planned) - 1, 0)))
-        return steps, waypoints, holds
+        return steps, waypoints, holds, unsafe_moves
 
-    def _flat_slide_time(self, start_points: Sequence[Point]) -> float:
-        """The hold after a flat start's tilt: twice a frictionless slide down the whole palm, then the settle time, s.
+    def _flat_slide_time(self, excess_tilt: float) -> float:
+        """The hold after a flat start's tilt: twice a slide down the whole palm, then the settle time, s.
 
+        ``excess_tilt`` is the palm's tilt past the friction angle of the slowest part to wait for
+        (past flat for a frictionless one): the part accelerates at g sin(excess) / cos(friction
+        angle), at least g sin(excess).
         The part may lie anywhere on the palm; the palms wait until it has reached the hinge and
         come to rest before they move on (an unbounded palm gives no bound: the settle time only).
         Twice: the impact at the hinge can send the part back up the palm (in the rig, a part
         arriving from 0.2 m rebounded 5 cm), and it comes down again in less than the first slide.
         """
-        (_, flat), (_, inside) = start_points
         length = self.settings.limits.palm_length
         if not math.isfinite(length):
             return self.settings.settle_time
-        slide = math.sqrt(2.0 * length / (GRAVITY * math.sin(abs(flat - inside))))
+        slide = math.sqrt(2.0 * length / (GRAVITY * math.sin(excess_tilt)))
         return 2.0 * slide + self.settings.settle_time
 
     def _pause_point(self, crossing: Crossing) -> Point | None:
@@ -1153,16 +1315,64 @@ class Planner:
         pause = np.asarray(crossing.boundary) + step * (self.settings.min_overshoot / length)
         return float(pause[0]), float(pause[1])
 
-    def _stable_path(self, state: StateId, start: Point, end: Point) -> list[Point] | None:
-        """:func:`stable_path` in ``state``'s shadow with the planner's clearance (cached)."""
-        key = (state, start, end)
+    def _stable_path(self, state: StateId, start: Point, end: Point,
+                     mu_max: float = 0.0) -> tuple[list[Point], bool] | None:
+        """:func:`stable_path` in ``state``'s shadow with the planner's clearance, and whether it is friction-safe.
+
+        With ``mu_max`` > 0 the path's squezes must not lift a contact with friction up to
+        ``friction_release_factor * mu_max`` (:func:`_squeeze_lifts_contact`); when the straight
+        path's do, a route that tilts first, squeezes at a tilt where that is safe and tilts on
+        (:meth:`_friction_safe_route`) replaces it; without one the path is kept, not friction-safe.
+        Cached.
+        """
+        key = (state, start, end, round(float(mu_max), 6))
         if key not in self._paths:
             if len(self._paths) >= _CACHE_SIZE:
                 self._paths.clear()
             path = stable_path(self.shadow(state), start, end, self.settings.clearance)
-            self._paths[key] = None if path is None else tuple(path)
+            safe = True
+            if path is not None and mu_max > 0 and not self._squeezes_hold(state, [start] + path, mu_max):
+                route = self._friction_safe_route(state, start, end, mu_max)
+                path, safe = (path, False) if route is None else (route, True)
+            self._paths[key] = None if path is None else (tuple(path), safe)
         cached = self._paths[key]
-        return None if cached is None else list(cached)
+        return None if cached is None else (list(cached[0]), cached[1])
+
+    def _squeezes_hold(self, state: StateId, points: Sequence[Point], mu_max: float) -> bool:
+        """True when no squeeze along the path through ``points`` lifts a contact of ``state`` with friction."""
+        mus = _friction_grid(self.settings.friction_release_factor * mu_max)
+        for p, q in zip(points[:-1], points[1:]):
+            if abs(q[0] - p[0]) <= 1e-12:
+                continue                      # a pure tilt slides no contact
+            samples, _ = _segment_samples([p], [q], _SQUEEZE_CHECK_STEP)
+            samples = np.concatenate([[p], samples])
+            phi, beta = np.repeat(samples[:, 0], len(mus)), np.repeat(samples[:, 1], len(mus))
+            friction = np.tile(mus, len(samples))
+            if _squeeze_lifts_contact(self.part, state, phi, beta, q[0] > p[0], friction).any():
+                return False
+        return True
+
+    def _friction_safe_route(self, state: StateId, start: Point, end: Point, mu_max: float) -> list[Point] | None:
+        """Tilt to some beta*, squeeze there from start's phi to end's, tilt to end: the shortest such safe route.
+
+        Each leg must stay inside the shadow with the clearance :func:`stable_path` keeps, and
+        the squeeze must hold with friction (:meth:`_squeezes_hold`). None when no beta* works.
+        """
+        shadow = self.shadow(state)
+        phis = np.linspace(start[0], end[0], 21)
+        lower, upper = shadow.beta_bounds(phis)
+        if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
+            return None
+        ends = shadow.tilt_clearance(np.array([start[0], end[0]]), np.array([start[1], end[1]]))
+        threshold = min(self.settings.clearance, 0.5 * float(ends[0]), 0.5 * float(ends[1]))
+        tilts = np.linspace(float(np.min(lower)), float(np.max(upper)), _ROUTE_TILTS)
+        for tilt in sorted(tilts.tolist(), key=lambda b: abs(b - start[1]) + abs(b - end[1])):
+            route = [(start[0], tilt), (end[0], tilt), end]
+            legs = zip([start] + route[:-1], route)
+            if all(_segments_inside(shadow, p, [q], threshold)[0] for p, q in legs if math.dist(p, q) > 1e-12) \
+                    and self._squeezes_hold(state, [route[0], route[1]], mu_max):
+                return [p for p, q in zip(route, [start] + route[:-1]) if math.dist(p, q) > 1e-12]
+        return None
 
     def _timed(self, steps: list[PlanStep], trajectory: JointTrajectory) -> list[PlanStep]:
         """Steps with start and end times read off the trajectory."""
@@ -1185,6 +1395,17 @@ class Planner:
 
 
 _START_NODE, _GOAL_NODE = -1, -2
+
+
+class _Attempt(NamedTuple):
+    """A plan from one choice of start points, before its trajectory is timed."""
+
+    start_points: list[Point]
+    steps: list[PlanStep]
+    waypoints: list[Point]
+    holds: list[float]
+    warnings: tuple[str, ...]
+    friction_problems: tuple[tuple[str, str], ...]     # (what is not friction-verified, why) per problem
 
 
 def _shortest_path(edges: Callable[[int], Sequence[tuple[int, float]]],

@@ -128,7 +128,8 @@ _CODES = Reorient.Response
 _LIMIT_NAMES = ("phi_min", "phi_max", "beta_min", "beta_max", "palm_length", "forbid_hinge_crossing")
 #: Parameters that make the planner settings (a change empties the planner cache).
 SETTINGS_NAMES = _LIMIT_NAMES + ("max_velocity", "max_acceleration", "settle_time", "clearance",
-                                 "min_overshoot", "max_overshoot", "flat_start_tilt", "simulation_trials",
+                                 "min_overshoot", "max_overshoot", "flat_start_tilt", "flat_start_ramp_rate",
+                                 "simulation_trials",
                                  "require_friction_verified")
 
 
@@ -161,6 +162,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("flat_start_tilt", _DEFAULT_SETTINGS.flat_start_tilt,
                   "with a flat start, tilt past flat (rad) at which the palms hold while the part slides to the hinge",
                   MIN_FLAT_START_TILT, 0.5),
+    ParameterSpec("flat_start_ramp_rate", _DEFAULT_SETTINGS.flat_start_ramp_rate,
+                  "with a flat start and mu_max > 0, tilt rate (rad/s) of the slow ramp past the friction angle",
+                  1e-3, 0.5),
     ParameterSpec("simulation_trials", _DEFAULT_SETTINGS.simulation_trials,
                   "simulated trials (pymunk rig, friction mu_max) that check each plan before it is returned; "
                   "0: off, for speed", 0, 1000),
