@@ -1,4 +1,4 @@
-"""The cone model's mechanics: the paper's facts, invariances, and agreement with brute force."""
+"""The cone model's mechanics: the paper's facts, invariances, and agreement with brute force and the fall oracle."""
 
 from __future__ import annotations
 
@@ -14,6 +14,8 @@ from cone_manipulator.core.mechanics import (Condition, all_states, cg_position,
                                              rest_pose, stable_beta_intervals, stable_states, state_id,
                                              support_vertices)
 from cone_manipulator.core.part import Part, load_parts_library, make_part
+
+from fall_oracle import check_batch, flush_orientation, maxima
 
 GRID = 40000
 PSI_GRID = np.linspace(-math.pi, math.pi, GRID, endpoint=False)
@@ -347,33 +349,66 @@ def test_stable_beta_intervals_empty_off_the_palm(library):
 # ---------------------------------------------------------------------------------------------
 # Falls.
 
-def grid_fall(part: Part, phi: float, beta: float, psi0: float, direction: int) -> tuple[float, float]:
-    """(psi of the minimum reached, U(next max beyond) - U(start)) by walking a fine psi grid."""
-    step = direction * 2e-5
-    psis = psi0 + step * np.arange(int(2 * 2 * math.pi / abs(step)))
-    u = potential_energy(part, phi, beta, psis)
-    rises = np.flatnonzero(np.diff(u) > 0)
-    bottom = rises[0]
-    falls_after = np.flatnonzero(np.diff(u[bottom:]) < 0)
-    top = bottom + falls_after[0]
-    return float(psis[bottom]), float(u[top] - u[0])
+def _random_state_rows(part, seed: int, count: int, phi_range: tuple[float, float]):
+    """The part's states, and ``count`` random (state index, phi, beta) rows."""
+    rng = np.random.default_rng(seed)
+    states = all_states(part)
+    return states, rng.integers(0, len(states), count), rng.uniform(*phi_range, count), rng.uniform(-1.5, 1.5, count)
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_fall_agrees_with_walking_down_a_grid(seed):
-    rng = np.random.default_rng(800 + seed)
+LIBRARY_PALM_LENGTH = 0.041   # shorter than some parts' edges, equal to none of their contact coordinates
+
+
+def test_falls_agree_with_the_oracle_on_library_parts(library):
+    """Random release points (drops, unsupported starts, falls) and releases from states, against the oracle."""
+    rng = np.random.default_rng(11)
+    seen = []
+    for part in library.values():
+        phi, beta, theta = rng.uniform(0.05, 3.09, 30), rng.uniform(-1.6, 1.6, 30), rng.uniform(-math.pi, math.pi, 30)
+        for palm_length in (math.inf, LIBRARY_PALM_LENGTH):
+            ties, outcomes = check_batch(part, falls(part, phi, beta, theta, palm_length), phi, beta, theta,
+                                         palm_length)
+            assert ties == 0
+            seen += outcomes
+        states, index, phi, beta = _random_state_rows(part, 12, 30, (0.05, 3.09))
+        theta = [b + flush_orientation(states[i].edge_normal_angle, states[i].palm is Palm.LEFT, p)
+                 for i, p, b in zip(index, phi, beta)]
+        batch = releases_from_states(part, index, phi, beta, LIBRARY_PALM_LENGTH)
+        ties, outcomes = check_batch(part, batch, phi, beta, theta, LIBRARY_PALM_LENGTH)
+        assert ties <= 1    # a flush start on a boundary of condition 2
+        seen += outcomes
+    assert set(seen) == {"drop", "unsupported", "rest", "fall"}
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_falls_from_near_kinks_and_maxima_agree_with_the_oracle(seed):
+    """Starts on every flush kink, 1e-6 rad either side of it, and 1e-4 rad either side of every maximum of U.
+
+    Closer to a maximum the direction is a tie the oracle does not judge (see fall_oracle); closer to a
+    kink the implementation snaps onto it (within 1e-9 rad) and the oracle cannot tell.
+    """
+    rng = np.random.default_rng(900 + seed)
     part = random_convex_part(rng)
-    for _ in range(8):
+    for _ in range(2):
         phi, beta = random_configuration(rng)
-        theta = float(rng.uniform(-math.pi, math.pi))
-        result = fall(part, phi, beta, theta)
-        if result.outcome == "rest":
-            continue
-        assert result.outcome == "fall" and result.direction in (1, -1)
-        bottom, margin = grid_fall(part, phi, beta, theta - beta, result.direction)
-        assert abs(angle_difference(bottom + beta, result.target_theta)) < 1e-4
-        assert result.energy_margin == pytest.approx(margin, abs=1e-9)
-        assert result.normalised_margin == pytest.approx(result.energy_margin / part.radius)
+        kinks = np.array([flush_orientation(s.edge_normal_angle, s.palm is Palm.LEFT, phi) for s in all_states(part)])
+        peaks = np.array(maxima(part, phi, beta))
+        theta = beta + np.concatenate([kinks, kinks - 1e-6, kinks + 1e-6, peaks - 1e-4, peaks + 1e-4])
+        batch = falls(part, phi, beta, theta, 0.25)
+        ties, outcomes = check_batch(part, batch, phi, beta, theta, 0.25)
+        assert ties <= 1 and "rest" in outcomes and "fall" in outcomes
+        sides = batch.direction[-2 * len(peaks):].reshape(2, -1)
+        assert np.all(sides[0] == -1) and np.all(sides[1] == 1)     # either side of a maximum: away from it
+
+
+@pytest.mark.xfail(strict=True, reason="at a double flush (two kinks merged) the target's condition 2 uses one "
+                                       "candidate's slopes with a fixed other contact: target_stable is wrong")
+def test_falls_at_a_double_flush_agree_with_the_oracle(library):
+    """At phi = pi/2 every flush orientation of the rectangle is two (a corner in the hinge)."""
+    part = library["rectangle_2to1"]
+    rng = np.random.default_rng(13)
+    beta, theta = rng.uniform(-0.7, 0.7, 20), rng.uniform(-math.pi, math.pi, 20)
+    check_batch(part, falls(part, 0.5 * math.pi, beta, theta), 0.5 * math.pi, beta, theta, math.inf)
 
 
 def test_fall_outcomes(library):
@@ -401,8 +436,13 @@ def test_release_just_outside_an_interval_falls_elsewhere(library):
                     assert result.outcome == "drop"
 
 
-def test_falls_batch_mixes_landscapes_with_merged_kinks(library):
-    """At phi = pi/2 two flush orientations of the rectangle coincide (a double flush): one kink fewer."""
+def test_batch_rows_are_the_scalar_calls(library):
+    """API: row p of falls / releases_from_states is fall / release_from_state at point p.
+
+    The batch mixes drops, unsupported starts, rests and falls, and landscapes with merged kinks (at
+    phi = pi/2 two flush orientations of the rectangle coincide: one kink fewer), so that rows take
+    different paths through the batch.
+    """
     part = library["rectangle_2to1"]
     rng = np.random.default_rng(5)
     phi = np.where(np.arange(40) % 2 == 0, 0.5 * math.pi, rng.uniform(0.3, 2.8, 40))
@@ -412,21 +452,11 @@ def test_falls_batch_mixes_landscapes_with_merged_kinks(library):
     assert set(batch.outcome.tolist()) <= {0, 1, 2, 3} and (batch.outcome == 3).sum() > 10
     for k, row in enumerate(batch.results(part)):
         assert row == fall(part, phi[k], beta[k], theta[k], 0.25)
-
-
-def _random_state_rows(part, seed: int, count: int, phi_range: tuple[float, float]):
-    """The part's states, and ``count`` random (state index, phi, beta) rows."""
-    rng = np.random.default_rng(seed)
-    states = all_states(part)
-    return states, rng.integers(0, len(states), count), rng.uniform(*phi_range, count), rng.uniform(-1.5, 1.5, count)
-
-
-def test_releases_from_states_are_the_releases_one_at_a_time(library):
-    part = library["pentagon"]
-    states, index, phi, beta = _random_state_rows(part, 6, 60, (0.2, 2.9))
-    batch = releases_from_states(part, index, phi, beta, 0.05).results(part)
-    assert batch == [release_from_state(part, states[i], p, b, 0.05) for i, p, b in zip(index, phi, beta)]
-    assert {row.outcome for row in batch} >= {"fall", "drop"}
+    states, index, phi, beta = _random_state_rows(library["pentagon"], 6, 60, (0.2, 2.9))
+    releases = releases_from_states(library["pentagon"], index, phi, beta, 0.05).results(library["pentagon"])
+    assert releases == [release_from_state(library["pentagon"], states[i], p, b, 0.05)
+                        for i, p, b in zip(index, phi, beta)]
+    assert {row.outcome for row in releases} >= {"fall", "drop"}
 
 
 def test_kink_slopes_are_the_flush_slopes_at_beta(library):

@@ -13,6 +13,8 @@ from cone_manipulator.core.mechanics import (all_states, cg_position, check_stat
                                              stable_states)
 from cone_manipulator.core.part import Part, make_part
 
+from fall_oracle import check_batch
+
 PSI_GRID = np.linspace(-math.pi, math.pi, 20000, endpoint=False)
 SETTINGS = settings(deadline=None, max_examples=150)
 
@@ -86,33 +88,19 @@ def test_the_energy_margin_is_bounded_by_the_range_of_u(part, configuration, the
     assert math.isclose(result.normalised_margin, result.energy_margin / part.radius)
 
 
-def _same_fall(batch_row, single) -> bool:
-    """Two FallResults agree: the same outcome, target and direction, the same numbers to rounding."""
-    if (batch_row.outcome, batch_row.target, batch_row.target_stable, batch_row.direction) != \
-            (single.outcome, single.target, single.target_stable, single.direction):
-        return False
-    if single.energy_margin is None:
-        return batch_row.energy_margin is None and batch_row.target_theta is None
-    return (math.isclose(batch_row.energy_margin, single.energy_margin, rel_tol=1e-12, abs_tol=1e-15)
-            and math.isclose(batch_row.target_theta, single.target_theta, rel_tol=0.0, abs_tol=1e-12))
-
-
 @SETTINGS
 @given(part=convex_parts(), palm_length=st.sampled_from([math.inf, 0.06, 0.03]),
        points=st.lists(st.tuples(st.floats(0.05, 3.09), st.floats(-1.6, 1.6), st.floats(-math.pi, math.pi),
                                  st.integers(-1, 23)), min_size=1, max_size=10))
-def test_falls_at_many_points_are_the_falls_one_at_a_time(part, palm_length, points):
-    """Mixed drops, unsupported starts, rests (flush starts) and falls, in one batch and one by one."""
+def test_falls_at_many_points_agree_with_the_oracle(part, palm_length, points):
+    """Mixed drops, unsupported starts, rests (flush starts) and falls in one batch, each against the oracle."""
     states = all_states(part)
     phi, beta, theta = (np.array(column, dtype=float) for column in list(zip(*points))[:3])
     for k, (_, _, _, which) in enumerate(points):
         if which >= 0:       # start flush in a state: a rest or a release from that state
             state = states[which % len(states)]
             theta[k] = flush_theta(state.edge_normal_angle, state.palm, phi[k], beta[k])
-    batch = falls(part, phi, beta, theta, palm_length).results(part)
-    assert len(batch) == len(points)
-    for k in range(len(points)):
-        assert _same_fall(batch[k], fall(part, phi[k], beta[k], theta[k], palm_length))
+    check_batch(part, falls(part, phi, beta, theta, palm_length), phi, beta, theta, palm_length)
 
 
 @SETTINGS
