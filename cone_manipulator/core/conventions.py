@@ -134,6 +134,15 @@ def flush_psi(edge_normal_angle: ArrayLike, palm: Palm, phi: ArrayLike) -> NDArr
     return wrap_angle(psi)
 
 
+def flush_psis(edge_normal_angle: ArrayLike, is_left: ArrayLike, phi: ArrayLike) -> NDArray[np.float64]:
+    """:func:`flush_psi` of many edges, each on its own palm: the left one where ``is_left``, else the right.
+
+    Broadcast over the three arguments; for arrays of states that mix the palms.
+    """
+    alpha = np.asarray(edge_normal_angle, dtype=float)
+    return np.where(is_left, flush_psi(alpha, Palm.LEFT, phi), flush_psi(alpha, Palm.RIGHT, phi))
+
+
 def flush_theta(edge_normal_angle: ArrayLike, palm: Palm, phi: ArrayLike, beta: ArrayLike) -> NDArray | float:
     """World orientation theta of the part in the flush state (theta = beta + psi)."""
     return wrap_angle(np.asarray(beta, dtype=float) + flush_psi(edge_normal_angle, palm, phi))

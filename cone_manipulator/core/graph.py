@@ -58,7 +58,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import mechanics
-from .conventions import Palm, StateId, flush_psi
+from .conventions import Palm, StateId, flush_psi, flush_psis
 from .part import Part
 from .conventions import catch_limit
 from .regions import (BETA_DOMAIN, CURVE_KIND_CODES, PHI_DOMAIN, BoundaryCurve, BoundaryKind, PhiBoundary, Shadow,
@@ -628,7 +628,7 @@ class _Paths:
         """Flush orientation psi of the paths' source states at ``phi``."""
         source = self.source[path]
         alpha = self.alphas[source]
-        return np.where(self.is_left[source], flush_psi(alpha, Palm.LEFT, phi), flush_psi(alpha, Palm.RIGHT, phi))
+        return flush_psis(alpha, self.is_left[source], phi)
 
     def falls(self, path: NDArray, u: NDArray) -> _Falls:
         """Release the part past the boundary of paths ``path`` at ``u``, and classify the outcomes.
@@ -1003,8 +1003,7 @@ def _kinks_in_reach(paths: _Paths, path: NDArray, phi: NDArray, beta: NDArray, t
     if path.size == 0:
         return outcome, margin
     two_pi = 2.0 * math.pi
-    psi = np.where(paths.is_left, flush_psi(paths.alphas, Palm.LEFT, phi[:, None]),
-                   flush_psi(paths.alphas, Palm.RIGHT, phi[:, None]))
+    psi = flush_psis(paths.alphas, paths.is_left, phi[:, None])
     rows = np.arange(len(path))
     start = psi[rows, paths.source[path]]
     offsets = np.mod(direction[:, None] * (psi - start[:, None]), two_pi)

@@ -38,7 +38,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .conventions import (Palm, StateId, catch_limit, flush_psi, flush_theta, gravity_weights, is_caught,
+from .conventions import (Palm, StateId, catch_limit, flush_psi, flush_psis, flush_theta, gravity_weights, is_caught,
                           palm_direction, palm_normal, rotation, world_up_in_cone, wrap_angle)
 from .part import Part
 
@@ -226,9 +226,9 @@ class _Geometry:
         alpha_c = alpha[edge]
         self.other_base = np.mod(alpha_c + math.pi - self.alpha0, TWO_PI)
         # The flush orientation is affine in phi (slope +-1/2, the paper's eq. 3); take it from
-        # conventions.flush_psi once: psi_flush(phi) = psi_at_zero + psi_rate * phi.
-        self.psi_at_zero = np.concatenate([flush_psi(alpha, Palm.LEFT, 0.0), flush_psi(alpha, Palm.RIGHT, 0.0)])
-        at_one = np.concatenate([flush_psi(alpha, Palm.LEFT, 1.0), flush_psi(alpha, Palm.RIGHT, 1.0)])
+        # conventions.flush_psis once: psi_flush(phi) = psi_at_zero + psi_rate * phi.
+        self.psi_at_zero = flush_psis(alpha_c, self.is_left, 0.0)
+        at_one = flush_psis(alpha_c, self.is_left, 1.0)
         self.psi_rate = np.round(2.0 * wrap_angle(at_one - self.psi_at_zero)) / 2.0
         normal = np.stack([np.cos(alpha_c), np.sin(alpha_c)], -1)
         tangent = np.stack([-normal[:, 1], normal[:, 0]], -1)
@@ -828,8 +828,7 @@ def releases_from_states(part: Part, index: ArrayLike, phi: ArrayLike, beta: Arr
                                            np.asarray(beta, dtype=float))
     geo = _geometry(part)
     alpha = np.asarray(part.edge_normal_angles, dtype=float)[geo.edge[index]]
-    left = geo.is_left[index]
-    psi = np.where(left, flush_psi(alpha, Palm.LEFT, phi), flush_psi(alpha, Palm.RIGHT, phi))
+    psi = flush_psis(alpha, geo.is_left[index], phi)
     return falls(part, phi, beta, wrap_angle(beta + psi), palm_length)
 
 
