@@ -401,8 +401,6 @@ def test_falls_from_near_kinks_and_maxima_agree_with_the_oracle(seed):
         assert np.all(sides[0] == -1) and np.all(sides[1] == 1)     # either side of a maximum: away from it
 
 
-@pytest.mark.xfail(strict=True, reason="at a double flush (two kinks merged) the target's condition 2 uses one "
-                                       "candidate's slopes with a fixed other contact: target_stable is wrong")
 def test_falls_at_a_double_flush_agree_with_the_oracle(library):
     """At phi = pi/2 every flush orientation of the rectangle is two (a corner in the hinge)."""
     part = library["rectangle_2to1"]

@@ -24,6 +24,19 @@ At the flush orientation of edge k on palm P everything is written in the palm f
 (x along u_P from the hinge, y along the inward normal n_P): the part's shape in F does
 not depend on phi and the other palm is the ray at angle phi from the x axis, for either
 palm. Per part these tables are computed once and cached (keyed by the Part object).
+
+Double flush. At some openings (phi = pi/2 for a rectangle) an edge is flush on each palm
+at one orientation (flush orientations within :data:`KINK_MERGE`): one placement, four
+contacts, two names. The doc is silent on it, but states its conditions per name in terms
+of U at the flush orientation and of every contact point, so both names meet them or
+neither: :func:`check_state` gives both the same condition, :func:`stable_states` lists
+both (in :func:`all_states` order) and a fall that ends there names the first of the two
+in that order. U's one-sided slopes there take the other palm's contact separately on each
+side of the kink (the other flush edge's vertex that stays in contact just below, and just
+above), and condition 3 checks all four contacts. The shadows (:mod:`regions`) split phi
+at these openings and are open sets: exactly at one, ``Shadow.contains`` holds a name only
+where it is stable on both sides of it, so it can leave out names that :func:`check_state`
+reports stable there (a line of measure zero).
 """
 
 from __future__ import annotations
@@ -80,7 +93,12 @@ class Contact:
 
 
 class FlushPlacement(NamedTuple):
-    """Where a state's flush placement puts the part: palm coordinates of the CG and of the contacts."""
+    """Where a state's flush placement puts the part: palm coordinates of the CG and of the contacts.
+
+    The other palm's contact is the vertex that stays on it just above the flush orientation;
+    ``*_below`` is the one just below, the same vertex except at a double flush (then the two
+    are the end vertices of the edge flush on the other palm).
+    """
 
     s_cg: float              # CG's coordinate along the flush palm, m
     height: float            # CG's height above the flush palm, m
@@ -89,11 +107,15 @@ class FlushPlacement(NamedTuple):
     s_other: float           # palm coordinate of the vertex on the other palm
     second_vertex: int       # index of vertex k+1
     other_vertex: int        # index of the vertex on the other palm
+    s_other_below: float     # palm coordinate of the other palm's contact just below the flush orientation
+    other_vertex_below: int  # its index
 
 
 @dataclass(frozen=True)
 class RestPose:
     """The flush placement of a state at (phi, beta): its edge on ``state.palm``, a vertex on the other.
+
+    At a double flush (an edge flush on the other palm too) two vertices touch the other palm.
 
     Attributes:
         state: the state (edge, palm).
@@ -117,7 +139,8 @@ class RestPose:
         """Palm coordinates of the CG and the contacts, and the contact vertices."""
         placement = flush_placements(self.part, self.state, self.phi)
         return FlushPlacement(*(float(v) for v in placement[:5]), int(placement.second_vertex),
-                              int(placement.other_vertex))
+                              int(placement.other_vertex), float(placement.s_other_below),
+                              int(placement.other_vertex_below))
 
     @cached_property
     def cg_cone(self) -> tuple[float, float]:
@@ -135,7 +158,10 @@ class RestPose:
 
     @cached_property
     def contacts(self) -> tuple[Contact, ...]:
-        """The flush edge's end vertices k and k+1 on ``state.palm``, then the vertex on the other palm."""
+        """The flush edge's end vertices k and k+1 on ``state.palm``, then the vertex on the other palm.
+
+        At a double flush the other palm's second contact (``other_vertex_below``) comes last: four contacts.
+        """
         palm, edge = self.state.palm, self.state.edge_index
         p = self.placement
         on_palm = palm_direction(self.phi, palm)
@@ -144,13 +170,17 @@ class RestPose:
         def contact(which: Palm, vertex: int, s: float, direction: NDArray) -> Contact:
             return Contact(which, vertex, (float(s * direction[0]), float(s * direction[1])), s)
 
-        return (contact(palm, edge, p.s_first, on_palm), contact(palm, p.second_vertex, p.s_second, on_palm),
-                contact(palm.other, p.other_vertex, p.s_other, on_other))
+        contacts = (contact(palm, edge, p.s_first, on_palm), contact(palm, p.second_vertex, p.s_second, on_palm),
+                    contact(palm.other, p.other_vertex, p.s_other, on_other))
+        if p.other_vertex_below == p.other_vertex:
+            return contacts
+        return (*contacts, contact(palm.other, p.other_vertex_below, p.s_other_below, on_other))
 
     @property
     def max_palm_coordinate(self) -> float:
         """Largest palm coordinate s of the contacts (condition 3 is ``<= palm_length``), m."""
-        return max(self.placement.s_first, self.placement.s_second, self.placement.s_other)
+        p = self.placement
+        return max(p.s_first, p.s_second, p.s_other, p.s_other_below)
 
 
 @dataclass(frozen=True)
@@ -213,6 +243,20 @@ class _Geometry:
         self.normal_offsets = np.mod(alpha - self.alpha0, TWO_PI)
         if np.any(np.diff(self.normal_offsets) <= 0.0):
             raise ValueError(f"part {part.name!r}: hull edge normals are not in counter-clockwise order")
+        # The other palm's one-sided contacts (_flush): breaks KINK_MERGE either side of each normal offset, over
+        # three turns (the directions in _flush need no mod), so that an odd count of breaks below a direction means
+        # that an edge is flush there.
+        turns = (self.normal_offsets + TWO_PI * np.arange(-1, 2)[:, None]).ravel()
+        self.support_breaks = np.stack([turns - KINK_MERGE, turns + KINK_MERGE], -1).ravel()
+        if np.any(np.diff(self.support_breaks) <= 0.0):
+            raise ValueError(f"part {part.name!r}: two hull edge normals are within {2 * KINK_MERGE} rad")
+        breaks_below = np.arange(len(self.support_breaks) + 1)
+        # By the count of breaks below a direction: the support vertex just above and just below the flush
+        # orientation (psi), and the length of the edge flush on the other palm (0 where there is none).
+        self.support_above = breaks_below // 2 % n
+        self.support_below = (breaks_below + 1) // 2 % n
+        edge_length = np.hypot(*(np.roll(v, -1, axis=0) - v).T)
+        self.flush_edge_length = np.where(breaks_below % 2 == 1, edge_length[self.support_above], 0.0)
         self.states: tuple[StateId, ...] = tuple(
             StateId(k, float(alpha[k]), palm) for palm in (Palm.LEFT, Palm.RIGHT) for k in range(n))
         edge = np.tile(np.arange(n), 2)
@@ -238,6 +282,7 @@ class _Geometry:
         self.x_second = self.x_table[rows, (edge + 1) % n]         # vertex k+1
         self.x_flat = self.x_table.ravel()
         self.y_flat = self.y_table.ravel()
+        self.depth_flat = (self.height[:, None] + self.y_table).ravel()   # vertex height above the flush palm
         self.row_offset = rows * n
         self.edge_zero = np.array([0, n])                           # edge 0's candidates (left, right)
 
@@ -266,16 +311,23 @@ def _geometry(part: Part) -> _Geometry:
 
 
 class _Flush(NamedTuple):
-    """Flush placements of candidates (arrays broadcast over candidates and phi)."""
+    """Flush placements of candidates (arrays broadcast over candidates and phi).
+
+    The other palm's contact is the one just above the flush orientation; ``*_below`` the one just
+    below, the same except at a double flush (an edge flush on the other palm too, within
+    KINK_MERGE), where the two are that edge's vertices.
+    """
 
     other_vertex: NDArray          # index of the vertex on the other palm
+    other_below: NDArray           # index of the other palm's contact just below the flush orientation
     s_cg: NDArray                  # CG's coordinate along the flush palm
     height: NDArray                # CG's height above the flush palm
     s_first: NDArray               # palm coordinate of edge vertex k
     s_second: NDArray              # palm coordinate of edge vertex k+1
     s_other: NDArray               # palm coordinate of the other contact
+    s_other_below: NDArray         # palm coordinate of the other palm's contact just below
     slopes: tuple[NDArray, NDArray, NDArray, NDArray]
-    y_other: NDArray               # the other contact's offset from the CG along the flush palm's inward normal
+    depth_other: NDArray           # the other contact's height above the flush palm's line
 
 
 def _trig(phi: ArrayLike) -> tuple:
@@ -289,20 +341,26 @@ def _trig(phi: ArrayLike) -> tuple:
 def _flush(geo: _Geometry, cand: ArrayLike | slice, phi: ArrayLike) -> _Flush:
     """Closed-form flush placement and one-sided slopes of candidates ``cand`` at opening ``phi``."""
     sign = geo.sign[cand]
-    other = geo.support_offsets(geo.other_base[cand] + sign * phi)
+    # other_base + sign * phi is in (-pi, 3pi): within the breaks' three turns.
+    breaks_below = geo.support_breaks.searchsorted(geo.other_base[cand] + sign * phi, side="right")
+    other = geo.support_above[breaks_below]
     flat = geo.row_offset[cand] + other
-    x_o, y_o = geo.x_flat[flat], geo.y_flat[flat]
-    height = geo.height[cand]
+    x_o, y_o, depth = geo.x_flat[flat], geo.y_flat[flat], geo.depth_flat[flat]
     cos_phi, sin_phi, two_cos, two_sin = _trig(phi)
-    # The other palm is the ray (cos phi, sin phi) in F, inward normal (sin phi, -cos phi).
-    s_cg = (height * cos_phi - (x_o * sin_phi - y_o * cos_phi)) / sin_phi
+    # The other palm is the ray (cos phi, sin phi) in F: a contact at height D above the flush palm is at
+    # s = D / sin(phi) on it, and the CG at s_cg = D cot(phi) - x.
+    s_cg = depth * (cos_phi / sin_phi) - x_o
+    s_other = depth / sin_phi
     along_other = x_o * cos_phi + y_o * sin_phi          # u_O . (vertex - CG)
+    # At a double flush the contact just below is the other end of the edge flush on the other palm: further
+    # along it by the edge's length on the right palm (vertex k+1 is the far one there), nearer on the left.
+    step = sign * geo.flush_edge_length[breaks_below]
     x_first, x_second = geo.x_first[cand], geo.x_second[cand]
     # Vertex k+1 stays in contact just before the flush orientation, k just after.
-    slopes = (*_one_sided_slope(x_second, along_other, sign, two_cos, two_sin),
+    slopes = (*_one_sided_slope(x_second, along_other - step, sign, two_cos, two_sin),
               *_one_sided_slope(x_first, along_other, sign, two_cos, two_sin))
-    return _Flush(other, s_cg, height, s_cg + x_first, s_cg + x_second,
-                  s_cg * cos_phi + height * sin_phi + along_other, slopes, y_o)
+    return _Flush(other, geo.support_below[breaks_below], s_cg, geo.height[cand], s_cg + x_first, s_cg + x_second,
+                  s_other, s_other - step, slopes, depth)
 
 
 def _one_sided_slope(x: NDArray, along_other: NDArray, sign: NDArray, two_cos: NDArray,
@@ -334,7 +392,8 @@ def _on_palm(flush: _Flush, palm_length: float) -> NDArray[np.bool_] | bool:
     """Condition 3: every contact within the palm length (s >= 0 holds by construction)."""
     if math.isinf(palm_length):
         return True
-    return np.maximum(np.maximum(flush.s_first, flush.s_second), flush.s_other) <= palm_length
+    return np.maximum(np.maximum(flush.s_first, flush.s_second), np.maximum(flush.s_other, flush.s_other_below)) \
+        <= palm_length
 
 
 def _stable_at(geo: _Geometry, cand: ArrayLike, phi: ArrayLike, beta: ArrayLike,
@@ -455,7 +514,8 @@ def flush_slopes(part: Part, edge_index: int, palm: Palm | str,
     left < 0 < right. Vectorised over phi. With F the palm frame, x_k and x_k1 the flush
     edge's end vertices and w the other contact's position along the other palm (all
     relative to the CG): ``a = (x + w) / (2 cos(phi/2))``, ``b = +-(w - x) / (2 sin(phi/2))``
-    (+ on the right palm), x = x_k1 for the left derivative and x_k for the right one.
+    (+ on the right palm), x = x_k1 for the left derivative and x_k for the right one. At a
+    double flush w differs too: the other palm's contact just below, and just above.
     """
     geo = _geometry(part)
     cand = _resolve(part, state_id(part, edge_index, palm))
@@ -487,7 +547,8 @@ def flush_placements(part: Part, state: StateId, phi: ArrayLike) -> FlushPlaceme
     geo = _geometry(part)
     flush = _flush(geo, _resolve(part, state), np.asarray(phi, dtype=float))
     return FlushPlacement(flush.s_cg, flush.height, flush.s_first, flush.s_second, flush.s_other,
-                          (state.edge_index + 1) % geo.count, flush.other_vertex)
+                          (state.edge_index + 1) % geo.count, flush.other_vertex, flush.s_other_below,
+                          flush.other_below)
 
 
 def flush_sliding_rates(part: Part, state: StateId, phi: ArrayLike) -> tuple[NDArray, NDArray]:
@@ -502,7 +563,7 @@ def flush_sliding_rates(part: Part, state: StateId, phi: ArrayLike) -> tuple[NDA
     """
     phi = np.asarray(phi, dtype=float)
     flush = _flush(_geometry(part), _resolve(part, state), phi)
-    edge = -(flush.height + flush.y_other) / np.sin(phi) ** 2
+    edge = -flush.depth_other / np.sin(phi) ** 2
     return edge, edge * np.cos(phi)
 
 
@@ -778,6 +839,8 @@ def _supported_falls(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray,
     else:
         keep = np.concatenate([np.ones((rows, 1), dtype=bool), ~merged], axis=1)
         kinks = keep.sum(axis=1)
+        # A merged kink is named by its first candidate in all_states order (as stable_states lists them).
+        order[keep] = np.minimum.reduceat(order.ravel(), np.flatnonzero(keep.ravel()))
         rest, cand = np.empty(rows, dtype=bool), np.empty(rows, dtype=np.intp)
         offset, margin, direction = np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.intp)
         for m in np.unique(kinks).tolist():
