@@ -15,7 +15,7 @@ from cone_manipulator.core.mechanics import (Condition, all_states, cg_position,
                                              support_vertices)
 from cone_manipulator.core.part import Part, load_parts_library, make_part
 
-from fall_oracle import check_batch, flush_orientation, maxima
+from fall_oracle import check_batch, contacts, flush_orientation, maxima, oracle_fall
 
 GRID = 40000
 PSI_GRID = np.linspace(-math.pi, math.pi, GRID, endpoint=False)
@@ -193,6 +193,90 @@ def test_rest_pose_geometry(library):
             assert np.allclose(vertex, contact.point_cone, atol=1e-14)
             assert np.allclose(contact.point_cone, contact.s * palm_direction(phi, contact.palm), atol=1e-14)
             assert contact.s >= 0.0
+
+
+def double_flush_opening(part: Part, left_edge: int, right_edge: int) -> float:
+    """The opening at which edge ``left_edge`` on the left palm and ``right_edge`` on the right are flush at once."""
+    alpha = part.edge_normal_angles
+    return float(np.mod(alpha[left_edge] - alpha[right_edge] - math.pi, 2.0 * math.pi))
+
+
+def assert_one_placement(part: Part, first, second) -> None:
+    """Two StateChecks of the names of one double-flush placement: same condition and pose; the oracle's contacts."""
+    assert first.condition is second.condition
+    assert abs(angle_difference(first.pose.theta, second.pose.theta)) < 1e-12
+    for check in (first, second):
+        pose = check.pose
+        touching = {(palm, vertex): s for palm, vertex, s in contacts(part, pose.phi, pose.psi)}
+        assert len(touching) == 4 == len(pose.contacts)
+        assert {(c.palm.label, c.vertex_index) for c in pose.contacts} == set(touching)
+        assert all(abs(c.s - touching[c.palm.label, c.vertex_index]) < 1e-12 for c in pose.contacts)
+        assert pose.max_palm_coordinate == pytest.approx(max(touching.values()), abs=1e-12)
+
+
+@pytest.mark.parametrize("beta", [-0.7, -0.1, 0.0, 0.45])
+def test_double_flush_of_the_rectangle(library, beta):
+    """At phi = pi/2 each corner of the rectangle fits in the hinge: edge k on the left, edge k+1 on the right.
+
+    Each placement has two names and four contacts; U has a strict minimum there (the oracle's rest), so
+    both names are stable and the rest names the first of them. Condition 3 looks at all four contacts:
+    every placement has one end of a long edge (0.06 m) on a palm.
+    """
+    part = library["rectangle_2to1"]
+    phi = 0.5 * math.pi
+    states = all_states(part)
+    assert [pose.state for pose in stable_states(part, phi, beta)] == states
+    for k in range(part.vertex_count):
+        left, right = state_id(part, k, Palm.LEFT), state_id(part, (k + 1) % part.vertex_count, Palm.RIGHT)
+        assert_one_placement(part, check_state(part, left, phi, beta), check_state(part, right, phi, beta))
+        expected = oracle_fall(part, phi, beta, rest_pose(part, left, phi, beta).theta)
+        assert expected.outcome == "rest" and len(expected.targets) == 2
+        for state in (left, right):
+            assert any(state.matches(angle, palm) for palm, angle in expected.targets)
+            result = release_from_state(part, state, phi, beta)
+            assert result.outcome == "rest" and result.target_stable
+            assert result.target == min(left, right, key=states.index)
+            assert check_state(part, state, phi, beta, 0.06 - 1e-6).condition is Condition.OFF_PALM
+            assert check_state(part, state, phi, beta, 0.06 + 1e-6).stable
+    assert stable_states(part, phi, beta, 0.06 - 1e-6) == []
+
+
+def test_double_flush_of_two_edges_apart(library):
+    """The pentagon's edge 4 on the left and edge 1 on the right (not adjacent: no corner in the hinge).
+
+    Their common opening is not exact in floating point (the two kinks are ~1e-16 rad apart): one placement.
+    """
+    part = library["pentagon"]
+    phi = double_flush_opening(part, 4, 1)
+    left, right = state_id(part, 4, Palm.LEFT), state_id(part, 1, Palm.RIGHT)
+    for beta in (-0.9, -0.2, 0.3, 1.1):
+        first, second = check_state(part, left, phi, beta), check_state(part, right, phi, beta)
+        assert_one_placement(part, first, second)
+        assert first.stable and {left, right} <= {pose.state for pose in stable_states(part, phi, beta)}
+        result = release_from_state(part, right, phi, beta)
+        assert result.outcome == "rest" and result.target == left and result.target_stable
+
+
+def test_condition_2_at_a_double_flush_agrees_with_the_oracle():
+    """At every double flush of random parts: both names get one condition, and it is the oracle's strict minimum."""
+    rng = np.random.default_rng(8)
+    seen = set()
+    for part in random_parts(21, 4):
+        for i in range(part.vertex_count):
+            for j in range(part.vertex_count):
+                phi = double_flush_opening(part, i, j)
+                if not 0.3 < phi < 2.8:
+                    continue
+                left, right = state_id(part, i, Palm.LEFT), state_id(part, j, Palm.RIGHT)
+                for beta in rng.uniform(-1.0, 1.0, 2) * (catch_limit(phi) - 0.05):
+                    first, second = check_state(part, left, phi, beta), check_state(part, right, phi, beta)
+                    assert_one_placement(part, first, second)
+                    expected = oracle_fall(part, phi, beta, first.pose.theta)
+                    if expected is None:
+                        continue
+                    assert first.stable == (expected.outcome == "rest"), (i, j, phi, beta)
+                    seen.add(first.condition)
+    assert seen == {Condition.STABLE, Condition.NOT_MINIMUM}
 
 
 def test_bad_input_raises_clearly(library):
