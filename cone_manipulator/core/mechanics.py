@@ -36,7 +36,8 @@ side of the kink (the other flush edge's vertex that stays in contact just below
 above), and condition 3 checks all four contacts. The shadows (:mod:`regions`) split phi
 at these openings and are open sets: exactly at one, ``Shadow.contains`` holds a name only
 where it is stable on both sides of it, so it can leave out names that :func:`check_state`
-reports stable there (a line of measure zero).
+reports stable there (a line of measure zero), even both names of a placement where the
+name changes across the opening (one name stable just below it, the other just above).
 """
 
 from __future__ import annotations
