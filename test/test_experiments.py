@@ -82,6 +82,20 @@ def test_a_flat_start_far_along_the_palm_arrives_at_the_hinge_without_tipping_ov
     assert [r.final_state for r in results] == [goal.label] * 3, [r.visited for r in results]
 
 
+def test_a_plan_for_mu_max_reaches_its_goal_with_friction_from_a_flat_start():
+    # The pentagon on edge 2 of the flat left palm to e4/right, planned for mu_max 0.25. Before friction-aware flat
+    # starts and squeezes, the part stayed put at the flat start's small tilt (mu 0.02), or, closing the cone from
+    # the flat start's opening, lifted a contact and rolled into e3/right (mu >= 0.1).
+    pentagon = LIBRARY["pentagon"]
+    planner = Planner(pentagon)
+    start, goal = mechanics.state_id(pentagon, 2, Palm.LEFT), mechanics.state_id(pentagon, 4, Palm.RIGHT)
+    plan = planner.plan(PlanRequest(start=start, goal=goal, flat_start=True, mu_max=0.25))
+    assert plan.friction_problems == ()
+    specs = ex.plan_trial_specs(planner, plan, [0.02, 0.1, 0.25], 2, seed=0, experiment="test")
+    results = ex.run_parallel(ex.run_plan_trial, specs, workers=2)
+    assert [r.final_state for r in results] == [goal.label] * len(specs), [(r.mu, r.visited) for r in results]
+
+
 def test_the_model_predicts_clear_frictionless_falls():
     """The issue's test: >= 95 % agreement on transitions with a clearly positive margin at mu = 0."""
     specs = ex.transition_specs(["rectangle_2to1", "pentagon", "hex_nut"], 48, seed=0, mu=0.0)

@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import Palm, StateId, flush_theta
 from cone_manipulator.core.part import load_parts_library
 from cone_manipulator.core.planner import (Objective, PlanError, Planner, PlannerSettings, PlanningError,
-                                           PlanRequest)
+                                           PlanRequest, _squeeze_lifts_contact, stable_path)
 
 LIBRARY = load_parts_library()
 SETTINGS = PlannerSettings()
@@ -166,6 +169,55 @@ def test_flat_start_that_tips_with_friction_is_not_friction_verified() -> None:
     # Not a flat start: the part is placed in its state, nothing slides down the palm.
     assert not [w for w in planner.plan(PlanRequest(start=start, goal=goal, mu_max=0.25)).warnings
                 if "flat start" in w]
+
+
+def test_a_squeeze_with_friction_lifts_a_contact_where_the_rig_rolled_the_part_out() -> None:
+    """Closing the cone in the pentagon's e0/right at beta -0.52 lifts its edge from mu 0.08; at 0.2, not up to 0.25."""
+    part = LIBRARY["pentagon"]
+    state = mechanics.state_id(part, 0, Palm.RIGHT)
+    phi, beta = np.array([1.55, 1.3]), np.array([-0.521, 0.2])
+    assert not _squeeze_lifts_contact(part, state, phi, beta, False, 0.05).any()
+    assert _squeeze_lifts_contact(part, state, phi, beta, False, 0.1).tolist() == [True, False]
+    assert _squeeze_lifts_contact(part, state, phi, beta, False, 0.25).tolist() == [True, False]
+
+
+def test_a_squeeze_that_would_lift_a_contact_goes_at_a_tilt_where_it_does_not() -> None:
+    """In the example's e3/left the straight move lifts a contact with friction 0.275; tilting first avoids it."""
+    planner = Planner(LIBRARY["example"], SETTINGS)
+    state = mechanics.state_id(planner.part, 3, Palm.LEFT)
+    start, end = (1.0244, 0.9483), (1.5987, 0.3501)
+    assert stable_path(planner.shadow(state), start, end, SETTINGS.clearance) == [end]
+    assert not planner._squeezes_hold(state, [start, end], 0.25)
+    route, safe = planner._stable_path(state, start, end, 0.25)
+    assert safe and len(route) == 3 and route[-1] == end
+    (phi0, tilt), (phi1, tilt1) = route[:2]
+    assert phi0 == start[0] and phi1 == end[0] and tilt == tilt1      # a pure tilt, then a pure squeeze
+    assert planner._squeezes_hold(state, [start] + route, 0.25)
+    assert planner.shadow(state).contains(np.array([p[0] for p in route]), np.array([p[1] for p in route])).all()
+    assert planner._stable_path(state, start, end) == ([end], True)   # no friction bound: the straight move
+
+
+@functools.lru_cache(maxsize=None)
+def _library_planner(name: str) -> Planner:
+    return Planner(LIBRARY[name], SETTINGS)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.sampled_from(sorted(LIBRARY)), st.integers(0, 11), st.floats(0.0, 1.0), st.floats(0.05, 0.95),
+       st.booleans())
+def test_without_friction_a_squeeze_inside_a_shadow_lifts_no_contact(name, state_index, at_phi, at_beta, opening):
+    """Frictionless, the three normal forces of a state inside its shadow are all positive: nothing lifts."""
+    planner = _library_planner(name)
+    state = planner.graph.states[state_index % len(planner.graph.states)]
+    shadow = planner.shadow(state)
+    phis = np.linspace(*shadow.phi_extent, 50)
+    lower, upper = shadow.beta_bounds(phis)
+    inside = np.flatnonzero(np.isfinite(lower) & (upper - lower > 1e-3))
+    assume(inside.size > 0)
+    k = inside[int(at_phi * (inside.size - 1))]
+    beta = lower[k] + at_beta * (upper[k] - lower[k])
+    assume(shadow.contains(phis[k:k + 1], np.array([beta]))[0])
+    assert not _squeeze_lifts_contact(planner.part, state, phis[k:k + 1], np.array([beta]), opening, 0.0)[0]
 
 
 def test_flat_start_at_the_devices_opening() -> None:

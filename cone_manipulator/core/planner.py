@@ -493,6 +493,11 @@ _JAM_END = 0.05
 _MIN_FALL_ROTATION = 0.05
 #: Largest joint step between the samples at which a squeeze is checked for lifting a contact, rad.
 _SQUEEZE_CHECK_STEP = 0.01
+#: A squeeze that lifts a contact over less than this much phi (rad) lets the part settle back in its state. In
+#: the rig, the pentagon in states e3/left and e4/right, closed to phi 0.65 to 0.7 with a contact lifting from mu 0.1
+#: over the last 0.01 to 0.08 rad, stayed in its state at every mu up to 0.25; in e0/right and e2/left, lifting over
+#: 0.3 rad or more (closed from 1.55 to 1.2 at beta -0.52 and 0.52), it rolled out at mu >= 0.1.
+_LIFT_SPAN = 0.15
 #: With a friction bound, how many openings a flat start the planner places tries (the widest first).
 _FLAT_START_OPENINGS = 6
 #: Tilts tried for the squeeze of a friction-safe route inside a shadow.
@@ -674,14 +679,17 @@ class Planner:
     def _attempt(self, request: PlanRequest, start_points: list[Point], goal_point: Point) -> "_Attempt | None":
         """The search's plan from ``start_points`` (None: unreachable), with what makes it not friction-verified."""
         warnings: list[str] = []
-        result = self._search(request, start_points, goal_point, positive_only=True)
-        if result is None:
-            result = self._search(request, start_points, goal_point, positive_only=False)
+        # With a friction bound, first only legs whose squeezes are friction-safe; then any.
+        friction_modes = (True, False) if request.mu_max > 0 else (False,)
+        for positive_only, friction_safe in itertools.product((True, False), friction_modes):
+            result = self._search(request, start_points, goal_point, positive_only, friction_safe)
             if result is not None:
-                warnings.append("no plan with positive energy margins exists: this plan has a fall with a "
-                                "margin <= 0, so the part may roll past its target")
+                break
         if result is None:
             return None
+        if not positive_only:
+            warnings.append("no plan with positive energy margins exists: this plan has a fall with a "
+                            "margin <= 0, so the part may roll past its target")
         steps, waypoints, holds, unsafe_moves = result
         problems: list[tuple[str, str]] = []
         unverified = self._unverified_steps(request.mu_max, steps)
@@ -1157,14 +1165,16 @@ class Planner:
             return distance + 1e-3 + penalty
         return 1.0 + 0.02 / max(crossing.score, 1e-3) + 0.05 * distance + penalty
 
-    def _search(self, request: PlanRequest, start_points: list[Point], goal_point: Point, positive_only: bool):
+    def _search(self, request: PlanRequest, start_points: list[Point], goal_point: Point, positive_only: bool,
+                friction_safe: bool = False):
         """Cheapest crossing sequence whose in-shadow paths exist; None when there is none.
 
         Dijkstra over the crossings (nodes) from a start node to a goal node; the edges between
         crossings and their costs are the same for every request and cached per crossing list
         and objective (:meth:`_crossing_edges`); ``positive_only`` keeps the crossings with positive
-        energy margins. Each edge that a leg cannot realise is dropped
-        and the search repeated.
+        energy margins. Each edge that a leg cannot realise (with ``friction_safe``: without a
+        squeeze that lifts a contact with friction up to ``mu_max``) is dropped and the search
+        repeated.
         """
         candidates = self._candidates(request.mu_max, positive_only)
         crossings = candidates.crossings
@@ -1191,7 +1201,8 @@ class Planner:
             if nodes is None:
                 return None
             try:
-                return self._build(request, start_points, goal_point, [crossings[n] for n in nodes[1:-1]])
+                return self._build(request, start_points, goal_point, [crossings[n] for n in nodes[1:-1]],
+                                   friction_safe)
             except _BrokenLeg as broken:
                 removed.add((nodes[broken.leg], nodes[broken.leg + 1]))
         return None
@@ -1233,12 +1244,13 @@ class Planner:
         return successors
 
     def _build(self, request: PlanRequest, start_points: list[Point], goal_point: Point,
-               chosen: list[Crossing]):
+               chosen: list[Crossing], friction_safe: bool = False):
         """Steps, waypoints and holds for a crossing sequence, and the states whose moves are not friction-safe.
 
         Raises:
             _BrokenLeg: leg i (from the i-th node of the search path to the next) cannot be
-                realised inside its shadow, or the model's replay leaves the plan there.
+                realised inside its shadow (with ``friction_safe``: without a squeeze that lifts
+                a contact with friction), or the model's replay leaves the plan there.
         """
         waypoints: list[Point] = list(start_points)
         holds: list[float] = [0.0] * len(start_points)
@@ -1257,8 +1269,10 @@ class Planner:
             found = self._stable_path(state, point, target_point, request.mu_max)
             if found is None:
                 raise _BrokenLeg(leg)
-            path, friction_safe = found
-            if not friction_safe:
+            path, safe = found
+            if not safe:
+                if friction_safe:
+                    raise _BrokenLeg(leg)
                 unsafe_moves.append(state)
             if math.dist(point, target_point) > 1e-9:
                 waypoints += path
@@ -1339,7 +1353,11 @@ class Planner:
         return None if cached is None else (list(cached[0]), cached[1])
 
     def _squeezes_hold(self, state: StateId, points: Sequence[Point], mu_max: float) -> bool:
-        """True when no squeeze along the path through ``points`` lifts a contact of ``state`` with friction."""
+        """True when no squeeze along the path through ``points`` rolls the part out of ``state`` with friction.
+
+        A squeeze rolls it out when it lifts a contact (:func:`_squeeze_lifts_contact`, friction up
+        to ``friction_release_factor * mu_max``) over ``_LIFT_SPAN`` of phi or more without a break.
+        """
         mus = _friction_grid(self.settings.friction_release_factor * mu_max)
         for p, q in zip(points[:-1], points[1:]):
             if abs(q[0] - p[0]) <= 1e-12:
@@ -1348,7 +1366,13 @@ class Planner:
             samples = np.concatenate([[p], samples])
             phi, beta = np.repeat(samples[:, 0], len(mus)), np.repeat(samples[:, 1], len(mus))
             friction = np.tile(mus, len(samples))
-            if _squeeze_lifts_contact(self.part, state, phi, beta, q[0] > p[0], friction).any():
+            lifts = _squeeze_lifts_contact(self.part, state, phi, beta, q[0] > p[0], friction)
+            lifted = np.flatnonzero(np.append(lifts.reshape(len(samples), len(mus)).any(axis=1), False))
+            if lifted.size == 0:
+                continue
+            runs = np.split(lifted, np.flatnonzero(np.diff(lifted) > 1) + 1)     # consecutive lifted samples
+            spans = [abs(samples[min(r[-1] + 1, len(samples) - 1), 0] - samples[max(r[0] - 1, 0), 0]) for r in runs]
+            if max(spans) >= _LIFT_SPAN:
                 return False
         return True
 
