@@ -87,10 +87,11 @@ def _summary(document: dict[str, Any]) -> str:
                 f"{document['trials']} reached the goal, {document['followed_plan']} in the planned states "
                 f"(paper's hardware: {document['paper_hardware']}); {document['elapsed']:.1f} s")
     if kind == "sweep":
-        split = document["split"]
+        split, verified = document["split"], document["verified_split"]
         return (f"{document['part']}: {document['plans']} plans (mu_max {document['mu_max']:g}), robust "
-                f"{split['robust']}, sensitive {split['sensitive']}, other {split['other']}; "
-                f"{len(document['no_plan'])} pairs without a plan; {document['elapsed']:.1f} s")
+                f"{split['robust']}, sensitive {split['sensitive']}, other {split['other']}; friction-verified "
+                f"{sum(verified.values())} (robust {verified['robust']}, sensitive {verified['sensitive']}, other "
+                f"{verified['other']}); {len(document['no_plan'])} pairs without a plan; {document['elapsed']:.1f} s")
     rows = "; ".join(f"{r['bin']}: {r['agree']}/{r['transitions']}" for r in document["by_margin"])
     return (f"{document['transitions']} transitions of {', '.join(document['parts'])} at mu {document['mu']:g}: "
             f"{rows}; clearly positive (>= {document['clear_margin']:g}): {document['clear_agreement']:.1%}; "

@@ -155,6 +155,8 @@ def test_the_simulate_command_writes_json_csv_and_png(tmp_path, capsys):
         assert (tmp_path / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     sweep = json.loads((tmp_path / "sweep_right_triangle.json").read_text())
     assert sweep["plans"] == len(sweep["table"]) and set(sweep["split"]) == {"robust", "sensitive", "other"}
+    assert sum(sweep["verified_split"].values()) == sum(row["friction_verified"] for row in sweep["table"])
+    assert all(row["friction_verified"] == (not row["friction_problems"]) for row in sweep["table"])
     assert (tmp_path / "sweep_right_triangle_table.csv").exists()
     assert main(["simulate", "trial", "--part", "no_such_part"]) == 2
 

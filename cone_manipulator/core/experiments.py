@@ -580,10 +580,15 @@ def friction_sweep(part: Part | None = None, mus: Sequence[float] = SWEEP_MUS, t
             rates[float(mu)] = sum(r.success for r in runs) / len(runs)
         table.append({"plan": plan_id, "transitions": len(plan.transitions),
                       "min_margin": min((s.energy_margin / part.radius for s in plan.transitions), default=0.0),
-                      "success": rates, "label": label_plan(rates)})
-    split = {label: sum(row["label"] == label for row in table) for label in ("robust", "sensitive", "other")}
+                      "success": rates, "label": label_plan(rates), "friction_verified": not plan.friction_problems,
+                      "friction_problems": list(plan.friction_problems)})
+    labels = ("robust", "sensitive", "other")
+    split = {label: sum(row["label"] == label for row in table) for label in labels}
+    verified_split = {label: sum(row["label"] == label and row["friction_verified"] for row in table)
+                      for label in labels}
     return {"experiment": "sweep", "part": part.name, "mu_max": mu_max, "mus": list(map(float, mus)),
             "trials_per_point": trials, "seed": seed, "workers": workers, "plans": len(plans), "split": split,
+            "verified_split": verified_split,
             "table": table, "no_plan": missing, "elapsed": time.perf_counter() - began, "results": results}
 
 
@@ -712,11 +717,11 @@ def write_results(document: dict[str, Any], out_dir: str | Path) -> list[Path]:
         table_path = out / f"{name}_table.csv"
         with table_path.open("w", newline="", encoding="utf-8") as stream:
             writer = csv.writer(stream)
-            writer.writerow(["plan", "label", "transitions", "min_normalised_margin"]
+            writer.writerow(["plan", "label", "friction_verified", "transitions", "min_normalised_margin"]
                             + [f"success_mu_{m:g}" for m in document["mus"]])
             for row in document["table"]:
-                writer.writerow([row["plan"], row["label"], row["transitions"], f"{row['min_margin']:.4f}"]
-                                + [f"{row['success'][m]:.3f}" for m in document["mus"]])
+                writer.writerow([row["plan"], row["label"], row["friction_verified"], row["transitions"],
+                                 f"{row['min_margin']:.4f}"] + [f"{row['success'][m]:.3f}" for m in document["mus"]])
         paths.append(table_path)
     plotters = {"trial": _plot_trial, "sweep": _plot_sweep, "agreement": _plot_agreement}
     png_path = out / f"{name}.png"
