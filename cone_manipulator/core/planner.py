@@ -44,7 +44,13 @@ Choices, and why:
   if the shadow has room for the ramp and the part cannot tip over while it
   slides (:meth:`Planner._flat_start_friction_problem`).
 - Inside a shadow, paths keep ``clearance`` (rad of tilt) from its boundary
-  where the shadow is wide enough, else half its local width.
+  where the shadow is wide enough, else half its local width. With ``mu_max`` >
+  0 a squeeze (phi changing) slides the contacts along the palms against
+  friction, which can lift one (:func:`_squeeze_lifts_contact`) and roll the
+  part out of its state: such a move is replaced by a tilt to where the squeeze
+  lifts nothing, the squeeze, and a tilt back; the search first looks for a
+  crossing sequence whose legs are all safe. A plan that is not friction-verified
+  in any of these ways says why (``Plan.friction_problems``).
 """
 
 from __future__ import annotations
