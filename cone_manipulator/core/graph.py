@@ -62,7 +62,8 @@ from .conventions import Palm, StateId, flush_psi, flush_psis
 from .part import Part
 from .conventions import catch_limit
 from .regions import (BETA_DOMAIN, CURVE_KIND_CODES, PHI_DOMAIN, BoundaryCurve, BoundaryKind, PhiBoundary, Shadow,
-                      Side, compute_shadows, curve_betas, palm_limit_openings, solve_brackets, support_switch_openings)
+                      Side, compute_shadows_in_boxes, curve_betas, palm_limit_openings, solve_brackets,
+                      support_switch_openings)
 
 #: How far past a boundary (rad of the moving joint) an arc is evaluated. Small enough that
 #: the outcome is the one at the boundary itself (except within this of a split point), far
@@ -1319,9 +1320,8 @@ def build_transition_graph(part: Part, limits: DeviceLimits | None = None,
     limits = DeviceLimits() if limits is None else limits
     if not 0.0 < overshoot < 0.5:
         raise ValueError(f"overshoot must be in (0, 0.5) rad, got {overshoot}")
-    domain_shadows = compute_shadows(part, limits.palm_length, PHI_DOMAIN, BETA_DOMAIN)
-    shadows = compute_shadows(part, limits.palm_length, (limits.phi_min, limits.phi_max),
-                              (limits.beta_min, limits.beta_max))
+    domain_shadows, shadows = compute_shadows_in_boxes(part, limits.palm_length, [
+        (PHI_DOMAIN, BETA_DOMAIN), ((limits.phi_min, limits.phi_max), (limits.beta_min, limits.beta_max))])
     arcs = tuple(transition_arcs(domain_shadows, limits, overshoot))
     graph = nx.MultiDiGraph(part=part.name)
     for state in mechanics.all_states(part):

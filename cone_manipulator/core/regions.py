@@ -606,27 +606,23 @@ def palm_limit_openings(part: Part, state: StateId, palm_length: float) -> NDArr
 
 
 class _Envelope:
-    """The candidate bounds of several states, evaluated together (vectorised)."""
+    """The candidate bounds of several owners (a state in a beta range each), evaluated together (vectorised)."""
 
-    def __init__(self, part: Part, states: list[StateId], beta_range: tuple[float, float]) -> None:
+    def __init__(self, part: Part, states: list[StateId], beta_range: list[tuple[float, float]]) -> None:
         self.part, self.states, self.beta_range = part, states, beta_range
+        self.index = np.array([mechanics.state_index(part, state) for state in states], dtype=np.intp)
+        self.beta_low, self.beta_high = np.array(beta_range, dtype=float).reshape(-1, 2).T
 
     def candidates(self, phi: NDArray, owner: NDArray) -> tuple[NDArray, NDArray]:
         """Lower and upper candidate bounds, (4, n) each, rows in the order of ``_LOWER_KINDS``.
 
         ``owner[k]`` is the index (in ``states``) of the state evaluated at ``phi[k]``.
         """
-        slopes = np.empty((4, len(phi)))
-        order = np.argsort(owner, kind="stable")
-        starts = np.flatnonzero(np.diff(owner[order], prepend=-1))
-        for start, end in zip(starts, [*starts[1:], len(order)]):
-            rows = order[start:end]
-            state = self.states[int(owner[rows[0]])]
-            slopes[:, rows] = mechanics.flush_slopes(self.part, state.edge_index, state.palm, phi[rows])
-        left_lower, left_upper, right_lower, right_upper = slope_bounds(tuple(slopes))
+        slopes = mechanics.state_slopes(self.part, self.index[owner], phi)
+        left_lower, left_upper, right_lower, right_upper = slope_bounds(slopes)
         catch = np.asarray(catch_limit(phi), dtype=float)
-        lower = np.stack([-catch, left_lower, right_lower, np.full(phi.shape, self.beta_range[0])])
-        upper = np.stack([catch, left_upper, right_upper, np.full(phi.shape, self.beta_range[1])])
+        lower = np.stack([-catch, left_lower, right_lower, self.beta_low[owner]])
+        upper = np.stack([catch, left_upper, right_upper, self.beta_high[owner]])
         return lower, upper
 
     def interval(self, phi: NDArray, owner: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
@@ -749,17 +745,36 @@ def compute_shadows(part: Part, palm_length: float = math.inf, phi_range: tuple[
     Raises:
         ValueError: an empty range, phi outside (0, pi), or a palm length that is not positive.
     """
-    phi_lo, phi_hi = float(phi_range[0]), float(phi_range[1])
-    beta_lo, beta_hi = float(beta_range[0]), float(beta_range[1])
-    if not 0.0 < phi_lo < phi_hi < math.pi:
-        raise ValueError(f"phi_range must satisfy 0 < min < max < pi, got {phi_range}")
-    if not beta_lo < beta_hi:
-        raise ValueError(f"beta_range must satisfy min < max, got {beta_range}")
+    return compute_shadows_in_boxes(part, palm_length, [(phi_range, beta_range)], states)[0]
+
+
+def compute_shadows_in_boxes(part: Part, palm_length: float,
+                             boxes: list[tuple[tuple[float, float], tuple[float, float]]],
+                             states: list[StateId] | None = None) -> list[dict[StateId, Shadow]]:
+    """:func:`compute_shadows` in several (phi_range, beta_range) boxes at once, one dict per box.
+
+    Every (state, box) is computed as :func:`compute_shadows` computes it alone, all of them in
+    the same vectorised evaluations (the numpy calls' fixed cost is paid once, not per box).
+
+    Raises:
+        ValueError: an empty range, phi outside (0, pi), or a palm length that is not positive.
+    """
+    checked = []
+    for phi_range, beta_range in boxes:
+        phi_lo, phi_hi = float(phi_range[0]), float(phi_range[1])
+        beta_lo, beta_hi = float(beta_range[0]), float(beta_range[1])
+        if not 0.0 < phi_lo < phi_hi < math.pi:
+            raise ValueError(f"phi_range must satisfy 0 < min < max < pi, got {phi_range}")
+        if not beta_lo < beta_hi:
+            raise ValueError(f"beta_range must satisfy min < max, got {beta_range}")
+        checked.append(((phi_lo, phi_hi), (beta_lo, beta_hi)))
     if not palm_length > 0.0:
         raise ValueError(f"palm_length must be positive, got {palm_length}")
     states = mechanics.all_states(part) if states is None else list(states)
-    envelope = _Envelope(part, states, (beta_lo, beta_hi))
-    spans = [_state_spans(part, state, palm_length, (phi_lo, phi_hi)) for state in states]
+    # Owner k: state states[k % len(states)] in box checked[k // len(states)].
+    jobs = [(state, box) for box in checked for state in states]
+    envelope = _Envelope(part, [state for state, _ in jobs], [box[1] for _, box in jobs])
+    spans = [_state_spans(part, state, palm_length, box[0]) for state, box in jobs]
     segments = [_Segment(owner, k, span.on_palm[0], span.on_palm[1], (span.start, span.end), span.end_kinds)
                 for owner, state_spans in enumerate(spans) for k, span in enumerate(state_spans)
                 if span.on_palm is not None]
@@ -781,18 +796,18 @@ def compute_shadows(part: Part, palm_length: float = math.inf, phi_range: tuple[
                                           lower_cuts, upper_cuts))
             k += 1
 
-    pieces = _tag_pieces(part, states, envelope, drafts)
-    by_state: dict[int, list[tuple[ShadowPiece, _PieceDraft]]] = {owner: [] for owner in range(len(states))}
+    pieces = _tag_pieces(part, envelope, drafts)
+    by_owner: dict[int, list[tuple[ShadowPiece, _PieceDraft]]] = {owner: [] for owner in range(len(jobs))}
     for piece, draft in zip(pieces, drafts):
-        by_state[draft.segment.owner].append((piece, draft))
-    boundaries = _phi_boundaries(states, envelope, by_state, spans)
-    return {state: Shadow(part, state, float(palm_length), (phi_lo, phi_hi), (beta_lo, beta_hi),
-                          tuple(piece for piece, _ in by_state[owner]), tuple(boundaries[owner]))
-            for owner, state in enumerate(states)}
+        by_owner[draft.segment.owner].append((piece, draft))
+    boundaries = _phi_boundaries(envelope, by_owner, spans)
+    shadows = [(state, Shadow(part, state, float(palm_length), box[0], box[1],
+                              tuple(piece for piece, _ in by_owner[owner]), tuple(boundaries[owner])))
+               for owner, (state, box) in enumerate(jobs)]
+    return [dict(shadows[n * len(states):(n + 1) * len(states)]) for n in range(len(checked))]
 
 
-def _tag_pieces(part: Part, states: list[StateId], envelope: _Envelope,
-                drafts: list[_PieceDraft]) -> list[ShadowPiece]:
+def _tag_pieces(part: Part, envelope: _Envelope, drafts: list[_PieceDraft]) -> list[ShadowPiece]:
     """Split each piece's lower and upper boundary where the bounding condition changes, and tag it."""
     cut_sets = []
     for draft in drafts:
@@ -809,11 +824,12 @@ def _tag_pieces(part: Part, states: list[StateId], envelope: _Envelope,
     _, _, lower_index, upper_index = envelope.interval(middles, owners)
     pieces, k = [], 0
     for n, draft in enumerate(drafts):
-        state, span = states[draft.segment.owner], draft.segment.span
+        owner, span = draft.segment.owner, draft.segment.span
+        state = envelope.states[owner]
         sides = []
         for side, cuts, index in ((Side.LOWER, cut_sets[2 * n], lower_index),
                                   (Side.UPPER, cut_sets[2 * n + 1], upper_index)):
-            level = envelope.beta_range[0] if side is Side.LOWER else envelope.beta_range[1]
+            level = envelope.beta_range[owner][0 if side is Side.LOWER else 1]
             curves: list[BoundaryCurve] = []
             for a, b in zip(cuts[:-1], cuts[1:]):
                 kind = _LOWER_KINDS[int(index[k])]
@@ -830,8 +846,7 @@ def _tag_pieces(part: Part, states: list[StateId], envelope: _Envelope,
 MIN_BOUNDARY_LENGTH = 1e-9
 
 
-def _phi_boundaries(states: list[StateId], envelope: _Envelope,
-                    by_state: dict[int, list[tuple[ShadowPiece, _PieceDraft]]],
+def _phi_boundaries(envelope: _Envelope, by_owner: dict[int, list[tuple[ShadowPiece, _PieceDraft]]],
                     spans: list[list[_Span]]) -> dict[int, list[PhiBoundary]]:
     """The vertical boundary segments at the ends of the pieces.
 
@@ -840,7 +855,7 @@ def _phi_boundaries(states: list[StateId], envelope: _Envelope,
     the same phi, tagged with the condition that bounds the neighbour there.
     """
     ends = []           # (owner, phi, side, kind or None, span, neighbour span or None)
-    for owner, pieces in by_state.items():
+    for owner, pieces in by_owner.items():
         for piece, draft in pieces:
             seg = draft.segment
             for closes, phi, side, kind, step in ((draft.start_closes, draft.start, Side.PHI_LOW, seg.end_kinds[0], -1),
@@ -856,7 +871,7 @@ def _phi_boundaries(states: list[StateId], envelope: _Envelope,
                     else:
                         kind = BoundaryKind.PALM_LIMIT
                 ends.append((owner, phi, side, kind, seg.span, neighbour))
-    result: dict[int, list[PhiBoundary]] = {owner: [] for owner in by_state}
+    result: dict[int, list[PhiBoundary]] = {owner: [] for owner in by_owner}
     if not ends:
         return result
     owners = np.array([e[0] for e in ends] * 2)
@@ -867,7 +882,7 @@ def _phi_boundaries(states: list[StateId], envelope: _Envelope,
     count = len(ends)
     for n, (owner, phi, side, kind, _, neighbour) in enumerate(ends):
         lo, hi = float(low[n]), float(high[n])
-        state = states[owner]
+        state = envelope.states[owner]
         if hi - lo <= MIN_BOUNDARY_LENGTH:
             continue
         if neighbour is None:
