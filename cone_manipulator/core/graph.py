@@ -478,7 +478,7 @@ def _monotone_pieces(curves: list[BoundaryCurve]) -> list[list[tuple[float, floa
     """
     if not curves:
         return []
-    table = _CurveTable(curves)
+    table = _Curves(curves)
     start, end = np.array([c.phi_start for c in curves]), np.array([c.phi_end for c in curves])
     step = np.minimum(_DERIVATIVE_STEP, 0.25 * (end - start))
 
@@ -505,7 +505,7 @@ def _monotone_pieces(curves: list[BoundaryCurve]) -> list[list[tuple[float, floa
     return result
 
 
-class _CurveTable:
+class _Curves:
     """Boundary curves as arrays, evaluated together (None stands for a vertical boundary: not evaluated)."""
 
     def __init__(self, curves: list[BoundaryCurve | None]) -> None:
@@ -517,11 +517,12 @@ class _CurveTable:
         self.upper = np.array([c is not None and c.side is Side.UPPER for c in curves])
         self.span = np.array([(0.0, math.pi) if c is None else c.span for c in curves]).reshape(-1, 2)
         self.level = np.array([0.0 if c is None else c.level for c in curves])
+        self.other_vertex = np.array([0 if c is None else c.other_vertex for c in curves], dtype=np.intp)
 
     def betas(self, index: NDArray, phi: NDArray) -> NDArray:
         """Curves ``index``'s beta at ``phi`` (elementwise; see :meth:`BoundaryCurve.beta`)."""
         return curve_betas(self.part, self.state[index], self.kind[index], self.upper[index], phi,
-                           self.span[index, 0], self.span[index, 1], self.level[index])
+                           self.span[index, 0], self.span[index, 1], self.other_vertex[index], self.level[index])
 
 
 #: Runs of one outcome narrower than this (rad of the path parameter) are slivers at a
@@ -602,7 +603,7 @@ class _Paths:
         self.step = np.where([p.motion in (Motion.TILT_UP, Motion.OPEN) for p in paths], overshoot, -overshoot)
         curves = [None if isinstance(p.boundary, PhiBoundary) else p.boundary for p in paths]
         self.phi_fixed = np.array([p.boundary.phi if c is None else 0.0 for p, c in zip(paths, curves)])
-        self.curves = _CurveTable(curves)
+        self.curves = _Curves(curves)
         self.u_start = np.array([p.u_start for p in paths])
         self.u_end = np.array([p.u_end for p in paths])
         low, high = np.minimum(self.u_start, self.u_end), np.maximum(self.u_start, self.u_end)

@@ -462,17 +462,18 @@ def flush_slopes(part: Part, edge_index: int, palm: Palm | str,
     return _flush(geo, cand, np.asarray(phi, dtype=float)).slopes
 
 
-def flush_slope_levels(part: Part, state: StateId, phi: ArrayLike, right: ArrayLike,
+def flush_slope_levels(part: Part, index: ArrayLike, phi: ArrayLike, right: ArrayLike,
                        other_vertex: ArrayLike) -> NDArray[np.float64]:
-    """``atan(-b/a)`` of the left (or, where ``right``, the right) flush slope of :func:`flush_slopes` at phi.
+    """``atan(-b/a)`` of the left (or, where ``right``, the right) flush slope of :func:`state_slopes` at phi.
 
-    The beta at which that slope vanishes: a bound of condition 2 (regions.slope_bounds). The
-    other palm's contact is given, hull vertex ``other_vertex`` (per phi; constant over a smooth
-    span of phi, where it is what :func:`flush_slopes` finds), instead of being searched for.
-    Vectorised (broadcast) over phi, right and other_vertex.
+    The beta at which that slope vanishes: a bound of condition 2 (regions.slope_bounds), for
+    states ``index`` (indices into :func:`all_states`). The other palm's contact is given, hull
+    vertex ``other_vertex`` (constant over a smooth span of phi, where it is what
+    :func:`flush_slopes` finds), instead of being searched for. Vectorised (broadcast) over
+    index, phi, right and other_vertex.
     """
     geo = _geometry(part)
-    cand = _resolve(part, state)
+    cand = np.asarray(index, dtype=np.intp)
     flat = geo.row_offset[cand] + np.asarray(other_vertex, dtype=np.intp)
     cos_phi, sin_phi, two_cos, two_sin = _trig(np.asarray(phi, dtype=float))
     along_other = geo.x_flat[flat] * cos_phi + geo.y_flat[flat] * sin_phi

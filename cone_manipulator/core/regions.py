@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import mechanics
-from .conventions import StateId, catch_limit, flush_psi, palm_normal, wrap_angle
+from .conventions import Palm, StateId, catch_limit, flush_psi, palm_normal, wrap_angle
 from .part import Part
 
 #: Margin (rad) kept from the hinge's mathematical range (0, pi): the joint domain.
@@ -193,6 +193,7 @@ class BoundaryCurve:
         side: LOWER or UPPER.
         phi_start, phi_end: the curve's phi interval.
         span: the smooth span (rad) of phi the curve's closed form holds in.
+        other_vertex: the hull vertex on the other palm over the span (a slope curve's closed form takes it).
         level: the constant beta of a DEVICE_LIMIT curve.
     """
 
@@ -203,6 +204,7 @@ class BoundaryCurve:
     phi_start: float
     phi_end: float
     span: tuple[float, float]
+    other_vertex: int
     level: float = 0.0
 
     def beta(self, phi: ArrayLike) -> NDArray[np.float64]:
@@ -211,7 +213,7 @@ class BoundaryCurve:
         Its closed form, which extends past [phi_start, phi_end] within the smooth span.
         """
         return curve_betas(self.part, mechanics.state_index(self.part, self.state), CURVE_KIND_CODES[self.kind],
-                           self.side is Side.UPPER, phi, self.span[0], self.span[1], self.level)
+                           self.side is Side.UPPER, phi, self.span[0], self.span[1], self.other_vertex, self.level)
 
     @property
     def phi_mid(self) -> float:
@@ -249,25 +251,24 @@ CURVE_KIND_CODES = {BoundaryKind.CATCH: 0, BoundaryKind.LEFT_SLOPE: 1, BoundaryK
 
 
 def curve_betas(part: Part, state_index: ArrayLike, kind: ArrayLike, upper: ArrayLike, phi: ArrayLike,
-                span_low: ArrayLike, span_high: ArrayLike, level: ArrayLike) -> NDArray[np.float64]:
+                span_low: ArrayLike, span_high: ArrayLike, other_vertex: ArrayLike,
+                level: ArrayLike) -> NDArray[np.float64]:
     """Closed forms of many boundary curves' beta at ``phi`` (elementwise, broadcast; phi clamped into the span).
 
     Curve k is of state ``all_states(part)[state_index[k]]``, of kind ``kind[k]`` (see
     :data:`CURVE_KIND_CODES`), an upper curve where ``upper[k]``, in the smooth span
-    [span_low[k], span_high[k]], at constant ``level[k]`` for a DEVICE_LIMIT curve.
+    [span_low[k], span_high[k]] with hull vertex ``other_vertex[k]`` on the other palm, at
+    constant ``level[k]`` for a DEVICE_LIMIT curve. A slope curve is where its one-sided
+    slope vanishes (see :func:`slope_bounds`).
     """
     phi = np.asarray(phi, dtype=float)
     kind = np.asarray(kind)
     inside = np.clip(phi, np.asarray(span_low) + SPAN_INSET, np.asarray(span_high) - SPAN_INSET)
-    a_left, b_left, a_right, b_right = mechanics.state_slopes(part, state_index, inside)
-    left = kind == CURVE_KIND_CODES[BoundaryKind.LEFT_SLOPE]
-    a, b = np.where(left, a_left, a_right), np.where(left, b_left, b_right)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        slope_zero = np.arctan(-b / a)        # where the slope vanishes (see slope_bounds)
-    catch = np.where(upper, 1.0, -1.0) * np.asarray(catch_limit(phi), dtype=float)
-    return np.select([kind == CURVE_KIND_CODES[BoundaryKind.CATCH],
-                      kind == CURVE_KIND_CODES[BoundaryKind.DEVICE_LIMIT]],
-                     [catch, np.broadcast_to(level, phi.shape)], slope_zero)
+    slope_zero = mechanics.flush_slope_levels(part, state_index, inside,
+                                              kind == CURVE_KIND_CODES[BoundaryKind.RIGHT_SLOPE], other_vertex)
+    catch = np.asarray(catch_limit(phi), dtype=float)
+    return np.where(kind == CURVE_KIND_CODES[BoundaryKind.CATCH], np.where(upper, catch, -catch),
+                    np.where(kind == CURVE_KIND_CODES[BoundaryKind.DEVICE_LIMIT], level, slope_zero))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -300,27 +301,25 @@ class ShadowPiece:
         return result[0], result[1]
 
 
-class _CurveTable:
+class _ShadowCells:
     """A shadow's boundary curves as arrays over cells of phi: its bounds at many phis in a few numpy calls.
 
     The cells partition the phi axis (one starts at each curve start, after each piece a cell
     with no curves); in a cell, phi has the same lower and the same upper curve, the ones
     :meth:`Shadow.beta_bounds` takes: those of the first piece containing phi and, in it, the
     last curve containing it (:meth:`ShadowPiece.bounds` lets a later curve overwrite an
-    earlier one at their shared end). A slope curve's other palm contact vertex is constant
-    over its smooth span, so the table holds it (:func:`mechanics.flush_slope_levels`).
+    earlier one at their shared end). The curves are evaluated by :func:`curve_betas`.
     """
 
-    #: Rows of ``cells``: curve code, side sign, DEVICE_LIMIT level, the span clip's ends, the curve's ends, and
-    #: the other palm's contact vertex over the span.
-    CODE, SIGN, LEVEL, INSET_LOW, INSET_HIGH, CURVE_START, CURVE_END, OTHER_VERTEX = range(8)
-    #: Codes of the curves' kinds, and of the cells outside the shadow.
-    CATCH, LEFT_SLOPE, RIGHT_SLOPE, DEVICE = (CURVE_KIND_CODES[kind] for kind in (
-        BoundaryKind.CATCH, BoundaryKind.LEFT_SLOPE, BoundaryKind.RIGHT_SLOPE, BoundaryKind.DEVICE_LIMIT))
+    #: Rows of ``cells``: curve code, upper curve (1.0) or lower (0.0), DEVICE_LIMIT level, the smooth span's
+    #: ends, the other palm's contact vertex over the span, the curve's ends.
+    CODE, UPPER, LEVEL, SPAN_LOW, SPAN_HIGH, OTHER_VERTEX, CURVE_START, CURVE_END = range(8)
+    #: Code of the cells outside the shadow.
     NONE = len(CURVE_KIND_CODES)
 
-    def __init__(self, pieces: tuple[ShadowPiece, ...]) -> None:
-        outside = [float(self.NONE), 0.0, 0.0, 1.0, 1.0, math.inf, -math.inf, 0.0]     # contains no phi
+    def __init__(self, part: Part, state: StateId, pieces: tuple[ShadowPiece, ...]) -> None:
+        self.part, self.state_index = part, mechanics.state_index(part, state)
+        outside = [float(self.NONE), 0.0, 0.0, 1.0, 1.0, 0.0, math.inf, -math.inf]     # contains no phi
         starts: list[float] = []
         columns: list[list[list[float]]] = []           # per cell: the rows for the lower, the upper curve
         taken = -math.inf                                 # phis up to here belong to an earlier piece
@@ -329,9 +328,8 @@ class _CurveTable:
                 rows = []
                 for curves in (piece.lower, piece.upper):
                     c = [c for c in curves if c.phi_start <= x][-1]
-                    rows.append([float(CURVE_KIND_CODES[c.kind]), -1.0 if c.side is Side.LOWER else 1.0, c.level,
-                                 c.span[0] + SPAN_INSET, c.span[1] - SPAN_INSET, c.phi_start, c.phi_end,
-                                 float(_other_vertex(c))])
+                    rows.append([float(CURVE_KIND_CODES[c.kind]), float(c.side is Side.UPPER), c.level, c.span[0],
+                                 c.span[1], float(c.other_vertex), c.phi_start, c.phi_end])
                 starts.append(max(x, float(np.nextafter(taken, math.inf))))
                 columns.append(rows)
             taken = max(taken, piece.phi_end)
@@ -341,23 +339,14 @@ class _CurveTable:
         self.starts = np.array(starts)
         self.cells = np.array(columns).transpose(2, 1, 0)          # (row, side, cell)
 
-    def bounds(self, part: Part, state: StateId, phi: NDArray) -> NDArray[np.float64]:
+    def bounds(self, phi: NDArray) -> NDArray[np.float64]:
         """(2, n): the lower and the upper bound at the phis ``phi`` (n,) (NaN outside the shadow)."""
         # Before the first cell, and NaN, index the last cell: outside the shadow.
-        code, sign, level, low, high, start, end, vertex = \
+        code, upper, level, span_low, span_high, vertex, start, end = \
             self.cells[:, :, np.searchsorted(self.starts, phi, side="right") - 1]
-        values = mechanics.flush_slope_levels(part, state, np.clip(phi, low, high), code == self.RIGHT_SLOPE, vertex)
-        values = np.where(code == self.CATCH, sign * np.asarray(catch_limit(phi), dtype=float),
-                          np.where(code == self.DEVICE, level, values))
+        values = curve_betas(self.part, self.state_index, code, upper > 0.0, phi, span_low, span_high,
+                             vertex.astype(np.intp), level)
         return np.where((phi >= start) & (phi <= end), values, np.nan)
-
-
-def _other_vertex(curve: BoundaryCurve) -> int:
-    """The other palm's contact vertex of ``curve``'s state over its smooth span (0 for CATCH, DEVICE_LIMIT)."""
-    if curve.kind not in (BoundaryKind.LEFT_SLOPE, BoundaryKind.RIGHT_SLOPE):
-        return 0
-    middle = float(_inside(0.5 * (curve.span[0] + curve.span[1]), curve.span))
-    return mechanics.rest_pose(curve.part, curve.state, middle, 0.0).placement.other_vertex
 
 
 @dataclass(frozen=True, eq=False)
@@ -405,19 +394,19 @@ class Shadow:
         """(lower, upper) beta bounds of the shadow at ``phi`` (vectorised; NaN where it is empty).
 
         Those of the first piece containing phi (:meth:`ShadowPiece.bounds`), evaluated for
-        all phis and curves at once from the shadow's curve table.
+        all phis and curves at once from the shadow's cells (:class:`_ShadowCells`).
         """
         phi = np.asarray(phi, dtype=float)
-        table = self._curve_table
-        if table is None:
+        cells = self._cells
+        if cells is None:
             return np.full(phi.shape, np.nan), np.full(phi.shape, np.nan)
-        lower, upper = table.bounds(self.part, self.state, phi.ravel())
+        lower, upper = cells.bounds(phi.ravel())
         return lower.reshape(phi.shape), upper.reshape(phi.shape)
 
     @cached_property
-    def _curve_table(self) -> "_CurveTable | None":
+    def _cells(self) -> "_ShadowCells | None":
         """The pieces and curves as arrays (None when the shadow is empty)."""
-        return _CurveTable(self.pieces) if self.pieces else None
+        return _ShadowCells(self.part, self.state, self.pieces) if self.pieces else None
 
     def contains(self, phi: ArrayLike, beta: ArrayLike) -> NDArray[np.bool_]:
         """True where (phi, beta) lies strictly inside the shadow (vectorised)."""
@@ -822,6 +811,8 @@ def _tag_pieces(part: Part, envelope: _Envelope, drafts: list[_PieceDraft]) -> l
     middles = np.concatenate([0.5 * (np.array(c[:-1]) + np.array(c[1:])) for c in cut_sets])
     owners = np.concatenate([np.full(len(c) - 1, drafts[n // 2].segment.owner) for n, c in enumerate(cut_sets)])
     _, _, lower_index, upper_index = envelope.interval(middles, owners)
+    other_vertices = _other_vertices(part, [envelope.states[d.segment.owner] for d in drafts],
+                                     [d.segment.span for d in drafts])
     pieces, k = [], 0
     for n, draft in enumerate(drafts):
         owner, span = draft.segment.owner, draft.segment.span
@@ -836,10 +827,22 @@ def _tag_pieces(part: Part, envelope: _Envelope, drafts: list[_PieceDraft]) -> l
                 k += 1
                 if curves and curves[-1].kind is kind:      # a switch between ties of one condition
                     a = curves.pop().phi_start
-                curves.append(BoundaryCurve(part, state, kind, side, a, b, span, level))
+                curves.append(BoundaryCurve(part, state, kind, side, a, b, span, int(other_vertices[n]), level))
             sides.append(tuple(curves))
         pieces.append(ShadowPiece(draft.start, draft.end, sides[0], sides[1]))
     return pieces
+
+
+def _other_vertices(part: Part, states: list[StateId], spans: list[tuple[float, float]]) -> NDArray[np.intp]:
+    """The other palm's contact vertex of each state over its smooth span (at the span's middle; vectorised)."""
+    if not states:
+        return np.zeros(0, dtype=np.intp)
+    middle = np.array([_inside(0.5 * (span[0] + span[1]), span) for span in spans])
+    alpha = np.array([state.edge_normal_angle for state in states])
+    left = np.array([state.palm is Palm.LEFT for state in states])
+    psi = np.where(left, flush_psi(alpha, Palm.LEFT, middle), flush_psi(alpha, Palm.RIGHT, middle))
+    on_left, on_right = mechanics.support_vertices(part, middle, psi)
+    return np.where(left, on_right, on_left)
 
 
 #: Vertical boundary segments shorter than this (rad) are left out.
