@@ -15,8 +15,8 @@ from cone_manipulator import figures
 from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import flush_psi
 from cone_manipulator.core.graph import (HINGE_CROSSING_REASON, ArcOutcome, DeviceLimits, Motion,
-                                         build_transition_graph, corner_arcs, fall_crosses_hinge,
-                                         falls_cross_hinge, transition_arcs)
+                                         build_transition_graph, corner_arcs, falls_cross_hinge,
+                                         transition_arcs)
 from cone_manipulator.core.mechanics import Condition, check_state
 from cone_manipulator.core.part import load_parts_library, make_part
 from cone_manipulator.core.regions import BoundaryKind, compute_shadow
@@ -191,7 +191,8 @@ def test_hinge_crossing_means_a_vertex_passes_through_the_hinge(example_graph):
         psi = psi_start + fall.direction * travel * np.linspace(0.001, 0.999, 4000)
         left, right = mechanics.support_vertices(part, phi, psi)
         through_hinge = bool(np.any(left == right))
-        assert through_hinge == fall_crosses_hinge(part, phi, psi_start, fall.target_theta - beta, fall.direction)
+        assert through_hinge == bool(falls_cross_hinge(part, phi, psi_start, fall.target_theta - beta,
+                                                       fall.direction))
         seen.add(through_hinge)
     assert seen == {True, False}
 
@@ -206,7 +207,8 @@ def test_hinge_crossing_of_many_falls_at_once_is_each_fall_alone():
     for p, a, b, d in zip(phi, start, target, direction):
         two_pi, extent = 2 * math.pi, ((b - a) * d) % (2 * math.pi)
         crossed = False
-        for _, arc_start, length in corner_arcs(part, p):       # the definition, one corner arc at a time
+        starts, lengths = corner_arcs(part, p)
+        for arc_start, length in zip(starts[lengths > 0.0], lengths[lengths > 0.0]):     # one corner arc at a time
             begin = ((arc_start - a) if d > 0 else (a - (arc_start + length))) % two_pi
             crossed |= (0.0 if begin > two_pi - 1e-9 else begin) + length <= extent + 1e-9
         alone.append(crossed)
@@ -227,9 +229,8 @@ def test_event_roots_are_found_at_jumps_too():
 
 def test_corner_arcs_exist_only_when_the_cone_is_wider_than_the_vertex():
     part = LIBRARY["rectangle_2to1"]          # right angles everywhere
-    assert corner_arcs(part, math.pi / 2 - 0.01) == []
-    arcs = corner_arcs(part, math.pi / 2 + 0.2)
-    assert len(arcs) == 4 and all(length == pytest.approx(0.2) for _, _, length in arcs)
+    assert not np.any(corner_arcs(part, math.pi / 2 - 0.01)[1] > 0.0)
+    assert corner_arcs(part, math.pi / 2 + 0.2)[1] == pytest.approx([0.2] * 4)
 
 
 def test_conformance_exits_match_the_tilt_arcs():

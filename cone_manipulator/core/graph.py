@@ -223,44 +223,36 @@ HINGE_CROSSING_REASON = "the part slides over the hinge from one palm to the oth
 # ----------------------------------------------------------------------------------------------
 # Hinge crossing.
 
-def corner_arcs(part: Part, phi: float) -> list[tuple[int, float, float]]:
+def corner_arcs(part: Part, phi: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Orientation intervals in which one hull vertex touches both palm lines (it sits in the hinge).
 
-    Returns ``(vertex, psi_start, length)``: vertex ``i`` (between edges i-1 and i) is the
-    support point of both palms for psi in [psi_start, psi_start + length], from the flush
-    orientation of edge i on the right palm to that of edge i-1 on the left palm. It exists
-    when the cone's opening exceeds the part's interior angle at the vertex.
+    Returns ``(psi_start, length)``, each of shape ``phi.shape + (vertex_count,)``: vertex ``i``
+    (between edges i-1 and i) is the support point of both palms for psi in [psi_start,
+    psi_start + length], from the flush orientation of edge i on the right palm to that of
+    edge i-1 on the left palm. It exists (length > 0) where the cone's opening exceeds the
+    part's interior angle at the vertex.
     """
+    phi = np.asarray(phi, dtype=float)[..., None]
     alpha = part.edge_normal_angles
     exterior = np.mod(alpha - np.roll(alpha, 1), 2.0 * math.pi)      # turn at vertex i
-    length = exterior - (math.pi - phi)
-    arcs = []
-    for vertex in np.flatnonzero(length > 0.0):
-        start = float(flush_psi(alpha[vertex], Palm.RIGHT, phi))
-        arcs.append((int(vertex), start, float(length[vertex])))
-    return arcs
+    return flush_psi(alpha, Palm.RIGHT, phi), exterior - (math.pi - phi)
 
 
 def falls_cross_hinge(part: Part, phi: ArrayLike, psi_start: ArrayLike, psi_target: ArrayLike,
                       direction: ArrayLike) -> NDArray[np.bool_]:
-    """:func:`fall_crosses_hinge` for many falls at once (vectorised, broadcast over the arguments)."""
-    phi, psi_start, psi_target, direction = (np.asarray(x, dtype=float)[..., None] for x in np.broadcast_arrays(
-        np.asarray(phi, dtype=float), np.asarray(psi_start, dtype=float), np.asarray(psi_target, dtype=float),
-        np.asarray(direction, dtype=float)))
+    """True where a fall from ``psi_start`` to ``psi_target`` (sense ``direction``) traverses a corner arc.
+
+    Vectorised, broadcast over the arguments; see :func:`corner_arcs`.
+    """
+    phi, psi_start, psi_target, direction = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (
+        phi, psi_start, psi_target, direction)))
+    start, length = corner_arcs(part, phi)
+    psi_start, psi_target, direction = psi_start[..., None], psi_target[..., None], direction[..., None]
     two_pi = 2.0 * math.pi
-    alpha = part.edge_normal_angles
-    # The corner arcs of corner_arcs(), for every vertex (length <= 0: no corner arc).
-    length = np.mod(alpha - np.roll(alpha, 1), two_pi) - (math.pi - phi)
-    start = flush_psi(alpha, Palm.RIGHT, phi)
     extent = np.mod((psi_target - psi_start) * direction, two_pi)
     begin = np.mod(np.where(direction > 0, start - psi_start, psi_start - (start + length)), two_pi)
     begin = np.where(begin > two_pi - 1e-9, 0.0, begin)
     return np.any((length > 0.0) & (begin + length <= extent + 1e-9), axis=-1)
-
-
-def fall_crosses_hinge(part: Part, phi: float, psi_start: float, psi_target: float, direction: int) -> bool:
-    """True when a fall from ``psi_start`` to ``psi_target`` (sense ``direction``) traverses a corner arc."""
-    return bool(falls_cross_hinge(part, phi, psi_start, psi_target, direction))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -449,7 +441,8 @@ def _section_roots(func: Callable[[NDArray, NDArray], NDArray], low: NDArray, hi
 
     ``func(x, index)`` gives the functions of brackets ``index`` at ``x``. k-section: each
     round evaluates :data:`ROOT_SECTIONS` interior points of every bracket still wider
-    than ``tolerance`` and keeps the first part over which the sign changes. A jump (an
+    than ``tolerance`` and keeps the first part over which the sign changes; the root is the
+    middle of the last part (so always a point of the bracket, never NaN). A jump (an
     event function's slope jumps at a support switch) is found like a root, in
     log_4(width / tolerance) rounds; Illinois (:func:`regions.solve_brackets`) needs
     several times more there, and every round is a vectorised evaluation of all brackets.
@@ -718,7 +711,7 @@ class _Samples:
 
 
 class _Events(NamedTuple):
-    """Where the outcome along a path may change: at ``root`` (NaN: none found), bracketed by [low, high].
+    """Where the outcome along a path may change: at ``root``, bracketed by [low, high].
 
     ``row`` is the event function (_FIXED for a phi event, low == high == root); a
     ``margin_only`` event can change the fall's margin only, not its outcome or target.
@@ -893,29 +886,27 @@ class _ArcFinder:
     def _outcome_roots(self, active: NDArray[np.intp]) -> _Events:
         """The events of paths ``active`` that can change the outcome."""
         events = self.events
-        return events.select(~events.margin_only & np.isin(events.path, active) & ~np.isnan(events.root))
+        return events.select(~events.margin_only & np.isin(events.path, active))
 
     # -- sampling --------------------------------------------------------------------------------
 
     def _sample_gaps(self, active: NDArray[np.intp]) -> None:
         """Between two samples with one outcome and several events, sample the gaps between the events."""
         samples = self.samples
-        events = self.events.select(~self.events.margin_only & np.isin(self.events.path, active))
-        # An event lies at its root (the middle of its bracket where none was found).
-        centre = np.where(np.isnan(events.root), 0.5 * (events.low + events.high), events.root)
-        order = np.lexsort((centre, events.path))
-        path, centre = events.path[order], centre[order]
-        right = _locate(samples.path, samples.u, path, centre)
+        events = self._outcome_roots(active)
+        order = np.lexsort((events.root, events.path))
+        path, root = events.path[order], events.root[order]
+        right = _locate(samples.path, samples.u, path, root)
         left = right - 1
         valid = (left >= 0) & (right < len(samples.path))
         left, right = np.where(valid, left, 0), np.where(valid, right, 0)
         key = samples.falls.key
-        valid &= ((samples.path[left] == path) & (samples.path[right] == path) & (samples.u[left] < centre)
-                  & (centre < samples.u[right]) & (key[left] == key[right]))
-        path, centre, left = path[valid], centre[valid], left[valid]
+        valid &= ((samples.path[left] == path) & (samples.path[right] == path) & (samples.u[left] < root)
+                  & (root < samples.u[right]) & (key[left] == key[right]))
+        path, root, left = path[valid], root[valid], left[valid]
         # (Events at one place have no gap: its middle would be the degenerate placement at the event.)
-        pair = np.flatnonzero((left[:-1] == left[1:]) & (centre[1:] - centre[:-1] > 2.0 * EVENT_PROBE))
-        samples.add(path[pair], 0.5 * (centre[pair] + centre[pair + 1]))
+        pair = np.flatnonzero((left[:-1] == left[1:]) & (root[1:] - root[:-1] > 2.0 * EVENT_PROBE))
+        samples.add(path[pair], 0.5 * (root[pair] + root[pair + 1]))
 
     def _resolve(self, active: NDArray[np.intp]) -> None:
         """Locate every change of outcome between neighbouring samples of paths ``active``.
@@ -1064,7 +1055,7 @@ def _margin_ranges(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, firs
     run_of = np.repeat(np.arange(runs), lengths)
     mine = samples.falls.key[index] == run_key[run_of]
     run_of, index = run_of[mine], index[mine]
-    events = finder.events.select(~np.isnan(finder.events.root))
+    events = finder.events
     at = _locate(run_path, u0, events.path, events.root) - 1
     valid = at >= 0
     at = np.where(valid, at, 0)
