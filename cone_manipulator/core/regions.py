@@ -558,9 +558,12 @@ def _on_palm_interval(part: Part, state: StateId, start: float, end: float,
     return ((low, high), kinds) if high - low > MIN_SPAN else (None, [None, None])
 
 
-def _state_spans(part: Part, state: StateId, palm_length: float, phi_range: tuple[float, float]) -> list[_Span]:
-    """The smooth spans of a state within ``phi_range``, with condition 3's interval in each."""
-    switches = support_switch_openings(part, state)
+def _state_spans(part: Part, state: StateId, palm_length: float, phi_range: tuple[float, float],
+                 switches: NDArray[np.float64]) -> list[_Span]:
+    """The smooth spans of a state within ``phi_range``, with condition 3's interval in each.
+
+    ``switches``: the state's :func:`support_switch_openings`.
+    """
     low, high = phi_range
     cuts = np.concatenate([[low], switches[(switches > low) & (switches < high)], [high]]).tolist()
     spans = []
@@ -583,7 +586,7 @@ def palm_limit_openings(part: Part, state: StateId, palm_length: float) -> NDArr
     if math.isinf(palm_length):
         return np.zeros(0)
     merged: list[list[float]] = []
-    for span in _state_spans(part, state, palm_length, PHI_DOMAIN):
+    for span in _state_spans(part, state, palm_length, PHI_DOMAIN, support_switch_openings(part, state)):
         if span.on_palm is None:
             continue
         if merged and abs(span.on_palm[0] - merged[-1][1]) <= ROOT_TOLERANCE:
@@ -705,9 +708,9 @@ def _grid(start: float, end: float) -> NDArray[np.float64]:
     return np.linspace(start + inset, end - inset, count)
 
 
-def _inside(phi: ArrayLike, span: tuple[float, float]) -> NDArray:
+def _inside(phi: float, span: tuple[float, float]) -> float:
     """Phi moved just inside a smooth span (where the other palm's contact vertex is unambiguous)."""
-    return np.clip(phi, span[0] + SPAN_INSET, span[1] - SPAN_INSET)
+    return min(max(phi, span[0] + SPAN_INSET), span[1] - SPAN_INSET)
 
 
 @dataclass
@@ -763,7 +766,8 @@ def compute_shadows_in_boxes(part: Part, palm_length: float,
     # Owner k: state states[k % len(states)] in box checked[k // len(states)].
     jobs = [(state, box) for box in checked for state in states]
     envelope = _Envelope(part, [state for state, _ in jobs], [box[1] for _, box in jobs])
-    spans = [_state_spans(part, state, palm_length, box[0]) for state, box in jobs]
+    switches = {state: support_switch_openings(part, state) for state in states}
+    spans = [_state_spans(part, state, palm_length, box[0], switches[state]) for state, box in jobs]
     segments = [_Segment(owner, k, span.on_palm[0], span.on_palm[1], (span.start, span.end), span.end_kinds)
                 for owner, state_spans in enumerate(spans) for k, span in enumerate(state_spans)
                 if span.on_palm is not None]
@@ -837,7 +841,7 @@ def _other_vertices(part: Part, states: list[StateId], spans: list[tuple[float, 
     """The other palm's contact vertex of each state over its smooth span (at the span's middle; vectorised)."""
     if not states:
         return np.zeros(0, dtype=np.intp)
-    middle = np.array([_inside(0.5 * (span[0] + span[1]), span) for span in spans])
+    middle = np.array([_inside(0.5 * (low + high), (low, high)) for low, high in spans])
     alpha = np.array([state.edge_normal_angle for state in states])
     left = np.array([state.palm is Palm.LEFT for state in states])
     psi = np.where(left, flush_psi(alpha, Palm.LEFT, middle), flush_psi(alpha, Palm.RIGHT, middle))
