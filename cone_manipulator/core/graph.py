@@ -1119,21 +1119,30 @@ def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sig
     """Largest ``sign * margin`` of runs near their best sample x (values f: sign * margin), all together.
 
     Search ``mode`` _PARABOLIC (both sides smooth, a < x < b): safeguarded successive
-    parabolic interpolation (the parabola's vertex when it lies inside the bracket, a
-    golden-section step into the larger side otherwise). _PROBE (an event, a jump, on
-    one side; a = x is the best sample, b its smooth neighbour): if the margin falls
-    away from a, a is the extreme; otherwise golden-section steps towards it until a
-    point beats it (then parabolic interpolation on the bracket found), or the interval
-    is small. _DONE: x is the extreme. A step whose fall has another outcome ends the
-    search. One round evaluates one point of every search.
+    parabolic interpolation as in Brent's method (the vertex of the parabola through the
+    three best points x, w, v when it lies inside the bracket, a golden-section step into
+    the larger side otherwise), until the vertex is within :data:`MARGIN_TOLERANCE` of x
+    or the bracket is narrower than that. _PROBE (an event, a jump, on one side; a = x is
+    the best sample, b its smooth neighbour): if the margin falls away from a, a is the
+    extreme; otherwise golden-section steps towards it until a point beats it (then
+    parabolic interpolation on the bracket found), or the interval is small. _DONE: x is
+    the extreme. A step whose fall has another outcome ends the search. One round
+    evaluates one point of every search.
     """
     paths = finder.paths
     a, fa, x, fx, b, fb, mode = (array.copy() for array in (a, fa, x, fx, b, fb, mode))
+    w, fw, v, fv = a.copy(), fa.copy(), b.copy(), fb.copy()
     result = fx.copy()
     steps = np.zeros(len(a), dtype=int)
     while True:
         parabolic, golden = mode == _PARABOLIC, mode == _GOLDEN_STEPS
-        finished = parabolic & ((b - a < MARGIN_TOLERANCE) | (steps >= MARGIN_REFINEMENT_STEPS))
+        denominator = (x - w) * (fx - fv) - (x - v) * (fx - fw)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            vertex = np.where(denominator != 0.0, x - 0.5 * ((x - w) ** 2 * (fx - fv) - (x - v) ** 2 * (fx - fw))
+                              / denominator, np.nan)
+        inside = (a < vertex) & (vertex < b)
+        finished = parabolic & ((b - a < MARGIN_TOLERANCE) | (steps >= MARGIN_REFINEMENT_STEPS)
+                                | (inside & (np.abs(vertex - x) < MARGIN_TOLERANCE)))
         result[finished], mode[finished] = fx[finished], _DONE
         finished = golden & ((np.abs(b - a) < MARGIN_TOLERANCE) | (steps >= MARGIN_REFINEMENT_STEPS))
         result[finished], mode[finished] = fa[finished], _DONE
@@ -1141,12 +1150,8 @@ def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sig
         if live.size == 0:
             return result
         la, lfa, lx, lfx, lb, lfb, lmode = a[live], fa[live], x[live], fx[live], b[live], fb[live], mode[live]
-        denominator = (lx - la) * (lfx - lfb) - (lx - lb) * (lfx - lfa)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            vertex = np.where(denominator != 0.0, lx - 0.5 * ((lx - la) ** 2 * (lfx - lfb) - (lx - lb) ** 2
-                                                              * (lfx - lfa)) / denominator, lx)
-        bad = ~((la < vertex) & (vertex < lb)) | (np.abs(vertex - lx) < 0.1 * MARGIN_TOLERANCE)
-        vertex = np.where(bad, lx + _GOLDEN * np.where(lb - lx > lx - la, lb - lx, la - lx), vertex)
+        lw, lfw, lv, lfv = w[live], fw[live], v[live], fv[live]
+        vertex = np.where(inside[live], vertex[live], lx + _GOLDEN * np.where(lb - lx > lx - la, lb - lx, la - lx))
         query = np.select([lmode == _PARABOLIC, lmode == _PROBE],
                           [vertex, la + np.copysign(MARGIN_TOLERANCE, lb - la)], la + _GOLDEN * (lb - la))
         falls = paths.falls(run_path[live], query)
@@ -1163,6 +1168,14 @@ def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sig
         x[live[better]], fx[live[better]] = query[better], value[better]
         a[live[worse & below]], fa[live[worse & below]] = query[worse & below], value[worse & below]
         b[live[worse & ~below]], fb[live[worse & ~below]] = query[worse & ~below], value[worse & ~below]
+        # The parabola's other points (Brent): the previous best ones, or a worse point better than them.
+        second = worse & ((value >= lfw) | (lw == lx))
+        third = worse & ~second & ((value >= lfv) | (lv == lx) | (lv == lw))
+        shift = better | second
+        v[live[shift]], fv[live[shift]] = lw[shift], lfw[shift]
+        w[live[better]], fw[live[better]] = lx[better], lfx[better]
+        w[live[second]], fw[live[second]] = query[second], value[second]
+        v[live[third]], fv[live[third]] = query[third], value[third]
         # The first step away from a jump.
         q = lmode == _PROBE
         away = q & (~same | (value <= lfa))
@@ -1181,6 +1194,8 @@ def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sig
         a[live[beats]], fa[live[beats]], b[live[beats]], fb[live[beats]] = \
             low[beats], flow[beats], high[beats], fhigh[beats]
         x[live[beats]], fx[live[beats]] = query[beats], value[beats]
+        w[live[beats]], fw[live[beats]], v[live[beats]], fv[live[beats]] = \
+            low[beats], flow[beats], high[beats], fhigh[beats]
         mode[live[beats]] = _PARABOLIC
         steps[live[beats]] = -1
         result[live[stop]] = np.where(p[stop], lfx[stop], lfa[stop])
