@@ -21,7 +21,7 @@ a short refinement of interior extremes.
 Performance: all boundary paths of a part (80 to 250 for a library part, about 16,000
 for 64 hull vertices) are processed together, stage by stage: the grids of all
 paths, the events of all paths on one fine grid, all event roots in one vectorised
-k-section, the falls of a stage in one :func:`mechanics.falls` call over every release
+root search (guarded secant steps), the falls of a stage in one :func:`mechanics.falls` call over every release
 point, every margin search advanced one step per round. A library part's graph takes
 some 7 to 26 vectorised fall calls over 1,300 to 3,600 release points, 15 to 50 times
 less than one scalar fall per sample; what remains is about 20 to 30 us per release point
@@ -431,36 +431,67 @@ EXTREMUM_SAMPLE_SPACING = 0.02
 #: Step (rad) of the central differences whose zeros are a curve's extrema.
 _DERIVATIVE_STEP = 1e-6
 
-#: Points per bracket and round of :func:`_section_roots`: few, as each costs a release point.
-ROOT_SECTIONS = 3
+#: Points per round of :func:`_section_roots` in a bracket on which secant steps failed (a jump, or a kink
+#: near the root): its k-section narrows it 16-fold per round.
+ROOT_SECTIONS = 15
+
+#: Half-width of the guard interval about a secant estimate in :func:`_section_roots` (fraction of the bracket).
+SECANT_GUARD = 0.01
 
 
 def _section_roots(func: Callable[[NDArray, NDArray], NDArray], low: NDArray, high: NDArray,
                    tolerance: float) -> NDArray[np.float64]:
     """Roots of a family of functions, one per bracket [low[k], high[k]] over which it changes sign (vectorised).
 
-    ``func(x, index)`` gives the functions of brackets ``index`` at ``x``. k-section: each
-    round evaluates :data:`ROOT_SECTIONS` interior points of every bracket still wider
-    than ``tolerance`` and keeps the first part over which the sign changes; the root is the
-    middle of the last part (so always a point of the bracket, never NaN). A jump (an
-    event function's slope jumps at a support switch) is found like a root, in
-    log_4(width / tolerance) rounds; Illinois (:func:`regions.solve_brackets`) needs
-    several times more there, and every round is a vectorised evaluation of all brackets.
+    ``func(x, index)`` gives the functions of brackets ``index`` at ``x``. Each round
+    evaluates a few interior points of every bracket still wider than ``tolerance`` and
+    keeps the first part over which the sign changes; the root is the middle of the last
+    part (so always a point of the bracket, never NaN). The points: the secant (regula
+    falsi) estimate c, c -+ :data:`SECANT_GUARD` times the width, and the middle of the
+    longer rest; where the function is smooth the root lies between the guards, so the
+    bracket narrows 50-fold and more per round (the secant converges superlinearly). A
+    bracket that narrowed less than 8-fold (a jump, as an event function's at a support
+    switch, or a kink) is k-sectioned from then on (:data:`ROOT_SECTIONS` points). Every
+    round is one vectorised evaluation of all brackets, so the rounds are what counts.
     """
     a, b = np.array(low, dtype=float), np.array(high, dtype=float)
-    sign = np.sign(func(a, np.arange(a.size)))
+    count = a.size
+    ends = func(np.concatenate([a, b]), np.tile(np.arange(count), 2))
+    fa, fb = ends[:count], ends[count:]
+    sign = np.sign(fa)
+    sectioned = np.zeros(count, dtype=bool)
     sections = np.arange(1, ROOT_SECTIONS + 1) / (ROOT_SECTIONS + 1)
     while True:
         live = np.flatnonzero(b - a > tolerance)
         if live.size == 0:
             return 0.5 * (a + b)
-        x = a[live, None] + (b - a)[live, None] * sections
-        change = np.sign(func(x.ravel(), np.repeat(live, ROOT_SECTIONS))).reshape(x.shape) != sign[live, None]
-        first = np.argmax(change, axis=1)
-        rows = np.arange(live.size)
-        found = change[rows, first]
-        a[live] = np.where(found, np.where(first > 0, x[rows, first - 1], a[live]), x[:, -1])
-        b[live] = np.where(found, x[rows, first], b[live])
+        groups = [live[~sectioned[live]], live[sectioned[live]]]
+        low, high = a[groups[0]], b[groups[0]]
+        width = high - low
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c = low - fa[groups[0]] * width / (fb[groups[0]] - fa[groups[0]])
+        guard = np.maximum(0.25 * tolerance, SECANT_GUARD * width)
+        c = np.clip(np.where(np.isfinite(c), c, low + 0.5 * width), low + guard, high - guard)
+        rest = np.where(c - low > high - c, 0.5 * (low + c - guard), 0.5 * (c + guard + high))
+        points = [np.sort(np.stack([c - guard, c + guard, rest], 1), axis=1),
+                  a[groups[1], None] + (b - a)[groups[1], None] * sections]
+        values = func(np.concatenate([x.ravel() for x in points]),
+                      np.concatenate([np.repeat(group, x.shape[1]) for group, x in zip(groups, points)]))
+        values = np.split(values, [points[0].size])
+        for group, x, value in zip(groups, points, values):
+            value = value.reshape(x.shape)
+            change = np.sign(value) != sign[group, None]
+            first = np.argmax(change, axis=1)
+            rows = np.arange(group.size)
+            found = change[rows, first]
+            before = np.maximum(first - 1, 0)
+            moves = ~found | (first > 0)
+            width = b[group] - a[group]
+            a[group] = np.where(found, np.where(first > 0, x[rows, before], a[group]), x[:, -1])
+            fa[group] = np.where(moves, np.where(found, value[rows, before], value[:, -1]), fa[group])
+            b[group] = np.where(found, x[rows, first], b[group])
+            fb[group] = np.where(found, value[rows, first], fb[group])
+            sectioned[group] |= b[group] - a[group] > width / 8.0
 
 
 def _monotone_pieces(curves: list[BoundaryCurve]) -> list[list[tuple[float, float, bool]]]:
