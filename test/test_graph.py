@@ -223,7 +223,8 @@ def test_event_roots_are_found_at_jumps_too():
     def func(x, index):
         return np.select([index == 0, index == 1], [np.where(x < jump, -1.0, 2.0), x ** 2 - 2.0], np.cos(x))
 
-    roots = _section_roots(func, low, high, 1e-12)
+    index = np.arange(3)
+    roots = _section_roots(func, low, high, func(low, index), func(high, index), 1e-12)
     assert roots == pytest.approx([jump, math.sqrt(2.0), 0.5 * math.pi], abs=1e-12)
 
 

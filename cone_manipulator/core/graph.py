@@ -439,27 +439,26 @@ ROOT_SECTIONS = 15
 SECANT_GUARD = 0.01
 
 
-def _section_roots(func: Callable[[NDArray, NDArray], NDArray], low: NDArray, high: NDArray,
-                   tolerance: float) -> NDArray[np.float64]:
+def _section_roots(func: Callable[[NDArray, NDArray], NDArray], low: NDArray, high: NDArray, f_low: NDArray,
+                   f_high: NDArray, tolerance: float) -> NDArray[np.float64]:
     """Roots of a family of functions, one per bracket [low[k], high[k]] over which it changes sign (vectorised).
 
-    ``func(x, index)`` gives the functions of brackets ``index`` at ``x``. Each round
-    evaluates a few interior points of every bracket still wider than ``tolerance`` and
-    keeps the first part over which the sign changes; the root is the middle of the last
-    part (so always a point of the bracket, never NaN). The points: the secant (regula
-    falsi) estimate c, c -+ :data:`SECANT_GUARD` times the width, and the middle of the
-    longer rest; where the function is smooth the root lies between the guards, so the
-    bracket narrows 50-fold and more per round (the secant converges superlinearly). A
-    bracket that narrowed less than 8-fold (a jump, as an event function's at a support
-    switch, or a kink) is k-sectioned from then on (:data:`ROOT_SECTIONS` points). Every
-    round is one vectorised evaluation of all brackets, so the rounds are what counts.
+    ``func(x, index)`` gives the functions of brackets ``index`` at ``x``; ``f_low``,
+    ``f_high`` are their values at the brackets' ends. Each round evaluates a few interior
+    points of every bracket still wider than ``tolerance`` and keeps the first part over
+    which the sign changes; the root is the middle of the last part (so always a point of
+    the bracket, never NaN). The points: c -+ :data:`SECANT_GUARD` times the width about
+    the secant (regula falsi) estimate c; where the function is smooth the root lies
+    between them, so the bracket narrows 50-fold and more per round (the secant converges
+    superlinearly). A bracket that narrowed less than 8-fold (a jump, as an event
+    function's at a support switch, or a kink) is k-sectioned from then on
+    (:data:`ROOT_SECTIONS` points). Every round is one vectorised evaluation of all
+    brackets, so the rounds are what counts.
     """
     a, b = np.array(low, dtype=float), np.array(high, dtype=float)
-    count = a.size
-    ends = func(np.concatenate([a, b]), np.tile(np.arange(count), 2))
-    fa, fb = ends[:count], ends[count:]
+    fa, fb = np.array(f_low, dtype=float), np.array(f_high, dtype=float)
     sign = np.sign(fa)
-    sectioned = np.zeros(count, dtype=bool)
+    sectioned = np.zeros(a.size, dtype=bool)
     sections = np.arange(1, ROOT_SECTIONS + 1) / (ROOT_SECTIONS + 1)
     while True:
         live = np.flatnonzero(b - a > tolerance)
@@ -472,9 +471,7 @@ def _section_roots(func: Callable[[NDArray, NDArray], NDArray], low: NDArray, hi
             c = low - fa[groups[0]] * width / (fb[groups[0]] - fa[groups[0]])
         guard = np.maximum(0.25 * tolerance, SECANT_GUARD * width)
         c = np.clip(np.where(np.isfinite(c), c, low + 0.5 * width), low + guard, high - guard)
-        rest = np.where(c - low > high - c, 0.5 * (low + c - guard), 0.5 * (c + guard + high))
-        points = [np.sort(np.stack([c - guard, c + guard, rest], 1), axis=1),
-                  a[groups[1], None] + (b - a)[groups[1], None] * sections]
+        points = [np.stack([c - guard, c + guard], 1), a[groups[1], None] + (b - a)[groups[1], None] * sections]
         values = func(np.concatenate([x.ravel() for x in points]),
                       np.concatenate([np.repeat(group, x.shape[1]) for group, x in zip(groups, points)]))
         values = np.split(values, [points[0].size])
@@ -886,8 +883,9 @@ class _ArcFinder:
         values = np.concatenate([fixed_rows, left[None], right[None]])
         same = np.append((path[:-1] == path[1:]) & ~cut[:-1], False)
         row, cell = np.nonzero((np.sign(values[:, :-1]) * np.sign(values[:, 1:]) < 0) & same[:-1])
-        row = np.where(row < 4, row, _SLOPE_ROWS + 2 * source[cell] + row - 4)
-        found = [(cell, row, np.zeros(len(cell), dtype=bool))]
+        # (cell, event row, margin only, the values at the cell's ends) of every sign change
+        found = [(cell, np.where(row < 4, row, _SLOPE_ROWS + 2 * source[cell] + row - 4),
+                  np.zeros(len(cell), dtype=bool), values[row, cell], values[row, cell + 1])]
         reach = self.kinks | self.margin_kinks
         reach[np.arange(len(reach)), paths.source] = False
         kink, point = np.nonzero(reach[path].T)             # by kink, then along the grid
@@ -899,18 +897,19 @@ class _ArcFinder:
                                  & same[point[:-1]] & (minimum[:-1] != minimum[1:]))
             margin_only = ~self.kinks[path[point[nxt]], kink[nxt]]
             for side, value in ((0, left), (1, right)):
-                change = np.sign(value[nxt]) != np.sign(value[nxt + 1])
-                found.append((point[nxt[change]], _SLOPE_ROWS + 2 * kink[nxt[change]] + side, margin_only[change]))
-        cell, row, margin_only = (np.concatenate(column) for column in zip(*found))
+                change = np.flatnonzero(np.sign(value[nxt]) != np.sign(value[nxt + 1]))
+                found.append((point[nxt[change]], _SLOPE_ROWS + 2 * kink[nxt[change]] + side, margin_only[change],
+                              value[nxt[change]], value[nxt[change] + 1]))
+        cell, row, margin_only, f_low, f_high = (np.concatenate(column) for column in zip(*found))
         order = np.lexsort((u[cell], path[cell]))
-        cell, row, margin_only = cell[order], row[order], margin_only[order]
+        cell, row, margin_only, f_low, f_high = (x[order] for x in (cell, row, margin_only, f_low, f_high))
         event_path = path[cell]
         low, high = u[cell], u[cell + 1]
 
         def value(x: NDArray, index: NDArray) -> NDArray:
             return paths.row_values(event_path[index], row[index], x)
 
-        root = _section_roots(value, low, high, 0.1 * EVENT_PROBE)
+        root = _section_roots(value, low, high, f_low, f_high, 0.1 * EVENT_PROBE)
         tables.append(_Events(event_path, low, high, row, margin_only, root))
         self.events = _Events.join(tables)
 
