@@ -570,6 +570,10 @@ MARGIN_REFINEMENT_STEPS = 12
 #: An extreme of the margin is located to this (rad of the path parameter).
 MARGIN_TOLERANCE = 1e-6
 
+#: A margin search whose three best points (after two steps) agree to this fraction is done: the margin is
+#: flat there (e.g. the start and the next maximum move together), to rounding.
+MARGIN_FLAT = 1e-12
+
 _GOLDEN = 0.381966
 
 # Outcome codes of a sample: those of mechanics.FallBatch (BATCH_OUTCOMES), and a release point outside 0 < phi < pi.
@@ -1151,13 +1155,14 @@ def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sig
     Search ``mode`` _PARABOLIC (both sides smooth, a < x < b): safeguarded successive
     parabolic interpolation as in Brent's method (the vertex of the parabola through the
     three best points x, w, v when it lies inside the bracket, a golden-section step into
-    the larger side otherwise), until the vertex is within :data:`MARGIN_TOLERANCE` of x
-    or the bracket is narrower than that. _PROBE (an event, a jump, on one side; a = x is
-    the best sample, b its smooth neighbour): if the margin falls away from a, a is the
-    extreme; otherwise golden-section steps towards it until a point beats it (then
-    parabolic interpolation on the bracket found), or the interval is small. _DONE: x is
-    the extreme. A step whose fall has another outcome ends the search. One round
-    evaluates one point of every search.
+    the larger side otherwise), until the vertex is within :data:`MARGIN_TOLERANCE` of x,
+    the bracket is narrower than that, or the margin is flat (:data:`MARGIN_FLAT`).
+    _PROBE (an event, a jump, on one side; a = x is the best sample, b its smooth
+    neighbour): if the margin falls away from a, a is the extreme; otherwise
+    golden-section steps towards it until a point beats it (then parabolic interpolation
+    on the bracket found), or the interval is small. _DONE: x is the extreme. A step whose
+    fall has another outcome ends the search. One round evaluates one point of every
+    search.
     """
     paths = finder.paths
     a, fa, x, fx, b, fb, mode = (array.copy() for array in (a, fa, x, fx, b, fb, mode))
@@ -1171,8 +1176,9 @@ def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sig
             vertex = np.where(denominator != 0.0, x - 0.5 * ((x - w) ** 2 * (fx - fv) - (x - v) ** 2 * (fx - fw))
                               / denominator, np.nan)
         inside = (a < vertex) & (vertex < b)
+        flat = (steps >= 2) & (np.maximum(np.abs(fw - fx), np.abs(fv - fx)) <= MARGIN_FLAT * np.abs(fx))
         finished = parabolic & ((b - a < MARGIN_TOLERANCE) | (steps >= MARGIN_REFINEMENT_STEPS)
-                                | (inside & (np.abs(vertex - x) < MARGIN_TOLERANCE)))
+                                | (inside & (np.abs(vertex - x) < MARGIN_TOLERANCE)) | flat)
         result[finished], mode[finished] = fx[finished], _DONE
         finished = golden & ((np.abs(b - a) < MARGIN_TOLERANCE) | (steps >= MARGIN_REFINEMENT_STEPS))
         result[finished], mode[finished] = fa[finished], _DONE
