@@ -1067,7 +1067,7 @@ def _kinks_in_reach(paths: _Paths, path: NDArray, phi: NDArray, beta: NDArray, t
 
 
 # Modes of a margin refinement (see _refine_margins).
-_DONE, _PARABOLIC, _PROBE, _GOLDEN_STEPS = range(4)
+_DONE, _PARABOLIC, _PROBE = range(3)
 
 
 def _margin_ranges(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, first: NDArray,
@@ -1158,11 +1158,10 @@ def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sig
     the larger side otherwise), until the vertex is within :data:`MARGIN_TOLERANCE` of x,
     the bracket is narrower than that, or the margin is flat (:data:`MARGIN_FLAT`).
     _PROBE (an event, a jump, on one side; a = x is the best sample, b its smooth
-    neighbour): if the margin falls away from a, a is the extreme; otherwise
-    golden-section steps towards it until a point beats it (then parabolic interpolation
-    on the bracket found), or the interval is small. _DONE: x is the extreme. A step whose
-    fall has another outcome ends the search. One round evaluates one point of every
-    search.
+    neighbour): a step of :data:`MARGIN_TOLERANCE` from a towards b; if the margin falls
+    there, a is the extreme, otherwise the step brackets a maximum with a and b (a beats
+    b) and a parabolic search starts from it. _DONE: x is the extreme. A step whose fall
+    has another outcome ends the search. One round evaluates one point of every search.
     """
     paths = finder.paths
     a, fa, x, fx, b, fb, mode = (array.copy() for array in (a, fa, x, fx, b, fb, mode))
@@ -1170,7 +1169,7 @@ def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sig
     result = fx.copy()
     steps = np.zeros(len(a), dtype=int)
     while True:
-        parabolic, golden = mode == _PARABOLIC, mode == _GOLDEN_STEPS
+        parabolic = mode == _PARABOLIC
         denominator = (x - w) * (fx - fv) - (x - v) * (fx - fw)
         with np.errstate(divide="ignore", invalid="ignore"):
             vertex = np.where(denominator != 0.0, x - 0.5 * ((x - w) ** 2 * (fx - fv) - (x - v) ** 2 * (fx - fw))
@@ -1180,16 +1179,13 @@ def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sig
         finished = parabolic & ((b - a < MARGIN_TOLERANCE) | (steps >= MARGIN_REFINEMENT_STEPS)
                                 | (inside & (np.abs(vertex - x) < MARGIN_TOLERANCE)) | flat)
         result[finished], mode[finished] = fx[finished], _DONE
-        finished = golden & ((np.abs(b - a) < MARGIN_TOLERANCE) | (steps >= MARGIN_REFINEMENT_STEPS))
-        result[finished], mode[finished] = fa[finished], _DONE
         live = np.flatnonzero(mode != _DONE)
         if live.size == 0:
             return result
         la, lfa, lx, lfx, lb, lfb, lmode = a[live], fa[live], x[live], fx[live], b[live], fb[live], mode[live]
         lw, lfw, lv, lfv = w[live], fw[live], v[live], fv[live]
         vertex = np.where(inside[live], vertex[live], lx + _GOLDEN * np.where(lb - lx > lx - la, lb - lx, la - lx))
-        query = np.select([lmode == _PARABOLIC, lmode == _PROBE],
-                          [vertex, la + np.copysign(MARGIN_TOLERANCE, lb - la)], la + _GOLDEN * (lb - la))
+        query = np.where(lmode == _PARABOLIC, vertex, la + np.copysign(MARGIN_TOLERANCE, lb - la))
         falls = paths.falls(run_path[live], query)
         same = falls.key == run_key[live]
         value = sign[live] * falls.margin
@@ -1212,19 +1208,12 @@ def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sig
         w[live[better]], fw[live[better]] = lx[better], lfx[better]
         w[live[second]], fw[live[second]] = query[second], value[second]
         v[live[third]], fv[live[third]] = query[third], value[third]
-        # The first step away from a jump.
+        # The step away from a jump: the margin falls (a is the extreme) or a parabolic search starts.
         q = lmode == _PROBE
         away = q & (~same | (value <= lfa))
         stop |= away
-        mode[live[q & ~away]] = _GOLDEN_STEPS
-        steps[live[q & ~away]] = -1
-        # Golden-section steps towards the jump.
-        g = lmode == _GOLDEN_STEPS
-        stop |= g & ~same
-        beats = g & same & (value > lfa)
-        shrink = g & same & ~beats
-        b[live[shrink]], fb[live[shrink]] = query[shrink], value[shrink]
-        flip = beats & (lb < la)       # the bracket [low, c, high] sorted by u
+        beats = q & ~away
+        flip = beats & (lb < la)       # the bracket [low, query, high] sorted by u
         low, flow = np.where(flip, lb, la), np.where(flip, lfb, lfa)
         high, fhigh = np.where(flip, la, lb), np.where(flip, lfa, lfb)
         a[live[beats]], fa[live[beats]], b[live[beats]], fb[live[beats]] = \
