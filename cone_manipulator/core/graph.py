@@ -1097,12 +1097,18 @@ def _margin_ranges(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, firs
               & (events.root < u1[at] - EVENT_PROBE))
     root_run, root = at[valid], events.root[valid]
     probe_run = np.repeat(root_run, 2)
-    probes = paths.falls(run_path[probe_run], np.stack([root - EVENT_PROBE, root + EVENT_PROBE], 1).ravel())
-    probe_u = np.stack([root - EVENT_PROBE, root + EVENT_PROBE], 1).ravel()
-    kept = probes.key == run_key[probe_run]
+    probe_path, probe_u = run_path[probe_run], np.stack([root - EVENT_PROBE, root + EVENT_PROBE], 1).ravel()
+    # A probe already sampled (an event that _resolve probed inside a change) is not evaluated again.
+    sampled = _locate(samples.path, samples.u, probe_path, probe_u) - 1
+    known = (sampled >= 0) & (samples.path[sampled] == probe_path) & (samples.u[sampled] == probe_u)
+    key, margin = samples.falls.key[sampled], samples.falls.margin[sampled]
+    new = np.flatnonzero(~known)
+    probes = paths.falls(probe_path[new], probe_u[new])
+    key[new], margin[new] = probes.key, probes.margin
+    kept = key == run_key[probe_run]
     run_of = np.concatenate([run_of, probe_run[kept]])
     u = np.concatenate([samples.u[index], probe_u[kept]])
-    margin = np.concatenate([samples.falls.margin[index], probes.margin[kept]])
+    margin = np.concatenate([samples.falls.margin[index], margin[kept]])
     run_of, u, margin = _sorted_unique(run_of, u, margin)
     # Two samples only: add the middle.
     counts = np.bincount(run_of, minlength=runs)
