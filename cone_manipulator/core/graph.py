@@ -1244,7 +1244,7 @@ def transition_arcs(shadows: Mapping[StateId, Shadow], limits: DeviceLimits,
     finder = _ArcFinder(paths)
     finder.run()
     run_path, run_key, first, last = finder.runs()
-    decoded = [paths.decode(int(key)) for key in run_key]
+    decoded = [paths.decode(key) for key in run_key.tolist()]
     outcome = np.array([d[0] for d in decoded], dtype=np.intp)
     arcs_at = np.flatnonzero((outcome != _OUTSIDE) & (outcome != _REST))
     run_path, run_key, first, last, outcome = (a[arcs_at] for a in (run_path, run_key, first, last, outcome))
@@ -1267,25 +1267,25 @@ def transition_arcs(shadows: Mapping[StateId, Shadow], limits: DeviceLimits,
     moved = np.where(tilt, middle_beta, middle_phi)
     release_phi, release_beta = paths.release_points(run_path, u_middle)
     arcs = []
-    for k, (code, target, target_stable, crosses, inside) in enumerate(decoded):
-        path = boundary[run_path[k]]
+    rows = zip(*(column.tolist() for column in (run_path, other, moved, margin_min, margin_max, u_start, u_end,
+                                                release_phi, release_beta)))
+    for (code, target, target_stable, crosses, inside), row in zip(decoded, rows):
+        p, (low, high), value, lowest, highest, start, end, phi, beta = row
+        path = boundary[p]
         if code == _FALL:
             kind = ArcOutcome.FALL if target_stable else ArcOutcome.UNSUPPORTED
         else:
             kind = ArcOutcome.DROP if code == _DROP else ArcOutcome.UNSUPPORTED
         reasons = []
         if not inside:
-            reasons.append(limits.violation(float(release_phi[k]), float(release_beta[k]))
-                           or "outside the device limits")
+            reasons.append(limits.violation(phi, beta) or "outside the device limits")
         if crosses and limits.forbid_hinge_crossing:
             reasons.append(HINGE_CROSSING_REASON)
         falls = code == _FALL
-        arcs.append(TransitionArc(path.source, path.motion, path.boundary.kind,
-                                  (float(other[k, 0]), float(other[k, 1])), float(moved[k]), kind,
-                                  paths.states[target] if target >= 0 else None,
-                                  float(margin_min[k]) if falls else None, float(margin_max[k]) if falls else None,
-                                  crosses, "; ".join(reasons), overshoot, limits.palm_length, path,
-                                  (float(u_start[k]), float(u_end[k]))))
+        arcs.append(TransitionArc(path.source, path.motion, path.boundary.kind, (low, high), value, kind,
+                                  paths.states[target] if target >= 0 else None, lowest if falls else None,
+                                  highest if falls else None, crosses, "; ".join(reasons), overshoot,
+                                  limits.palm_length, path, (start, end)))
     return arcs
 
 
