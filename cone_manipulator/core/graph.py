@@ -61,9 +61,9 @@ from . import mechanics
 from .conventions import Palm, StateId, flush_psi, flush_psis
 from .part import Part
 from .conventions import catch_limit
-from .regions import (BETA_DOMAIN, CURVE_KIND_CODES, PHI_DOMAIN, BoundaryCurve, BoundaryKind, PhiBoundary, Shadow,
-                      Side, compute_shadows_in_boxes, curve_betas, palm_limit_openings, solve_brackets,
-                      support_switch_openings)
+from .regions import (BETA_DOMAIN, CURVE_KIND_CODES, PHI_DOMAIN, ROOT_TOLERANCE, BoundaryCurve, BoundaryKind,
+                      PhiBoundary, Shadow, Side, compute_shadows_in_boxes, curve_betas, palm_limit_openings,
+                      solve_brackets, support_switch_openings)
 
 #: How far past a boundary (rad of the moving joint) an arc is evaluated. Small enough that
 #: the outcome is the one at the boundary itself (except within this of a split point), far
@@ -1260,9 +1260,11 @@ def transition_arcs(shadows: Mapping[StateId, Shadow], limits: DeviceLimits,
     u_middle = 0.5 * (u_start + u_end)
     squeeze = np.flatnonzero(~tilt & ~paths.vertical[run_path])     # u is phi on a curve: invert beta(u)
     if squeeze.size:
+        # beta(u) is monotone on the path: the middle level is reached between the arc's ends.
         on, level = run_path[squeeze], 0.5 * (other[squeeze, 0] + other[squeeze, 1])
-        u_middle[squeeze] = solve_brackets(lambda x, k: paths.curves.betas(on[k], x) - level[k],
-                                           paths.u_start[on], paths.u_end[on])
+        f_start, f_end = ends[0][1][squeeze] - level, ends[1][1][squeeze] - level
+        u_middle[squeeze] = _section_roots(lambda x, k: paths.curves.betas(on[k], x) - level[k], u_start[squeeze],
+                                           u_end[squeeze], f_start, f_end, ROOT_TOLERANCE)
     middle_phi, middle_beta = paths.boundary_points(run_path, u_middle)
     moved = np.where(tilt, middle_beta, middle_phi)
     release_phi, release_beta = paths.release_points(run_path, u_middle)
