@@ -58,9 +58,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import mechanics
-from .conventions import Palm, StateId, flush_psi, flush_psis
+from .conventions import Palm, StateId, catch_limit, flush_psi, flush_psis
 from .part import Part
-from .conventions import catch_limit
 from .regions import (BETA_DOMAIN, CURVE_KIND_CODES, PHI_DOMAIN, ROOT_TOLERANCE, BoundaryCurve, BoundaryKind,
                       PhiBoundary, Shadow, Side, compute_shadows_in_boxes, curve_betas, palm_limit_openings,
                       solve_brackets, support_switch_openings)
