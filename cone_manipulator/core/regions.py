@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import mechanics
-from .conventions import Palm, StateId, catch_limit, flush_psi, palm_normal, wrap_angle
+from .conventions import Palm, StateId, catch_limit, flush_psi, flush_psis, palm_normal, wrap_angle
 from .part import Part
 
 #: Margin (rad) kept from the hinge's mathematical range (0, pi): the joint domain.
@@ -844,8 +844,7 @@ def _other_vertices(part: Part, states: list[StateId], spans: list[tuple[float, 
     middle = np.array([_inside(0.5 * (low + high), (low, high)) for low, high in spans])
     alpha = np.array([state.edge_normal_angle for state in states])
     left = np.array([state.palm is Palm.LEFT for state in states])
-    psi = np.where(left, flush_psi(alpha, Palm.LEFT, middle), flush_psi(alpha, Palm.RIGHT, middle))
-    on_left, on_right = mechanics.support_vertices(part, middle, psi)
+    on_left, on_right = mechanics.support_vertices(part, middle, flush_psis(alpha, left, middle))
     return np.where(left, on_right, on_left)
 
 
