@@ -19,22 +19,24 @@ are found from those samples, both sides of every event (the margin can jump the
 a short refinement of interior extremes.
 
 Performance: all boundary paths of a part (80 to 250 for a library part, about 16,000
-for 64 hull vertices) are processed together, stage by stage: the grids of all
-paths, the events of all paths on one fine grid, all event roots in one vectorised
-root search (guarded secant steps), the falls of a stage in one :func:`mechanics.falls` call over every release
-point, every margin search advanced one step per round. A library part's graph takes
-some 7 to 26 vectorised fall calls over 1,300 to 3,600 release points, 15 to 50 times
-less than one scalar fall per sample; what remains is about 20 to 30 us per release point
-plus the stages' numpy overhead. The number of arcs grows with the square of the hull's
-vertex count and each fall with the vertex count (timings: README.md, from
-``bench/bench_graph.py``).
+for 64 hull vertices) are processed together, stage by stage: the grids of all paths,
+the events of all paths on one fine grid, all event roots in one vectorised root search
+(guarded secant steps), the falls of a stage in one :func:`mechanics.falls` call over
+every release point, every margin search advanced one step per round (Brent's parabolic
+steps, done when the vertex is within :data:`MARGIN_TOLERANCE`). A library part's graph
+takes some 7 to 13 vectorised fall calls over 1,200 to 3,300 release points and some 16
+rounds of root search; what remains is the falls' cost per release point, the slopes of
+the kinks in reach on the event grid, and the stages' numpy overhead. The number of arcs
+grows with the square of the hull's vertex count and each fall with the vertex count
+(timings: README.md, from ``bench/bench_graph.py``).
 
-Arcs are computed on the shadows over the whole joint domain; device limits then remove
-arcs (kept, with the reason, in :attr:`TransitionGraph.removed`): an arc whose release
-point lies outside the limits' phi or beta range, and, with ``forbid_hinge_crossing``,
-a fall during which the part slides over the hinge from one palm to the other. Drops and
-unsupported outcomes are no arcs of the graph; they are kept in
-:attr:`TransitionGraph.failures`.
+Arcs are computed on the shadows over the whole joint domain (found in one vectorised
+pass with the shadows within the limits, :func:`regions.compute_shadows_in_boxes`);
+device limits then remove arcs (kept, with the reason, in
+:attr:`TransitionGraph.removed`): an arc whose release point lies outside the limits'
+phi or beta range, and, with ``forbid_hinge_crossing``, a fall during which the part
+slides over the hinge from one palm to the other. Drops and unsupported outcomes are no
+arcs of the graph; they are kept in :attr:`TransitionGraph.failures`.
 
 Hinge crossing, geometrically: a hull vertex v passes through the hinge point (s = 0)
 from one palm to the other. While the part touches both palm lines, v touches both

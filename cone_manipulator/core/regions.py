@@ -28,6 +28,10 @@ interval closes, where a curve meets a limit) are roots of closed form functions
 found by bracketing on a sample grid and refining to :data:`ROOT_TOLERANCE`. Only a
 feature narrower than the grid spacing (:data:`SAMPLE_SPACING`) could be missed;
 no boundary value is ever read off a grid.
+
+All states are computed together, and so are several joint boxes
+(:func:`compute_shadows_in_boxes`: the transition graph needs the joint domain's shadows
+and the device limits'); every curve is evaluated by one closed form, :func:`curve_betas`.
 """
 
 from __future__ import annotations
