@@ -12,8 +12,9 @@ from cone_manipulator.core.conventions import Palm, flush_psi
 from cone_manipulator.core.mechanics import Condition, check_state
 from cone_manipulator.core.part import load_parts_library, make_part
 from cone_manipulator.core.regions import (BETA_DOMAIN, PHI_DOMAIN, BoundaryCurve, BoundaryKind, PhiBoundary, Side,
-                                           compute_shadow, compute_shadows, palm_limit_openings, slope_bounds,
-                                           solve_brackets, states_at, support_switch_openings)
+                                           compute_shadow, compute_shadows, compute_shadows_in_boxes,
+                                           palm_limit_openings, slope_bounds, solve_brackets, states_at,
+                                           support_switch_openings)
 from conftest import conformance_parts
 
 PALM_LENGTH = 0.25
@@ -202,6 +203,33 @@ def test_device_limited_shadows_are_inside_the_limits_and_the_domain_shadows():
         assert np.array_equal(inside, domain[state].contains(phi, beta) & in_box & ~np.isclose(phi, 0.5))
     kinds = {b.kind for s in limited.values() for b in s.boundaries}
     assert BoundaryKind.DEVICE_LIMIT in kinds
+
+
+@pytest.mark.parametrize("name", ["example", "l_bracket"])
+def test_shadows_in_several_boxes_are_each_box_alone(name):
+    """One pass over several boxes gives every box's shadows as computing it alone does."""
+    part = LIBRARY[name]
+    boxes = [(PHI_DOMAIN, BETA_DOMAIN), ((0.5, math.pi - 0.2), (-1.0, 1.0)), ((0.3, 2.0), (-0.4, 0.7))]
+
+    def outline(shadow):
+        """(the discrete structure, its numbers: the pieces' and curves' ends, the vertical boundaries)."""
+        curves = [(c.kind, c.side, c.other_vertex) for c in shadow.curves]
+        vertical = [(b.kind, b.side) for b in shadow.phi_boundaries]
+        numbers = ([x for p in shadow.pieces for x in (p.phi_start, p.phi_end)]
+                   + [x for c in shadow.curves for x in (c.phi_start, c.phi_end, c.level)]
+                   + [x for b in shadow.phi_boundaries for x in (b.phi, b.beta_start, b.beta_end)])
+        return (len(shadow.pieces), curves, vertical, shadow.phi_range, shadow.beta_range), numbers
+
+    together = compute_shadows_in_boxes(part, PALM_LENGTH, boxes)
+    assert len(together) == len(boxes)
+    for box, shadows in zip(boxes, together):
+        alone = compute_shadows(part, PALM_LENGTH, *box)
+        assert list(shadows) == list(alone)
+        for state in alone:
+            (structure, numbers), (expected_structure, expected) = outline(shadows[state]), outline(alone[state])
+            assert structure == expected_structure
+            assert numbers == pytest.approx(expected, abs=1e-12)
+    assert any(c.kind is BoundaryKind.DEVICE_LIMIT for s in together[2].values() for c in s.curves)
 
 
 def test_support_switch_openings_change_the_other_contact():
