@@ -256,6 +256,36 @@ def test_conformance_exits_match_the_tilt_arcs():
     assert checked == 48
 
 
+def _near_regular_part(vertices: int):
+    """The benchmark's near-regular part with ``vertices`` hull vertices (bench/bench_graph.py)."""
+    spec = importlib.util.spec_from_file_location("bench_graph", REPO / "bench" / "bench_graph.py")
+    bench_graph = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench_graph)
+    return bench_graph.near_regular_part(vertices, seed=vertices)
+
+
+@pytest.mark.parametrize("source", [(12, "left"), (1, "left")])
+def test_margin_extremes_bound_the_margin_along_the_arc(source):
+    """Every fall's margin along an arc lies within [margin_min, margin_max] (dense samples, to 1e-9).
+
+    On the 16-vertex bench part these states' arcs have interior margin extremes that a
+    search stopping short of convergence missed by up to 5e-4 (relative).
+    """
+    part = _near_regular_part(16)
+    state, limits = mechanics.state_id(part, *source), DeviceLimits()
+    index = mechanics.state_index(part, state)
+    arcs = [a for a in transition_arcs({state: compute_shadow(part, state, limits.palm_length)}, limits)
+            if a.outcome is ArcOutcome.FALL]
+    assert len(arcs) > 10
+    for arc in arcs:
+        u = np.linspace(*arc.u_range, 400)
+        phi, beta = arc.path.release_points(u, arc.overshoot)
+        margin = mechanics.releases_from_states(part, index, phi, beta, limits.palm_length).margin
+        slack = 1e-9 * max(abs(arc.margin_min), abs(arc.margin_max))
+        assert np.nanmax(margin) <= arc.margin_max + slack and np.nanmin(margin) >= arc.margin_min - slack, \
+            arc.describe()
+
+
 def test_a_target_next_to_a_kink_swap_is_found():
     """On the 64-vertex bench part's e9/left LEFT_SLOPE piece e33/right is the target on a 7e-4 wide stretch.
 
@@ -263,10 +293,7 @@ def test_a_target_next_to_a_kink_swap_is_found():
     order (their slopes jump) and, next to it, e10/left's left slope crossing zero: both in one cell of
     the event grid. Every arc of the piece agrees with the scalar fall inside it.
     """
-    spec = importlib.util.spec_from_file_location("bench_graph", REPO / "bench" / "bench_graph.py")
-    bench_graph = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench_graph)
-    part = bench_graph.near_regular_part(64, seed=64)
+    part = _near_regular_part(64)
     state, limits = mechanics.state_id(part, 9, "left"), DeviceLimits()
     arcs = transition_arcs({state: compute_shadow(part, state, limits.palm_length)}, limits)
     for motion in (Motion.TILT_UP, Motion.CLOSE):
