@@ -342,14 +342,15 @@ class _ShadowCells:
         # Cells that start at the same phi: the last one wins (searchsorted), as in the pieces.
         self.starts = np.array(starts)
         self.cells = np.array(columns).transpose(2, 1, 0)          # (row, side, cell)
+        self.vertex = self.cells[self.OTHER_VERTEX].astype(np.intp)
 
     def bounds(self, phi: NDArray) -> NDArray[np.float64]:
         """(2, n): the lower and the upper bound at the phis ``phi`` (n,) (NaN outside the shadow)."""
         # Before the first cell, and NaN, index the last cell: outside the shadow.
-        code, upper, level, span_low, span_high, vertex, start, end = \
-            self.cells[:, :, np.searchsorted(self.starts, phi, side="right") - 1]
+        cell = np.searchsorted(self.starts, phi, side="right") - 1
+        code, upper, level, span_low, span_high, _, start, end = self.cells[:, :, cell]
         values = curve_betas(self.part, self.state_index, code, upper > 0.0, phi, span_low, span_high,
-                             vertex.astype(np.intp), level)
+                             self.vertex[:, cell], level)
         return np.where((phi >= start) & (phi <= end), values, np.nan)
 
 
