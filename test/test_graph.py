@@ -15,8 +15,8 @@ from cone_manipulator import figures
 from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import flush_psi
 from cone_manipulator.core.graph import (HINGE_CROSSING_REASON, ArcOutcome, DeviceLimits, Motion,
-                                         build_transition_graph, corner_arcs, fall_crosses_hinge,
-                                         falls_cross_hinge, transition_arcs)
+                                         build_transition_graph, corner_arcs, falls_cross_hinge,
+                                         transition_arcs)
 from cone_manipulator.core.mechanics import Condition, check_state
 from cone_manipulator.core.part import load_parts_library, make_part
 from cone_manipulator.core.regions import BoundaryKind, compute_shadow
@@ -191,7 +191,8 @@ def test_hinge_crossing_means_a_vertex_passes_through_the_hinge(example_graph):
         psi = psi_start + fall.direction * travel * np.linspace(0.001, 0.999, 4000)
         left, right = mechanics.support_vertices(part, phi, psi)
         through_hinge = bool(np.any(left == right))
-        assert through_hinge == fall_crosses_hinge(part, phi, psi_start, fall.target_theta - beta, fall.direction)
+        assert through_hinge == bool(falls_cross_hinge(part, phi, psi_start, fall.target_theta - beta,
+                                                       fall.direction))
         seen.add(through_hinge)
     assert seen == {True, False}
 
@@ -206,7 +207,8 @@ def test_hinge_crossing_of_many_falls_at_once_is_each_fall_alone():
     for p, a, b, d in zip(phi, start, target, direction):
         two_pi, extent = 2 * math.pi, ((b - a) * d) % (2 * math.pi)
         crossed = False
-        for _, arc_start, length in corner_arcs(part, p):       # the definition, one corner arc at a time
+        starts, lengths = corner_arcs(part, p)
+        for arc_start, length in zip(starts[lengths > 0.0], lengths[lengths > 0.0]):     # one corner arc at a time
             begin = ((arc_start - a) if d > 0 else (a - (arc_start + length))) % two_pi
             crossed |= (0.0 if begin > two_pi - 1e-9 else begin) + length <= extent + 1e-9
         alone.append(crossed)
@@ -221,15 +223,15 @@ def test_event_roots_are_found_at_jumps_too():
     def func(x, index):
         return np.select([index == 0, index == 1], [np.where(x < jump, -1.0, 2.0), x ** 2 - 2.0], np.cos(x))
 
-    roots = _section_roots(func, low, high, 1e-12)
+    index = np.arange(3)
+    roots = _section_roots(func, low, high, func(low, index), func(high, index), 1e-12)
     assert roots == pytest.approx([jump, math.sqrt(2.0), 0.5 * math.pi], abs=1e-12)
 
 
 def test_corner_arcs_exist_only_when_the_cone_is_wider_than_the_vertex():
     part = LIBRARY["rectangle_2to1"]          # right angles everywhere
-    assert corner_arcs(part, math.pi / 2 - 0.01) == []
-    arcs = corner_arcs(part, math.pi / 2 + 0.2)
-    assert len(arcs) == 4 and all(length == pytest.approx(0.2) for _, _, length in arcs)
+    assert not np.any(corner_arcs(part, math.pi / 2 - 0.01)[1] > 0.0)
+    assert corner_arcs(part, math.pi / 2 + 0.2)[1] == pytest.approx([0.2] * 4)
 
 
 def test_conformance_exits_match_the_tilt_arcs():
@@ -254,6 +256,36 @@ def test_conformance_exits_match_the_tilt_arcs():
     assert checked == 48
 
 
+def _near_regular_part(vertices: int):
+    """The benchmark's near-regular part with ``vertices`` hull vertices (bench/bench_graph.py)."""
+    spec = importlib.util.spec_from_file_location("bench_graph", REPO / "bench" / "bench_graph.py")
+    bench_graph = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench_graph)
+    return bench_graph.near_regular_part(vertices, seed=vertices)
+
+
+@pytest.mark.parametrize("source", [(12, "left"), (1, "left")])
+def test_margin_extremes_bound_the_margin_along_the_arc(source):
+    """Every fall's margin along an arc lies within [margin_min, margin_max] (dense samples, to 1e-9).
+
+    On the 16-vertex bench part these states' arcs have interior margin extremes that a
+    search stopping short of convergence missed by up to 5e-4 (relative).
+    """
+    part = _near_regular_part(16)
+    state, limits = mechanics.state_id(part, *source), DeviceLimits()
+    index = mechanics.state_index(part, state)
+    arcs = [a for a in transition_arcs({state: compute_shadow(part, state, limits.palm_length)}, limits)
+            if a.outcome is ArcOutcome.FALL]
+    assert len(arcs) > 10
+    for arc in arcs:
+        u = np.linspace(*arc.u_range, 400)
+        phi, beta = arc.path.release_points(u, arc.overshoot)
+        margin = mechanics.releases_from_states(part, index, phi, beta, limits.palm_length).margin
+        slack = 1e-9 * max(abs(arc.margin_min), abs(arc.margin_max))
+        assert np.nanmax(margin) <= arc.margin_max + slack and np.nanmin(margin) >= arc.margin_min - slack, \
+            arc.describe()
+
+
 def test_a_target_next_to_a_kink_swap_is_found():
     """On the 64-vertex bench part's e9/left LEFT_SLOPE piece e33/right is the target on a 7e-4 wide stretch.
 
@@ -261,10 +293,7 @@ def test_a_target_next_to_a_kink_swap_is_found():
     order (their slopes jump) and, next to it, e10/left's left slope crossing zero: both in one cell of
     the event grid. Every arc of the piece agrees with the scalar fall inside it.
     """
-    spec = importlib.util.spec_from_file_location("bench_graph", REPO / "bench" / "bench_graph.py")
-    bench_graph = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench_graph)
-    part = bench_graph.near_regular_part(64, seed=64)
+    part = _near_regular_part(64)
     state, limits = mechanics.state_id(part, 9, "left"), DeviceLimits()
     arcs = transition_arcs({state: compute_shadow(part, state, limits.palm_length)}, limits)
     for motion in (Motion.TILT_UP, Motion.CLOSE):

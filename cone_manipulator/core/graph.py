@@ -19,22 +19,24 @@ are found from those samples, both sides of every event (the margin can jump the
 a short refinement of interior extremes.
 
 Performance: all boundary paths of a part (80 to 250 for a library part, about 16,000
-for 64 hull vertices) are processed together, stage by stage: the grids of all
-paths, the events of all paths on one fine grid, all event roots in one vectorised
-k-section, the falls of a stage in one :func:`mechanics.falls` call over every release
-point, every margin search advanced one step per round. A library part's graph takes
-some 7 to 26 vectorised fall calls over 1,300 to 3,600 release points, 15 to 50 times
-less than one scalar fall per sample; what remains is about 20 to 30 us per release point
-plus the stages' numpy overhead. The number of arcs grows with the square of the hull's
-vertex count and each fall with the vertex count (timings: README.md, from
-``bench/bench_graph.py``).
+for 64 hull vertices) are processed together, stage by stage: the grids of all paths,
+the events of all paths on one fine grid, all event roots in one vectorised root search
+(guarded secant steps), the falls of a stage in one :func:`mechanics.falls` call over
+every release point, every margin search advanced one step per round (Brent's parabolic
+steps, done when the vertex is within :data:`MARGIN_TOLERANCE`). A library part's graph
+takes some 7 to 13 vectorised fall calls over 1,200 to 3,300 release points and some 16
+rounds of root search; what remains is the falls' cost per release point, the slopes of
+the kinks in reach on the event grid, and the stages' numpy overhead. The number of arcs
+grows with the square of the hull's vertex count and each fall with the vertex count
+(timings: README.md, from ``bench/bench_graph.py``).
 
-Arcs are computed on the shadows over the whole joint domain; device limits then remove
-arcs (kept, with the reason, in :attr:`TransitionGraph.removed`): an arc whose release
-point lies outside the limits' phi or beta range, and, with ``forbid_hinge_crossing``,
-a fall during which the part slides over the hinge from one palm to the other. Drops and
-unsupported outcomes are no arcs of the graph; they are kept in
-:attr:`TransitionGraph.failures`.
+Arcs are computed on the shadows over the whole joint domain (found in one vectorised
+pass with the shadows within the limits, :func:`regions.compute_shadows_in_boxes`);
+device limits then remove arcs (kept, with the reason, in
+:attr:`TransitionGraph.removed`): an arc whose release point lies outside the limits'
+phi or beta range, and, with ``forbid_hinge_crossing``, a fall during which the part
+slides over the hinge from one palm to the other. Drops and unsupported outcomes are no
+arcs of the graph; they are kept in :attr:`TransitionGraph.failures`.
 
 Hinge crossing, geometrically: a hull vertex v passes through the hinge point (s = 0)
 from one palm to the other. While the part touches both palm lines, v touches both
@@ -58,11 +60,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import mechanics
-from .conventions import Palm, StateId, flush_psi, flush_psis
+from .conventions import Palm, StateId, catch_limit, flush_psi, flush_psis
 from .part import Part
-from .conventions import catch_limit
-from .regions import (BETA_DOMAIN, CURVE_KIND_CODES, PHI_DOMAIN, BoundaryCurve, BoundaryKind, PhiBoundary, Shadow,
-                      Side, compute_shadows, curve_betas, palm_limit_openings, solve_brackets, support_switch_openings)
+from .regions import (BETA_DOMAIN, CURVE_KIND_CODES, PHI_DOMAIN, ROOT_TOLERANCE, BoundaryCurve, BoundaryKind,
+                      PhiBoundary, Shadow, Side, compute_shadows_in_boxes, curve_betas, palm_limit_openings,
+                      solve_brackets, support_switch_openings)
 
 #: How far past a boundary (rad of the moving joint) an arc is evaluated. Small enough that
 #: the outcome is the one at the boundary itself (except within this of a split point), far
@@ -222,44 +224,36 @@ HINGE_CROSSING_REASON = "the part slides over the hinge from one palm to the oth
 # ----------------------------------------------------------------------------------------------
 # Hinge crossing.
 
-def corner_arcs(part: Part, phi: float) -> list[tuple[int, float, float]]:
+def corner_arcs(part: Part, phi: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Orientation intervals in which one hull vertex touches both palm lines (it sits in the hinge).
 
-    Returns ``(vertex, psi_start, length)``: vertex ``i`` (between edges i-1 and i) is the
-    support point of both palms for psi in [psi_start, psi_start + length], from the flush
-    orientation of edge i on the right palm to that of edge i-1 on the left palm. It exists
-    when the cone's opening exceeds the part's interior angle at the vertex.
+    Returns ``(psi_start, length)``, each of shape ``phi.shape + (vertex_count,)``: vertex ``i``
+    (between edges i-1 and i) is the support point of both palms for psi in [psi_start,
+    psi_start + length], from the flush orientation of edge i on the right palm to that of
+    edge i-1 on the left palm. It exists (length > 0) where the cone's opening exceeds the
+    part's interior angle at the vertex.
     """
+    phi = np.asarray(phi, dtype=float)[..., None]
     alpha = part.edge_normal_angles
     exterior = np.mod(alpha - np.roll(alpha, 1), 2.0 * math.pi)      # turn at vertex i
-    length = exterior - (math.pi - phi)
-    arcs = []
-    for vertex in np.flatnonzero(length > 0.0):
-        start = float(flush_psi(alpha[vertex], Palm.RIGHT, phi))
-        arcs.append((int(vertex), start, float(length[vertex])))
-    return arcs
+    return flush_psi(alpha, Palm.RIGHT, phi), exterior - (math.pi - phi)
 
 
 def falls_cross_hinge(part: Part, phi: ArrayLike, psi_start: ArrayLike, psi_target: ArrayLike,
                       direction: ArrayLike) -> NDArray[np.bool_]:
-    """:func:`fall_crosses_hinge` for many falls at once (vectorised, broadcast over the arguments)."""
-    phi, psi_start, psi_target, direction = (np.asarray(x, dtype=float)[..., None] for x in np.broadcast_arrays(
-        np.asarray(phi, dtype=float), np.asarray(psi_start, dtype=float), np.asarray(psi_target, dtype=float),
-        np.asarray(direction, dtype=float)))
+    """True where a fall from ``psi_start`` to ``psi_target`` (sense ``direction``) traverses a corner arc.
+
+    Vectorised, broadcast over the arguments; see :func:`corner_arcs`.
+    """
+    phi, psi_start, psi_target, direction = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (
+        phi, psi_start, psi_target, direction)))
+    start, length = corner_arcs(part, phi)
+    psi_start, psi_target, direction = psi_start[..., None], psi_target[..., None], direction[..., None]
     two_pi = 2.0 * math.pi
-    alpha = part.edge_normal_angles
-    # The corner arcs of corner_arcs(), for every vertex (length <= 0: no corner arc).
-    length = np.mod(alpha - np.roll(alpha, 1), two_pi) - (math.pi - phi)
-    start = flush_psi(alpha, Palm.RIGHT, phi)
     extent = np.mod((psi_target - psi_start) * direction, two_pi)
     begin = np.mod(np.where(direction > 0, start - psi_start, psi_start - (start + length)), two_pi)
     begin = np.where(begin > two_pi - 1e-9, 0.0, begin)
     return np.any((length > 0.0) & (begin + length <= extent + 1e-9), axis=-1)
-
-
-def fall_crosses_hinge(part: Part, phi: float, psi_start: float, psi_target: float, direction: int) -> bool:
-    """True when a fall from ``psi_start`` to ``psi_target`` (sense ``direction``) traverses a corner arc."""
-    return bool(falls_cross_hinge(part, phi, psi_start, psi_target, direction))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -438,35 +432,64 @@ EXTREMUM_SAMPLE_SPACING = 0.02
 #: Step (rad) of the central differences whose zeros are a curve's extrema.
 _DERIVATIVE_STEP = 1e-6
 
-#: Points per bracket and round of :func:`_section_roots`: few, as each costs a release point.
-ROOT_SECTIONS = 3
+#: Points per round of :func:`_section_roots` in a bracket on which secant steps failed (a jump, or a kink
+#: near the root): its k-section narrows it 16-fold per round.
+ROOT_SECTIONS = 15
+
+#: Half-width of the guard interval about a secant estimate in :func:`_section_roots` (fraction of the bracket).
+SECANT_GUARD = 0.01
 
 
-def _section_roots(func: Callable[[NDArray, NDArray], NDArray], low: NDArray, high: NDArray,
-                   tolerance: float) -> NDArray[np.float64]:
+def _section_roots(func: Callable[[NDArray, NDArray], NDArray], low: NDArray, high: NDArray, f_low: NDArray,
+                   f_high: NDArray, tolerance: float) -> NDArray[np.float64]:
     """Roots of a family of functions, one per bracket [low[k], high[k]] over which it changes sign (vectorised).
 
-    ``func(x, index)`` gives the functions of brackets ``index`` at ``x``. k-section: each
-    round evaluates :data:`ROOT_SECTIONS` interior points of every bracket still wider
-    than ``tolerance`` and keeps the first part over which the sign changes. A jump (an
-    event function's slope jumps at a support switch) is found like a root, in
-    log_4(width / tolerance) rounds; Illinois (:func:`regions.solve_brackets`) needs
-    several times more there, and every round is a vectorised evaluation of all brackets.
+    ``func(x, index)`` gives the functions of brackets ``index`` at ``x``; ``f_low``,
+    ``f_high`` are their values at the brackets' ends. Each round evaluates a few interior
+    points of every bracket still wider than ``tolerance`` and keeps the first part over
+    which the sign changes; the root is the middle of the last part (so always a point of
+    the bracket, never NaN). The points: c -+ :data:`SECANT_GUARD` times the width about
+    the secant (regula falsi) estimate c; where the function is smooth the root lies
+    between them, so the bracket narrows 50-fold and more per round (the secant converges
+    superlinearly). A bracket that narrowed less than 8-fold (a jump, as an event
+    function's at a support switch, or a kink) is k-sectioned from then on
+    (:data:`ROOT_SECTIONS` points). Every round is one vectorised evaluation of all
+    brackets, so the rounds are what counts.
     """
     a, b = np.array(low, dtype=float), np.array(high, dtype=float)
-    sign = np.sign(func(a, np.arange(a.size)))
+    fa, fb = np.array(f_low, dtype=float), np.array(f_high, dtype=float)
+    sign = np.sign(fa)
+    sectioned = np.zeros(a.size, dtype=bool)
     sections = np.arange(1, ROOT_SECTIONS + 1) / (ROOT_SECTIONS + 1)
     while True:
         live = np.flatnonzero(b - a > tolerance)
         if live.size == 0:
             return 0.5 * (a + b)
-        x = a[live, None] + (b - a)[live, None] * sections
-        change = np.sign(func(x.ravel(), np.repeat(live, ROOT_SECTIONS))).reshape(x.shape) != sign[live, None]
-        first = np.argmax(change, axis=1)
-        rows = np.arange(live.size)
-        found = change[rows, first]
-        a[live] = np.where(found, np.where(first > 0, x[rows, first - 1], a[live]), x[:, -1])
-        b[live] = np.where(found, x[rows, first], b[live])
+        groups = [live[~sectioned[live]], live[sectioned[live]]]
+        low, high = a[groups[0]], b[groups[0]]
+        width = high - low
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c = low - fa[groups[0]] * width / (fb[groups[0]] - fa[groups[0]])
+        guard = np.maximum(0.25 * tolerance, SECANT_GUARD * width)
+        c = np.clip(np.where(np.isfinite(c), c, low + 0.5 * width), low + guard, high - guard)
+        points = [np.stack([c - guard, c + guard], 1), a[groups[1], None] + (b - a)[groups[1], None] * sections]
+        values = func(np.concatenate([x.ravel() for x in points]),
+                      np.concatenate([np.repeat(group, x.shape[1]) for group, x in zip(groups, points)]))
+        values = np.split(values, [points[0].size])
+        for group, x, value in zip(groups, points, values):
+            value = value.reshape(x.shape)
+            change = np.sign(value) != sign[group, None]
+            first = np.argmax(change, axis=1)
+            rows = np.arange(group.size)
+            found = change[rows, first]
+            before = np.maximum(first - 1, 0)
+            moves = ~found | (first > 0)
+            width = b[group] - a[group]
+            a[group] = np.where(found, np.where(first > 0, x[rows, before], a[group]), x[:, -1])
+            fa[group] = np.where(moves, np.where(found, value[rows, before], value[:, -1]), fa[group])
+            b[group] = np.where(found, x[rows, first], b[group])
+            fb[group] = np.where(found, value[rows, first], fb[group])
+            sectioned[group] |= b[group] - a[group] > width / 8.0
 
 
 def _monotone_pieces(curves: list[BoundaryCurve]) -> list[list[tuple[float, float, bool]]]:
@@ -477,7 +500,7 @@ def _monotone_pieces(curves: list[BoundaryCurve]) -> list[list[tuple[float, floa
     """
     if not curves:
         return []
-    table = _CurveTable(curves)
+    table = _Curves(curves)
     start, end = np.array([c.phi_start for c in curves]), np.array([c.phi_end for c in curves])
     step = np.minimum(_DERIVATIVE_STEP, 0.25 * (end - start))
 
@@ -504,7 +527,7 @@ def _monotone_pieces(curves: list[BoundaryCurve]) -> list[list[tuple[float, floa
     return result
 
 
-class _CurveTable:
+class _Curves:
     """Boundary curves as arrays, evaluated together (None stands for a vertical boundary: not evaluated)."""
 
     def __init__(self, curves: list[BoundaryCurve | None]) -> None:
@@ -516,11 +539,12 @@ class _CurveTable:
         self.upper = np.array([c is not None and c.side is Side.UPPER for c in curves])
         self.span = np.array([(0.0, math.pi) if c is None else c.span for c in curves]).reshape(-1, 2)
         self.level = np.array([0.0 if c is None else c.level for c in curves])
+        self.other_vertex = np.array([0 if c is None else c.other_vertex for c in curves], dtype=np.intp)
 
     def betas(self, index: NDArray, phi: NDArray) -> NDArray:
         """Curves ``index``'s beta at ``phi`` (elementwise; see :meth:`BoundaryCurve.beta`)."""
         return curve_betas(self.part, self.state[index], self.kind[index], self.upper[index], phi,
-                           self.span[index, 0], self.span[index, 1], self.level[index])
+                           self.span[index, 0], self.span[index, 1], self.other_vertex[index], self.level[index])
 
 
 #: Runs of one outcome narrower than this (rad of the path parameter) are slivers at a
@@ -546,6 +570,10 @@ MARGIN_REFINEMENT_STEPS = 12
 
 #: An extreme of the margin is located to this (rad of the path parameter).
 MARGIN_TOLERANCE = 1e-6
+
+#: A margin search whose three best points (after two steps) agree to this fraction is done: the margin is
+#: flat there (e.g. the start and the next maximum move together), to rounding.
+MARGIN_FLAT = 1e-12
 
 _GOLDEN = 0.381966
 
@@ -601,7 +629,7 @@ class _Paths:
         self.step = np.where([p.motion in (Motion.TILT_UP, Motion.OPEN) for p in paths], overshoot, -overshoot)
         curves = [None if isinstance(p.boundary, PhiBoundary) else p.boundary for p in paths]
         self.phi_fixed = np.array([p.boundary.phi if c is None else 0.0 for p, c in zip(paths, curves)])
-        self.curves = _CurveTable(curves)
+        self.curves = _Curves(curves)
         self.u_start = np.array([p.u_start for p in paths])
         self.u_end = np.array([p.u_end for p in paths])
         low, high = np.minimum(self.u_start, self.u_end), np.maximum(self.u_start, self.u_end)
@@ -716,7 +744,7 @@ class _Samples:
 
 
 class _Events(NamedTuple):
-    """Where the outcome along a path may change: at ``root`` (NaN: none found), bracketed by [low, high].
+    """Where the outcome along a path may change: at ``root``, bracketed by [low, high].
 
     ``row`` is the event function (_FIXED for a phi event, low == high == root); a
     ``margin_only`` event can change the fall's margin only, not its outcome or target.
@@ -860,8 +888,9 @@ class _ArcFinder:
         values = np.concatenate([fixed_rows, left[None], right[None]])
         same = np.append((path[:-1] == path[1:]) & ~cut[:-1], False)
         row, cell = np.nonzero((np.sign(values[:, :-1]) * np.sign(values[:, 1:]) < 0) & same[:-1])
-        row = np.where(row < 4, row, _SLOPE_ROWS + 2 * source[cell] + row - 4)
-        found = [(cell, row, np.zeros(len(cell), dtype=bool))]
+        # (cell, event row, margin only, the values at the cell's ends) of every sign change
+        found = [(cell, np.where(row < 4, row, _SLOPE_ROWS + 2 * source[cell] + row - 4),
+                  np.zeros(len(cell), dtype=bool), values[row, cell], values[row, cell + 1])]
         reach = self.kinks | self.margin_kinks
         reach[np.arange(len(reach)), paths.source] = False
         kink, point = np.nonzero(reach[path].T)             # by kink, then along the grid
@@ -873,47 +902,46 @@ class _ArcFinder:
                                  & same[point[:-1]] & (minimum[:-1] != minimum[1:]))
             margin_only = ~self.kinks[path[point[nxt]], kink[nxt]]
             for side, value in ((0, left), (1, right)):
-                change = np.sign(value[nxt]) != np.sign(value[nxt + 1])
-                found.append((point[nxt[change]], _SLOPE_ROWS + 2 * kink[nxt[change]] + side, margin_only[change]))
-        cell, row, margin_only = (np.concatenate(column) for column in zip(*found))
+                change = np.flatnonzero(np.sign(value[nxt]) != np.sign(value[nxt + 1]))
+                found.append((point[nxt[change]], _SLOPE_ROWS + 2 * kink[nxt[change]] + side, margin_only[change],
+                              value[nxt[change]], value[nxt[change] + 1]))
+        cell, row, margin_only, f_low, f_high = (np.concatenate(column) for column in zip(*found))
         order = np.lexsort((u[cell], path[cell]))
-        cell, row, margin_only = cell[order], row[order], margin_only[order]
+        cell, row, margin_only, f_low, f_high = (x[order] for x in (cell, row, margin_only, f_low, f_high))
         event_path = path[cell]
         low, high = u[cell], u[cell + 1]
 
         def value(x: NDArray, index: NDArray) -> NDArray:
             return paths.row_values(event_path[index], row[index], x)
 
-        root = _section_roots(value, low, high, 0.1 * EVENT_PROBE)
+        root = _section_roots(value, low, high, f_low, f_high, 0.1 * EVENT_PROBE)
         tables.append(_Events(event_path, low, high, row, margin_only, root))
         self.events = _Events.join(tables)
 
     def _outcome_roots(self, active: NDArray[np.intp]) -> _Events:
         """The events of paths ``active`` that can change the outcome."""
         events = self.events
-        return events.select(~events.margin_only & np.isin(events.path, active) & ~np.isnan(events.root))
+        return events.select(~events.margin_only & np.isin(events.path, active))
 
     # -- sampling --------------------------------------------------------------------------------
 
     def _sample_gaps(self, active: NDArray[np.intp]) -> None:
         """Between two samples with one outcome and several events, sample the gaps between the events."""
         samples = self.samples
-        events = self.events.select(~self.events.margin_only & np.isin(self.events.path, active))
-        # An event lies at its root (the middle of its bracket where none was found).
-        centre = np.where(np.isnan(events.root), 0.5 * (events.low + events.high), events.root)
-        order = np.lexsort((centre, events.path))
-        path, centre = events.path[order], centre[order]
-        right = _locate(samples.path, samples.u, path, centre)
+        events = self._outcome_roots(active)
+        order = np.lexsort((events.root, events.path))
+        path, root = events.path[order], events.root[order]
+        right = _locate(samples.path, samples.u, path, root)
         left = right - 1
         valid = (left >= 0) & (right < len(samples.path))
         left, right = np.where(valid, left, 0), np.where(valid, right, 0)
         key = samples.falls.key
-        valid &= ((samples.path[left] == path) & (samples.path[right] == path) & (samples.u[left] < centre)
-                  & (centre < samples.u[right]) & (key[left] == key[right]))
-        path, centre, left = path[valid], centre[valid], left[valid]
+        valid &= ((samples.path[left] == path) & (samples.path[right] == path) & (samples.u[left] < root)
+                  & (root < samples.u[right]) & (key[left] == key[right]))
+        path, root, left = path[valid], root[valid], left[valid]
         # (Events at one place have no gap: its middle would be the degenerate placement at the event.)
-        pair = np.flatnonzero((left[:-1] == left[1:]) & (centre[1:] - centre[:-1] > 2.0 * EVENT_PROBE))
-        samples.add(path[pair], 0.5 * (centre[pair] + centre[pair + 1]))
+        pair = np.flatnonzero((left[:-1] == left[1:]) & (root[1:] - root[:-1] > 2.0 * EVENT_PROBE))
+        samples.add(path[pair], 0.5 * (root[pair] + root[pair + 1]))
 
     def _resolve(self, active: NDArray[np.intp]) -> None:
         """Locate every change of outcome between neighbouring samples of paths ``active``.
@@ -1040,7 +1068,7 @@ def _kinks_in_reach(paths: _Paths, path: NDArray, phi: NDArray, beta: NDArray, t
 
 
 # Modes of a margin refinement (see _refine_margins).
-_DONE, _PARABOLIC, _PROBE, _GOLDEN_STEPS = range(4)
+_DONE, _PARABOLIC, _PROBE = range(3)
 
 
 def _margin_ranges(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, first: NDArray,
@@ -1062,7 +1090,7 @@ def _margin_ranges(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, firs
     run_of = np.repeat(np.arange(runs), lengths)
     mine = samples.falls.key[index] == run_key[run_of]
     run_of, index = run_of[mine], index[mine]
-    events = finder.events.select(~np.isnan(finder.events.root))
+    events = finder.events
     at = _locate(run_path, u0, events.path, events.root) - 1
     valid = at >= 0
     at = np.where(valid, at, 0)
@@ -1070,12 +1098,18 @@ def _margin_ranges(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, firs
               & (events.root < u1[at] - EVENT_PROBE))
     root_run, root = at[valid], events.root[valid]
     probe_run = np.repeat(root_run, 2)
-    probes = paths.falls(run_path[probe_run], np.stack([root - EVENT_PROBE, root + EVENT_PROBE], 1).ravel())
-    probe_u = np.stack([root - EVENT_PROBE, root + EVENT_PROBE], 1).ravel()
-    kept = probes.key == run_key[probe_run]
+    probe_path, probe_u = run_path[probe_run], np.stack([root - EVENT_PROBE, root + EVENT_PROBE], 1).ravel()
+    # A probe already sampled (an event that _resolve probed inside a change) is not evaluated again.
+    sampled = _locate(samples.path, samples.u, probe_path, probe_u) - 1
+    known = (sampled >= 0) & (samples.path[sampled] == probe_path) & (samples.u[sampled] == probe_u)
+    key, margin = samples.falls.key[sampled], samples.falls.margin[sampled]
+    new = np.flatnonzero(~known)
+    probes = paths.falls(probe_path[new], probe_u[new])
+    key[new], margin[new] = probes.key, probes.margin
+    kept = key == run_key[probe_run]
     run_of = np.concatenate([run_of, probe_run[kept]])
     u = np.concatenate([samples.u[index], probe_u[kept]])
-    margin = np.concatenate([samples.falls.margin[index], probes.margin[kept]])
+    margin = np.concatenate([samples.falls.margin[index], margin[kept]])
     run_of, u, margin = _sorted_unique(run_of, u, margin)
     # Two samples only: add the middle.
     counts = np.bincount(run_of, minlength=runs)
@@ -1126,36 +1160,39 @@ def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sig
     """Largest ``sign * margin`` of runs near their best sample x (values f: sign * margin), all together.
 
     Search ``mode`` _PARABOLIC (both sides smooth, a < x < b): safeguarded successive
-    parabolic interpolation (the parabola's vertex when it lies inside the bracket, a
-    golden-section step into the larger side otherwise). _PROBE (an event, a jump, on
-    one side; a = x is the best sample, b its smooth neighbour): if the margin falls
-    away from a, a is the extreme; otherwise golden-section steps towards it until a
-    point beats it (then parabolic interpolation on the bracket found), or the interval
-    is small. _DONE: x is the extreme. A step whose fall has another outcome ends the
-    search. One round evaluates one point of every search.
+    parabolic interpolation as in Brent's method (the vertex of the parabola through the
+    three best points x, w, v when it lies inside the bracket, a golden-section step into
+    the larger side otherwise), until the vertex is within :data:`MARGIN_TOLERANCE` of x,
+    the bracket is narrower than that, or the margin is flat (:data:`MARGIN_FLAT`).
+    _PROBE (an event, a jump, on one side; a = x is the best sample, b its smooth
+    neighbour): a step of :data:`MARGIN_TOLERANCE` from a towards b; if the margin falls
+    there, a is the extreme, otherwise the step brackets a maximum with a and b (a beats
+    b) and a parabolic search starts from it. _DONE: x is the extreme. A step whose fall
+    has another outcome ends the search. One round evaluates one point of every search.
     """
     paths = finder.paths
     a, fa, x, fx, b, fb, mode = (array.copy() for array in (a, fa, x, fx, b, fb, mode))
+    w, fw, v, fv = a.copy(), fa.copy(), b.copy(), fb.copy()
     result = fx.copy()
     steps = np.zeros(len(a), dtype=int)
     while True:
-        parabolic, golden = mode == _PARABOLIC, mode == _GOLDEN_STEPS
-        finished = parabolic & ((b - a < MARGIN_TOLERANCE) | (steps >= MARGIN_REFINEMENT_STEPS))
+        parabolic = mode == _PARABOLIC
+        denominator = (x - w) * (fx - fv) - (x - v) * (fx - fw)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            vertex = np.where(denominator != 0.0, x - 0.5 * ((x - w) ** 2 * (fx - fv) - (x - v) ** 2 * (fx - fw))
+                              / denominator, np.nan)
+        inside = (a < vertex) & (vertex < b)
+        flat = (steps >= 2) & (np.maximum(np.abs(fw - fx), np.abs(fv - fx)) <= MARGIN_FLAT * np.abs(fx))
+        finished = parabolic & ((b - a < MARGIN_TOLERANCE) | (steps >= MARGIN_REFINEMENT_STEPS)
+                                | (inside & (np.abs(vertex - x) < MARGIN_TOLERANCE)) | flat)
         result[finished], mode[finished] = fx[finished], _DONE
-        finished = golden & ((np.abs(b - a) < MARGIN_TOLERANCE) | (steps >= MARGIN_REFINEMENT_STEPS))
-        result[finished], mode[finished] = fa[finished], _DONE
         live = np.flatnonzero(mode != _DONE)
         if live.size == 0:
             return result
         la, lfa, lx, lfx, lb, lfb, lmode = a[live], fa[live], x[live], fx[live], b[live], fb[live], mode[live]
-        denominator = (lx - la) * (lfx - lfb) - (lx - lb) * (lfx - lfa)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            vertex = np.where(denominator != 0.0, lx - 0.5 * ((lx - la) ** 2 * (lfx - lfb) - (lx - lb) ** 2
-                                                              * (lfx - lfa)) / denominator, lx)
-        bad = ~((la < vertex) & (vertex < lb)) | (np.abs(vertex - lx) < 0.1 * MARGIN_TOLERANCE)
-        vertex = np.where(bad, lx + _GOLDEN * np.where(lb - lx > lx - la, lb - lx, la - lx), vertex)
-        query = np.select([lmode == _PARABOLIC, lmode == _PROBE],
-                          [vertex, la + np.copysign(MARGIN_TOLERANCE, lb - la)], la + _GOLDEN * (lb - la))
+        lw, lfw, lv, lfv = w[live], fw[live], v[live], fv[live]
+        vertex = np.where(inside[live], vertex[live], lx + _GOLDEN * np.where(lb - lx > lx - la, lb - lx, la - lx))
+        query = np.where(lmode == _PARABOLIC, vertex, la + np.copysign(MARGIN_TOLERANCE, lb - la))
         falls = paths.falls(run_path[live], query)
         same = falls.key == run_key[live]
         value = sign[live] * falls.margin
@@ -1170,24 +1207,27 @@ def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sig
         x[live[better]], fx[live[better]] = query[better], value[better]
         a[live[worse & below]], fa[live[worse & below]] = query[worse & below], value[worse & below]
         b[live[worse & ~below]], fb[live[worse & ~below]] = query[worse & ~below], value[worse & ~below]
-        # The first step away from a jump.
+        # The parabola's other points (Brent): the previous best ones, or a worse point better than them.
+        second = worse & ((value >= lfw) | (lw == lx))
+        third = worse & ~second & ((value >= lfv) | (lv == lx) | (lv == lw))
+        shift = better | second
+        v[live[shift]], fv[live[shift]] = lw[shift], lfw[shift]
+        w[live[better]], fw[live[better]] = lx[better], lfx[better]
+        w[live[second]], fw[live[second]] = query[second], value[second]
+        v[live[third]], fv[live[third]] = query[third], value[third]
+        # The step away from a jump: the margin falls (a is the extreme) or a parabolic search starts.
         q = lmode == _PROBE
         away = q & (~same | (value <= lfa))
         stop |= away
-        mode[live[q & ~away]] = _GOLDEN_STEPS
-        steps[live[q & ~away]] = -1
-        # Golden-section steps towards the jump.
-        g = lmode == _GOLDEN_STEPS
-        stop |= g & ~same
-        beats = g & same & (value > lfa)
-        shrink = g & same & ~beats
-        b[live[shrink]], fb[live[shrink]] = query[shrink], value[shrink]
-        flip = beats & (lb < la)       # the bracket [low, c, high] sorted by u
+        beats = q & ~away
+        flip = beats & (lb < la)       # the bracket [low, query, high] sorted by u
         low, flow = np.where(flip, lb, la), np.where(flip, lfb, lfa)
         high, fhigh = np.where(flip, la, lb), np.where(flip, lfa, lfb)
         a[live[beats]], fa[live[beats]], b[live[beats]], fb[live[beats]] = \
             low[beats], flow[beats], high[beats], fhigh[beats]
         x[live[beats]], fx[live[beats]] = query[beats], value[beats]
+        w[live[beats]], fw[live[beats]], v[live[beats]], fv[live[beats]] = \
+            low[beats], flow[beats], high[beats], fhigh[beats]
         mode[live[beats]] = _PARABOLIC
         steps[live[beats]] = -1
         result[live[stop]] = np.where(p[stop], lfx[stop], lfa[stop])
@@ -1205,7 +1245,7 @@ def transition_arcs(shadows: Mapping[StateId, Shadow], limits: DeviceLimits,
     finder = _ArcFinder(paths)
     finder.run()
     run_path, run_key, first, last = finder.runs()
-    decoded = [paths.decode(int(key)) for key in run_key]
+    decoded = [paths.decode(key) for key in run_key.tolist()]
     outcome = np.array([d[0] for d in decoded], dtype=np.intp)
     arcs_at = np.flatnonzero((outcome != _OUTSIDE) & (outcome != _REST))
     run_path, run_key, first, last, outcome = (a[arcs_at] for a in (run_path, run_key, first, last, outcome))
@@ -1221,32 +1261,34 @@ def transition_arcs(shadows: Mapping[StateId, Shadow], limits: DeviceLimits,
     u_middle = 0.5 * (u_start + u_end)
     squeeze = np.flatnonzero(~tilt & ~paths.vertical[run_path])     # u is phi on a curve: invert beta(u)
     if squeeze.size:
+        # beta(u) is monotone on the path: the middle level is reached between the arc's ends.
         on, level = run_path[squeeze], 0.5 * (other[squeeze, 0] + other[squeeze, 1])
-        u_middle[squeeze] = solve_brackets(lambda x, k: paths.curves.betas(on[k], x) - level[k],
-                                           paths.u_start[on], paths.u_end[on])
+        f_start, f_end = ends[0][1][squeeze] - level, ends[1][1][squeeze] - level
+        u_middle[squeeze] = _section_roots(lambda x, k: paths.curves.betas(on[k], x) - level[k], u_start[squeeze],
+                                           u_end[squeeze], f_start, f_end, ROOT_TOLERANCE)
     middle_phi, middle_beta = paths.boundary_points(run_path, u_middle)
     moved = np.where(tilt, middle_beta, middle_phi)
     release_phi, release_beta = paths.release_points(run_path, u_middle)
     arcs = []
-    for k, (code, target, target_stable, crosses, inside) in enumerate(decoded):
-        path = boundary[run_path[k]]
+    rows = zip(*(column.tolist() for column in (run_path, other, moved, margin_min, margin_max, u_start, u_end,
+                                                release_phi, release_beta)))
+    for (code, target, target_stable, crosses, inside), row in zip(decoded, rows):
+        p, (low, high), value, lowest, highest, start, end, phi, beta = row
+        path = boundary[p]
         if code == _FALL:
             kind = ArcOutcome.FALL if target_stable else ArcOutcome.UNSUPPORTED
         else:
             kind = ArcOutcome.DROP if code == _DROP else ArcOutcome.UNSUPPORTED
         reasons = []
         if not inside:
-            reasons.append(limits.violation(float(release_phi[k]), float(release_beta[k]))
-                           or "outside the device limits")
+            reasons.append(limits.violation(phi, beta) or "outside the device limits")
         if crosses and limits.forbid_hinge_crossing:
             reasons.append(HINGE_CROSSING_REASON)
         falls = code == _FALL
-        arcs.append(TransitionArc(path.source, path.motion, path.boundary.kind,
-                                  (float(other[k, 0]), float(other[k, 1])), float(moved[k]), kind,
-                                  paths.states[target] if target >= 0 else None,
-                                  float(margin_min[k]) if falls else None, float(margin_max[k]) if falls else None,
-                                  crosses, "; ".join(reasons), overshoot, limits.palm_length, path,
-                                  (float(u_start[k]), float(u_end[k]))))
+        arcs.append(TransitionArc(path.source, path.motion, path.boundary.kind, (low, high), value, kind,
+                                  paths.states[target] if target >= 0 else None, lowest if falls else None,
+                                  highest if falls else None, crosses, "; ".join(reasons), overshoot,
+                                  limits.palm_length, path, (start, end)))
     return arcs
 
 
@@ -1319,9 +1361,8 @@ def build_transition_graph(part: Part, limits: DeviceLimits | None = None,
     limits = DeviceLimits() if limits is None else limits
     if not 0.0 < overshoot < 0.5:
         raise ValueError(f"overshoot must be in (0, 0.5) rad, got {overshoot}")
-    domain_shadows = compute_shadows(part, limits.palm_length, PHI_DOMAIN, BETA_DOMAIN)
-    shadows = compute_shadows(part, limits.palm_length, (limits.phi_min, limits.phi_max),
-                              (limits.beta_min, limits.beta_max))
+    domain_shadows, shadows = compute_shadows_in_boxes(part, limits.palm_length, [
+        (PHI_DOMAIN, BETA_DOMAIN), ((limits.phi_min, limits.phi_max), (limits.beta_min, limits.beta_max))])
     arcs = tuple(transition_arcs(domain_shadows, limits, overshoot))
     graph = nx.MultiDiGraph(part=part.name)
     for state in mechanics.all_states(part):

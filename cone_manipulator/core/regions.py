@@ -28,6 +28,10 @@ interval closes, where a curve meets a limit) are roots of closed form functions
 found by bracketing on a sample grid and refining to :data:`ROOT_TOLERANCE`. Only a
 feature narrower than the grid spacing (:data:`SAMPLE_SPACING`) could be missed;
 no boundary value is ever read off a grid.
+
+All states are computed together, and so are several joint boxes
+(:func:`compute_shadows_in_boxes`: the transition graph needs the joint domain's shadows
+and the device limits'); every curve is evaluated by one closed form, :func:`curve_betas`.
 """
 
 from __future__ import annotations
@@ -42,7 +46,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import mechanics
-from .conventions import StateId, catch_limit, flush_psi, palm_normal, wrap_angle
+from .conventions import Palm, StateId, catch_limit, flush_psi, flush_psis, palm_normal, wrap_angle
 from .part import Part
 
 #: Margin (rad) kept from the hinge's mathematical range (0, pi): the joint domain.
@@ -193,6 +197,7 @@ class BoundaryCurve:
         side: LOWER or UPPER.
         phi_start, phi_end: the curve's phi interval.
         span: the smooth span (rad) of phi the curve's closed form holds in.
+        other_vertex: the hull vertex on the other palm over the span (a slope curve's closed form takes it).
         level: the constant beta of a DEVICE_LIMIT curve.
     """
 
@@ -203,6 +208,7 @@ class BoundaryCurve:
     phi_start: float
     phi_end: float
     span: tuple[float, float]
+    other_vertex: int
     level: float = 0.0
 
     def beta(self, phi: ArrayLike) -> NDArray[np.float64]:
@@ -211,7 +217,7 @@ class BoundaryCurve:
         Its closed form, which extends past [phi_start, phi_end] within the smooth span.
         """
         return curve_betas(self.part, mechanics.state_index(self.part, self.state), CURVE_KIND_CODES[self.kind],
-                           self.side is Side.UPPER, phi, self.span[0], self.span[1], self.level)
+                           self.side is Side.UPPER, phi, self.span[0], self.span[1], self.other_vertex, self.level)
 
     @property
     def phi_mid(self) -> float:
@@ -249,25 +255,24 @@ CURVE_KIND_CODES = {BoundaryKind.CATCH: 0, BoundaryKind.LEFT_SLOPE: 1, BoundaryK
 
 
 def curve_betas(part: Part, state_index: ArrayLike, kind: ArrayLike, upper: ArrayLike, phi: ArrayLike,
-                span_low: ArrayLike, span_high: ArrayLike, level: ArrayLike) -> NDArray[np.float64]:
+                span_low: ArrayLike, span_high: ArrayLike, other_vertex: ArrayLike,
+                level: ArrayLike) -> NDArray[np.float64]:
     """Closed forms of many boundary curves' beta at ``phi`` (elementwise, broadcast; phi clamped into the span).
 
     Curve k is of state ``all_states(part)[state_index[k]]``, of kind ``kind[k]`` (see
     :data:`CURVE_KIND_CODES`), an upper curve where ``upper[k]``, in the smooth span
-    [span_low[k], span_high[k]], at constant ``level[k]`` for a DEVICE_LIMIT curve.
+    [span_low[k], span_high[k]] with hull vertex ``other_vertex[k]`` on the other palm, at
+    constant ``level[k]`` for a DEVICE_LIMIT curve. A slope curve is where its one-sided
+    slope vanishes (see :func:`slope_bounds`).
     """
     phi = np.asarray(phi, dtype=float)
     kind = np.asarray(kind)
     inside = np.clip(phi, np.asarray(span_low) + SPAN_INSET, np.asarray(span_high) - SPAN_INSET)
-    a_left, b_left, a_right, b_right = mechanics.state_slopes(part, state_index, inside)
-    left = kind == CURVE_KIND_CODES[BoundaryKind.LEFT_SLOPE]
-    a, b = np.where(left, a_left, a_right), np.where(left, b_left, b_right)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        slope_zero = np.arctan(-b / a)        # where the slope vanishes (see slope_bounds)
-    catch = np.where(upper, 1.0, -1.0) * np.asarray(catch_limit(phi), dtype=float)
-    return np.select([kind == CURVE_KIND_CODES[BoundaryKind.CATCH],
-                      kind == CURVE_KIND_CODES[BoundaryKind.DEVICE_LIMIT]],
-                     [catch, np.broadcast_to(level, phi.shape)], slope_zero)
+    slope_zero = mechanics.flush_slope_levels(part, state_index, inside,
+                                              kind == CURVE_KIND_CODES[BoundaryKind.RIGHT_SLOPE], other_vertex)
+    catch = np.asarray(catch_limit(phi), dtype=float)
+    return np.where(kind == CURVE_KIND_CODES[BoundaryKind.CATCH], np.where(upper, catch, -catch),
+                    np.where(kind == CURVE_KIND_CODES[BoundaryKind.DEVICE_LIMIT], level, slope_zero))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -300,27 +305,25 @@ class ShadowPiece:
         return result[0], result[1]
 
 
-class _CurveTable:
+class _ShadowCells:
     """A shadow's boundary curves as arrays over cells of phi: its bounds at many phis in a few numpy calls.
 
     The cells partition the phi axis (one starts at each curve start, after each piece a cell
     with no curves); in a cell, phi has the same lower and the same upper curve, the ones
     :meth:`Shadow.beta_bounds` takes: those of the first piece containing phi and, in it, the
     last curve containing it (:meth:`ShadowPiece.bounds` lets a later curve overwrite an
-    earlier one at their shared end). A slope curve's other palm contact vertex is constant
-    over its smooth span, so the table holds it (:func:`mechanics.flush_slope_levels`).
+    earlier one at their shared end). The curves are evaluated by :func:`curve_betas`.
     """
 
-    #: Rows of ``cells``: curve code, side sign, DEVICE_LIMIT level, the span clip's ends, the curve's ends, and
-    #: the other palm's contact vertex over the span.
-    CODE, SIGN, LEVEL, INSET_LOW, INSET_HIGH, CURVE_START, CURVE_END, OTHER_VERTEX = range(8)
-    #: Codes of the curves' kinds, and of the cells outside the shadow.
-    CATCH, LEFT_SLOPE, RIGHT_SLOPE, DEVICE = (CURVE_KIND_CODES[kind] for kind in (
-        BoundaryKind.CATCH, BoundaryKind.LEFT_SLOPE, BoundaryKind.RIGHT_SLOPE, BoundaryKind.DEVICE_LIMIT))
+    #: Rows of ``cells``: curve code, upper curve (1.0) or lower (0.0), DEVICE_LIMIT level, the smooth span's
+    #: ends, the other palm's contact vertex over the span, the curve's ends.
+    CODE, UPPER, LEVEL, SPAN_LOW, SPAN_HIGH, OTHER_VERTEX, CURVE_START, CURVE_END = range(8)
+    #: Code of the cells outside the shadow.
     NONE = len(CURVE_KIND_CODES)
 
-    def __init__(self, pieces: tuple[ShadowPiece, ...]) -> None:
-        outside = [float(self.NONE), 0.0, 0.0, 1.0, 1.0, math.inf, -math.inf, 0.0]     # contains no phi
+    def __init__(self, part: Part, state: StateId, pieces: tuple[ShadowPiece, ...]) -> None:
+        self.part, self.state_index = part, mechanics.state_index(part, state)
+        outside = [float(self.NONE), 0.0, 0.0, 1.0, 1.0, 0.0, math.inf, -math.inf]     # contains no phi
         starts: list[float] = []
         columns: list[list[list[float]]] = []           # per cell: the rows for the lower, the upper curve
         taken = -math.inf                                 # phis up to here belong to an earlier piece
@@ -329,9 +332,8 @@ class _CurveTable:
                 rows = []
                 for curves in (piece.lower, piece.upper):
                     c = [c for c in curves if c.phi_start <= x][-1]
-                    rows.append([float(CURVE_KIND_CODES[c.kind]), -1.0 if c.side is Side.LOWER else 1.0, c.level,
-                                 c.span[0] + SPAN_INSET, c.span[1] - SPAN_INSET, c.phi_start, c.phi_end,
-                                 float(_other_vertex(c))])
+                    rows.append([float(CURVE_KIND_CODES[c.kind]), float(c.side is Side.UPPER), c.level, c.span[0],
+                                 c.span[1], float(c.other_vertex), c.phi_start, c.phi_end])
                 starts.append(max(x, float(np.nextafter(taken, math.inf))))
                 columns.append(rows)
             taken = max(taken, piece.phi_end)
@@ -340,24 +342,16 @@ class _CurveTable:
         # Cells that start at the same phi: the last one wins (searchsorted), as in the pieces.
         self.starts = np.array(starts)
         self.cells = np.array(columns).transpose(2, 1, 0)          # (row, side, cell)
+        self.vertex = self.cells[self.OTHER_VERTEX].astype(np.intp)
 
-    def bounds(self, part: Part, state: StateId, phi: NDArray) -> NDArray[np.float64]:
+    def bounds(self, phi: NDArray) -> NDArray[np.float64]:
         """(2, n): the lower and the upper bound at the phis ``phi`` (n,) (NaN outside the shadow)."""
         # Before the first cell, and NaN, index the last cell: outside the shadow.
-        code, sign, level, low, high, start, end, vertex = \
-            self.cells[:, :, np.searchsorted(self.starts, phi, side="right") - 1]
-        values = mechanics.flush_slope_levels(part, state, np.clip(phi, low, high), code == self.RIGHT_SLOPE, vertex)
-        values = np.where(code == self.CATCH, sign * np.asarray(catch_limit(phi), dtype=float),
-                          np.where(code == self.DEVICE, level, values))
+        cell = np.searchsorted(self.starts, phi, side="right") - 1
+        code, upper, level, span_low, span_high, _, start, end = self.cells[:, :, cell]
+        values = curve_betas(self.part, self.state_index, code, upper > 0.0, phi, span_low, span_high,
+                             self.vertex[:, cell], level)
         return np.where((phi >= start) & (phi <= end), values, np.nan)
-
-
-def _other_vertex(curve: BoundaryCurve) -> int:
-    """The other palm's contact vertex of ``curve``'s state over its smooth span (0 for CATCH, DEVICE_LIMIT)."""
-    if curve.kind not in (BoundaryKind.LEFT_SLOPE, BoundaryKind.RIGHT_SLOPE):
-        return 0
-    middle = float(_inside(0.5 * (curve.span[0] + curve.span[1]), curve.span))
-    return mechanics.rest_pose(curve.part, curve.state, middle, 0.0).placement.other_vertex
 
 
 @dataclass(frozen=True, eq=False)
@@ -405,19 +399,19 @@ class Shadow:
         """(lower, upper) beta bounds of the shadow at ``phi`` (vectorised; NaN where it is empty).
 
         Those of the first piece containing phi (:meth:`ShadowPiece.bounds`), evaluated for
-        all phis and curves at once from the shadow's curve table.
+        all phis and curves at once from the shadow's cells (:class:`_ShadowCells`).
         """
         phi = np.asarray(phi, dtype=float)
-        table = self._curve_table
-        if table is None:
+        cells = self._cells
+        if cells is None:
             return np.full(phi.shape, np.nan), np.full(phi.shape, np.nan)
-        lower, upper = table.bounds(self.part, self.state, phi.ravel())
+        lower, upper = cells.bounds(phi.ravel())
         return lower.reshape(phi.shape), upper.reshape(phi.shape)
 
     @cached_property
-    def _curve_table(self) -> "_CurveTable | None":
+    def _cells(self) -> "_ShadowCells | None":
         """The pieces and curves as arrays (None when the shadow is empty)."""
-        return _CurveTable(self.pieces) if self.pieces else None
+        return _ShadowCells(self.part, self.state, self.pieces) if self.pieces else None
 
     def contains(self, phi: ArrayLike, beta: ArrayLike) -> NDArray[np.bool_]:
         """True where (phi, beta) lies strictly inside the shadow (vectorised)."""
@@ -569,9 +563,12 @@ def _on_palm_interval(part: Part, state: StateId, start: float, end: float,
     return ((low, high), kinds) if high - low > MIN_SPAN else (None, [None, None])
 
 
-def _state_spans(part: Part, state: StateId, palm_length: float, phi_range: tuple[float, float]) -> list[_Span]:
-    """The smooth spans of a state within ``phi_range``, with condition 3's interval in each."""
-    switches = support_switch_openings(part, state)
+def _state_spans(part: Part, state: StateId, palm_length: float, phi_range: tuple[float, float],
+                 switches: NDArray[np.float64]) -> list[_Span]:
+    """The smooth spans of a state within ``phi_range``, with condition 3's interval in each.
+
+    ``switches``: the state's :func:`support_switch_openings`.
+    """
     low, high = phi_range
     cuts = np.concatenate([[low], switches[(switches > low) & (switches < high)], [high]]).tolist()
     spans = []
@@ -594,7 +591,7 @@ def palm_limit_openings(part: Part, state: StateId, palm_length: float) -> NDArr
     if math.isinf(palm_length):
         return np.zeros(0)
     merged: list[list[float]] = []
-    for span in _state_spans(part, state, palm_length, PHI_DOMAIN):
+    for span in _state_spans(part, state, palm_length, PHI_DOMAIN, support_switch_openings(part, state)):
         if span.on_palm is None:
             continue
         if merged and abs(span.on_palm[0] - merged[-1][1]) <= ROOT_TOLERANCE:
@@ -606,27 +603,23 @@ def palm_limit_openings(part: Part, state: StateId, palm_length: float) -> NDArr
 
 
 class _Envelope:
-    """The candidate bounds of several states, evaluated together (vectorised)."""
+    """The candidate bounds of several owners (a state in a beta range each), evaluated together (vectorised)."""
 
-    def __init__(self, part: Part, states: list[StateId], beta_range: tuple[float, float]) -> None:
+    def __init__(self, part: Part, states: list[StateId], beta_range: list[tuple[float, float]]) -> None:
         self.part, self.states, self.beta_range = part, states, beta_range
+        self.index = np.array([mechanics.state_index(part, state) for state in states], dtype=np.intp)
+        self.beta_low, self.beta_high = np.array(beta_range, dtype=float).reshape(-1, 2).T
 
     def candidates(self, phi: NDArray, owner: NDArray) -> tuple[NDArray, NDArray]:
         """Lower and upper candidate bounds, (4, n) each, rows in the order of ``_LOWER_KINDS``.
 
         ``owner[k]`` is the index (in ``states``) of the state evaluated at ``phi[k]``.
         """
-        slopes = np.empty((4, len(phi)))
-        order = np.argsort(owner, kind="stable")
-        starts = np.flatnonzero(np.diff(owner[order], prepend=-1))
-        for start, end in zip(starts, [*starts[1:], len(order)]):
-            rows = order[start:end]
-            state = self.states[int(owner[rows[0]])]
-            slopes[:, rows] = mechanics.flush_slopes(self.part, state.edge_index, state.palm, phi[rows])
-        left_lower, left_upper, right_lower, right_upper = slope_bounds(tuple(slopes))
+        slopes = mechanics.state_slopes(self.part, self.index[owner], phi)
+        left_lower, left_upper, right_lower, right_upper = slope_bounds(slopes)
         catch = np.asarray(catch_limit(phi), dtype=float)
-        lower = np.stack([-catch, left_lower, right_lower, np.full(phi.shape, self.beta_range[0])])
-        upper = np.stack([catch, left_upper, right_upper, np.full(phi.shape, self.beta_range[1])])
+        lower = np.stack([-catch, left_lower, right_lower, self.beta_low[owner]])
+        upper = np.stack([catch, left_upper, right_upper, self.beta_high[owner]])
         return lower, upper
 
     def interval(self, phi: NDArray, owner: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
@@ -720,9 +713,9 @@ def _grid(start: float, end: float) -> NDArray[np.float64]:
     return np.linspace(start + inset, end - inset, count)
 
 
-def _inside(phi: ArrayLike, span: tuple[float, float]) -> NDArray:
+def _inside(phi: float, span: tuple[float, float]) -> float:
     """Phi moved just inside a smooth span (where the other palm's contact vertex is unambiguous)."""
-    return np.clip(phi, span[0] + SPAN_INSET, span[1] - SPAN_INSET)
+    return min(max(phi, span[0] + SPAN_INSET), span[1] - SPAN_INSET)
 
 
 @dataclass
@@ -749,17 +742,37 @@ def compute_shadows(part: Part, palm_length: float = math.inf, phi_range: tuple[
     Raises:
         ValueError: an empty range, phi outside (0, pi), or a palm length that is not positive.
     """
-    phi_lo, phi_hi = float(phi_range[0]), float(phi_range[1])
-    beta_lo, beta_hi = float(beta_range[0]), float(beta_range[1])
-    if not 0.0 < phi_lo < phi_hi < math.pi:
-        raise ValueError(f"phi_range must satisfy 0 < min < max < pi, got {phi_range}")
-    if not beta_lo < beta_hi:
-        raise ValueError(f"beta_range must satisfy min < max, got {beta_range}")
+    return compute_shadows_in_boxes(part, palm_length, [(phi_range, beta_range)], states)[0]
+
+
+def compute_shadows_in_boxes(part: Part, palm_length: float,
+                             boxes: list[tuple[tuple[float, float], tuple[float, float]]],
+                             states: list[StateId] | None = None) -> list[dict[StateId, Shadow]]:
+    """:func:`compute_shadows` in several (phi_range, beta_range) boxes at once, one dict per box.
+
+    Every (state, box) is computed as :func:`compute_shadows` computes it alone, all of them in
+    the same vectorised evaluations (the numpy calls' fixed cost is paid once, not per box).
+
+    Raises:
+        ValueError: an empty range, phi outside (0, pi), or a palm length that is not positive.
+    """
+    checked = []
+    for phi_range, beta_range in boxes:
+        phi_lo, phi_hi = float(phi_range[0]), float(phi_range[1])
+        beta_lo, beta_hi = float(beta_range[0]), float(beta_range[1])
+        if not 0.0 < phi_lo < phi_hi < math.pi:
+            raise ValueError(f"phi_range must satisfy 0 < min < max < pi, got {phi_range}")
+        if not beta_lo < beta_hi:
+            raise ValueError(f"beta_range must satisfy min < max, got {beta_range}")
+        checked.append(((phi_lo, phi_hi), (beta_lo, beta_hi)))
     if not palm_length > 0.0:
         raise ValueError(f"palm_length must be positive, got {palm_length}")
     states = mechanics.all_states(part) if states is None else list(states)
-    envelope = _Envelope(part, states, (beta_lo, beta_hi))
-    spans = [_state_spans(part, state, palm_length, (phi_lo, phi_hi)) for state in states]
+    # Owner k: state states[k % len(states)] in box checked[k // len(states)].
+    jobs = [(state, box) for box in checked for state in states]
+    envelope = _Envelope(part, [state for state, _ in jobs], [box[1] for _, box in jobs])
+    switches = {state: support_switch_openings(part, state) for state in states}
+    spans = [_state_spans(part, state, palm_length, box[0], switches[state]) for state, box in jobs]
     segments = [_Segment(owner, k, span.on_palm[0], span.on_palm[1], (span.start, span.end), span.end_kinds)
                 for owner, state_spans in enumerate(spans) for k, span in enumerate(state_spans)
                 if span.on_palm is not None]
@@ -781,18 +794,18 @@ def compute_shadows(part: Part, palm_length: float = math.inf, phi_range: tuple[
                                           lower_cuts, upper_cuts))
             k += 1
 
-    pieces = _tag_pieces(part, states, envelope, drafts)
-    by_state: dict[int, list[tuple[ShadowPiece, _PieceDraft]]] = {owner: [] for owner in range(len(states))}
+    pieces = _tag_pieces(part, envelope, drafts)
+    by_owner: dict[int, list[tuple[ShadowPiece, _PieceDraft]]] = {owner: [] for owner in range(len(jobs))}
     for piece, draft in zip(pieces, drafts):
-        by_state[draft.segment.owner].append((piece, draft))
-    boundaries = _phi_boundaries(states, envelope, by_state, spans)
-    return {state: Shadow(part, state, float(palm_length), (phi_lo, phi_hi), (beta_lo, beta_hi),
-                          tuple(piece for piece, _ in by_state[owner]), tuple(boundaries[owner]))
-            for owner, state in enumerate(states)}
+        by_owner[draft.segment.owner].append((piece, draft))
+    boundaries = _phi_boundaries(envelope, by_owner, spans)
+    shadows = [(state, Shadow(part, state, float(palm_length), box[0], box[1],
+                              tuple(piece for piece, _ in by_owner[owner]), tuple(boundaries[owner])))
+               for owner, (state, box) in enumerate(jobs)]
+    return [dict(shadows[n * len(states):(n + 1) * len(states)]) for n in range(len(checked))]
 
 
-def _tag_pieces(part: Part, states: list[StateId], envelope: _Envelope,
-                drafts: list[_PieceDraft]) -> list[ShadowPiece]:
+def _tag_pieces(part: Part, envelope: _Envelope, drafts: list[_PieceDraft]) -> list[ShadowPiece]:
     """Split each piece's lower and upper boundary where the bounding condition changes, and tag it."""
     cut_sets = []
     for draft in drafts:
@@ -807,31 +820,44 @@ def _tag_pieces(part: Part, states: list[StateId], envelope: _Envelope,
     middles = np.concatenate([0.5 * (np.array(c[:-1]) + np.array(c[1:])) for c in cut_sets])
     owners = np.concatenate([np.full(len(c) - 1, drafts[n // 2].segment.owner) for n, c in enumerate(cut_sets)])
     _, _, lower_index, upper_index = envelope.interval(middles, owners)
+    other_vertices = _other_vertices(part, [envelope.states[d.segment.owner] for d in drafts],
+                                     [d.segment.span for d in drafts])
     pieces, k = [], 0
     for n, draft in enumerate(drafts):
-        state, span = states[draft.segment.owner], draft.segment.span
+        owner, span = draft.segment.owner, draft.segment.span
+        state = envelope.states[owner]
         sides = []
         for side, cuts, index in ((Side.LOWER, cut_sets[2 * n], lower_index),
                                   (Side.UPPER, cut_sets[2 * n + 1], upper_index)):
-            level = envelope.beta_range[0] if side is Side.LOWER else envelope.beta_range[1]
+            level = envelope.beta_range[owner][0 if side is Side.LOWER else 1]
             curves: list[BoundaryCurve] = []
             for a, b in zip(cuts[:-1], cuts[1:]):
                 kind = _LOWER_KINDS[int(index[k])]
                 k += 1
                 if curves and curves[-1].kind is kind:      # a switch between ties of one condition
                     a = curves.pop().phi_start
-                curves.append(BoundaryCurve(part, state, kind, side, a, b, span, level))
+                curves.append(BoundaryCurve(part, state, kind, side, a, b, span, int(other_vertices[n]), level))
             sides.append(tuple(curves))
         pieces.append(ShadowPiece(draft.start, draft.end, sides[0], sides[1]))
     return pieces
+
+
+def _other_vertices(part: Part, states: list[StateId], spans: list[tuple[float, float]]) -> NDArray[np.intp]:
+    """The other palm's contact vertex of each state over its smooth span (at the span's middle; vectorised)."""
+    if not states:
+        return np.zeros(0, dtype=np.intp)
+    middle = np.array([_inside(0.5 * (low + high), (low, high)) for low, high in spans])
+    alpha = np.array([state.edge_normal_angle for state in states])
+    left = np.array([state.palm is Palm.LEFT for state in states])
+    on_left, on_right = mechanics.support_vertices(part, middle, flush_psis(alpha, left, middle))
+    return np.where(left, on_right, on_left)
 
 
 #: Vertical boundary segments shorter than this (rad) are left out.
 MIN_BOUNDARY_LENGTH = 1e-9
 
 
-def _phi_boundaries(states: list[StateId], envelope: _Envelope,
-                    by_state: dict[int, list[tuple[ShadowPiece, _PieceDraft]]],
+def _phi_boundaries(envelope: _Envelope, by_owner: dict[int, list[tuple[ShadowPiece, _PieceDraft]]],
                     spans: list[list[_Span]]) -> dict[int, list[PhiBoundary]]:
     """The vertical boundary segments at the ends of the pieces.
 
@@ -840,7 +866,7 @@ def _phi_boundaries(states: list[StateId], envelope: _Envelope,
     the same phi, tagged with the condition that bounds the neighbour there.
     """
     ends = []           # (owner, phi, side, kind or None, span, neighbour span or None)
-    for owner, pieces in by_state.items():
+    for owner, pieces in by_owner.items():
         for piece, draft in pieces:
             seg = draft.segment
             for closes, phi, side, kind, step in ((draft.start_closes, draft.start, Side.PHI_LOW, seg.end_kinds[0], -1),
@@ -856,7 +882,7 @@ def _phi_boundaries(states: list[StateId], envelope: _Envelope,
                     else:
                         kind = BoundaryKind.PALM_LIMIT
                 ends.append((owner, phi, side, kind, seg.span, neighbour))
-    result: dict[int, list[PhiBoundary]] = {owner: [] for owner in by_state}
+    result: dict[int, list[PhiBoundary]] = {owner: [] for owner in by_owner}
     if not ends:
         return result
     owners = np.array([e[0] for e in ends] * 2)
@@ -867,7 +893,7 @@ def _phi_boundaries(states: list[StateId], envelope: _Envelope,
     count = len(ends)
     for n, (owner, phi, side, kind, _, neighbour) in enumerate(ends):
         lo, hi = float(low[n]), float(high[n])
-        state = states[owner]
+        state = envelope.states[owner]
         if hi - lo <= MIN_BOUNDARY_LENGTH:
             continue
         if neighbour is None:
