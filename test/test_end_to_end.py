@@ -227,7 +227,18 @@ def test_both_object_state_topics_publish_and_model_and_simulation_agree_at_rest
         begin = len(client.simulation), len(client.model), len(client.joint_states)
     response = client.call(client.reorient, client.request(case, execute=True))
     assert response.success, response.message
-    time.sleep(1.0)   # a few more states at rest after the end
+    # A few more states at rest after the end: both topics past it by twice the rest time (on a loaded machine the
+    # driver's faster stream can arrive seconds late).
+    after = stamp_seconds(response.observed_final_state) + 2.0 * REST_TIME
+    deadline = time.monotonic() + 20.0
+
+    def past_the_end() -> bool:
+        with client.lock:
+            return all(topic and stamp_seconds(topic[-1]) >= after for topic in (client.simulation, client.model))
+
+    while not past_the_end():
+        assert time.monotonic() < deadline, "no object states after the end"
+        time.sleep(0.1)
     with client.lock:
         simulation, model = client.simulation[begin[0]:], client.model[begin[1]:]
         joints = client.joint_states[begin[2]:]
