@@ -25,8 +25,10 @@ the events of all paths on one fine grid, all event roots in one vectorised root
 every release point, every margin search advanced one step per round (Brent's parabolic
 steps, done when the vertex is within :data:`MARGIN_TOLERANCE`). A library part's graph
 takes some 7 to 13 vectorised fall calls over 1,200 to 3,300 release points and some 16
-rounds of root search; what remains is the falls' cost per release point, the slopes of
-the kinks in reach on the event grid, and the stages' numpy overhead. The number of arcs
+rounds of root search; what remains is the falls' cost per release point (a large batch
+evaluates U only in a window of kinks about each start, :data:`mechanics.FALL_WINDOW`), the
+slopes of the kinks in reach on the event grid (slopes only, the trigonometry once per grid
+point: ``mechanics.kink_slopes(..., points)``), and the stages' numpy overhead. The number of arcs
 grows with the square of the hull's vertex count and each fall with the vertex count
 (timings: README.md, from ``bench/bench_graph.py``).
 
@@ -895,8 +897,7 @@ class _ArcFinder:
         reach[np.arange(len(reach)), paths.source] = False
         kink, point = np.nonzero(reach[path].T)             # by kink, then along the grid
         if kink.size:
-            left, right = mechanics.kink_slopes(paths.part, kink, np.clip(phi[point], 1e-9, math.pi - 1e-9),
-                                                beta[point])
+            left, right = mechanics.kink_slopes(paths.part, kink, np.clip(phi, 1e-9, math.pi - 1e-9), beta, point)
             minimum = (left < 0.0) & (right > 0.0)
             nxt = np.flatnonzero((kink[:-1] == kink[1:]) & (point[1:] == point[:-1] + 1)
                                  & same[point[:-1]] & (minimum[:-1] != minimum[1:]))

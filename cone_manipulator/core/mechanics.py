@@ -342,26 +342,38 @@ def _trig(phi: ArrayLike) -> tuple:
 def _flush(geo: _Geometry, cand: ArrayLike | slice, phi: ArrayLike) -> _Flush:
     """Closed-form flush placement and one-sided slopes of candidates ``cand`` at opening ``phi``."""
     sign = geo.sign[cand]
-    # other_base + sign * phi is in (-pi, 3pi): within the breaks' three turns.
-    breaks_below = geo.support_breaks.searchsorted(geo.other_base[cand] + sign * phi, side="right")
-    other = geo.support_above[breaks_below]
-    flat = geo.row_offset[cand] + other
-    x_o, y_o, depth = geo.x_flat[flat], geo.y_flat[flat], geo.depth_flat[flat]
-    cos_phi, sin_phi, two_cos, two_sin = _trig(phi)
+    breaks_below, flat = _other_contact(geo, cand, sign, phi)
+    x_o, depth = geo.x_flat[flat], geo.depth_flat[flat]
+    trig = cos_phi, sin_phi, _, _ = _trig(phi)
     # The other palm is the ray (cos phi, sin phi) in F: a contact at height D above the flush palm is at
     # s = D / sin(phi) on it, and the CG at s_cg = D cot(phi) - x.
     s_cg = depth * (cos_phi / sin_phi) - x_o
     s_other = depth / sin_phi
-    along_other = x_o * cos_phi + y_o * sin_phi          # u_O . (vertex - CG)
+    slopes, step = _contact_slopes(geo, cand, sign, breaks_below, x_o * cos_phi + geo.y_flat[flat] * sin_phi, trig)
+    return _Flush(geo.support_above[breaks_below], geo.support_below[breaks_below], s_cg, geo.height[cand],
+                  s_cg + geo.x_first[cand], s_cg + geo.x_second[cand], s_other, s_other - step, slopes, depth)
+
+
+def _other_contact(geo: _Geometry, cand: ArrayLike | slice, sign: NDArray, phi: ArrayLike) -> tuple[NDArray, NDArray]:
+    """(count of support breaks below, flat table index) of the other palm's contact of candidates at ``phi``."""
+    # other_base + sign * phi is in (-pi, 3pi): within the breaks' three turns.
+    breaks_below = geo.support_breaks.searchsorted(geo.other_base[cand] + sign * phi, side="right")
+    return breaks_below, geo.row_offset[cand] + geo.support_above[breaks_below]
+
+
+def _contact_slopes(geo: _Geometry, cand: ArrayLike | slice, sign: NDArray, breaks_below: NDArray,
+                    along_other: NDArray, trig: tuple) -> tuple[tuple[NDArray, NDArray, NDArray, NDArray], NDArray]:
+    """The one-sided slopes (a_left, b_left, a_right, b_right) and the double flush's step of the other contact.
+
+    ``along_other`` is u_O . (other contact - CG), ``trig`` :func:`_trig` of the openings.
+    """
+    two_cos, two_sin = trig[2], trig[3]
     # At a double flush the contact just below is the other end of the edge flush on the other palm: further
     # along it by the edge's length on the right palm (vertex k+1 is the far one there), nearer on the left.
     step = sign * geo.flush_edge_length[breaks_below]
-    x_first, x_second = geo.x_first[cand], geo.x_second[cand]
     # Vertex k+1 stays in contact just before the flush orientation, k just after.
-    slopes = (*_one_sided_slope(x_second, along_other - step, sign, two_cos, two_sin),
-              *_one_sided_slope(x_first, along_other, sign, two_cos, two_sin))
-    return _Flush(other, geo.support_below[breaks_below], s_cg, geo.height[cand], s_cg + x_first, s_cg + x_second,
-                  s_other, s_other - step, slopes, depth)
+    return (*_one_sided_slope(geo.x_second[cand], along_other - step, sign, two_cos, two_sin),
+            *_one_sided_slope(geo.x_first[cand], along_other, sign, two_cos, two_sin)), step
 
 
 def _one_sided_slope(x: NDArray, along_other: NDArray, sign: NDArray, two_cos: NDArray,
@@ -375,12 +387,15 @@ def _one_sided_slope(x: NDArray, along_other: NDArray, sign: NDArray, two_cos: N
 
 def _slope_values(slopes: tuple[NDArray, ...], beta: ArrayLike) -> tuple[NDArray, NDArray]:
     """U's left and right psi-derivatives at the flush orientation at tilt beta (vectorised over beta)."""
-    a_left, b_left, a_right, b_right = slopes
     if np.ndim(beta) == 0:
-        sin_b, cos_b = math.sin(beta), math.cos(beta)  # type: ignore[arg-type]
-    else:
-        sin_b, cos_b = np.sin(beta), np.cos(beta)
-    return a_left * sin_b + b_left * cos_b, a_right * sin_b + b_right * cos_b
+        return _slopes_at(slopes, math.sin(beta), math.cos(beta))  # type: ignore[arg-type]
+    return _slopes_at(slopes, np.sin(beta), np.cos(beta))
+
+
+def _slopes_at(slopes: tuple[NDArray, ...], sin_beta: ArrayLike, cos_beta: ArrayLike) -> tuple[NDArray, NDArray]:
+    """:func:`_slope_values` from sin(beta) and cos(beta)."""
+    a_left, b_left, a_right, b_right = slopes
+    return a_left * sin_beta + b_left * cos_beta, a_right * sin_beta + b_right * cos_beta
 
 
 def _is_minimum(slopes: tuple[NDArray, ...], beta: ArrayLike) -> NDArray[np.bool_]:
@@ -574,13 +589,28 @@ def state_slopes(part: Part, index: ArrayLike, phi: ArrayLike) -> tuple[NDArray,
     return _flush(_geometry(part), np.asarray(index), np.asarray(phi, dtype=float)).slopes
 
 
-def kink_slopes(part: Part, index: ArrayLike, phi: ArrayLike, beta: ArrayLike) -> tuple[NDArray, NDArray]:
+def kink_slopes(part: Part, index: ArrayLike, phi: ArrayLike, beta: ArrayLike,
+                points: ArrayLike | None = None) -> tuple[NDArray, NDArray]:
     """U's left and right psi-derivatives (m/rad) at the flush orientations of states ``index`` at (phi, beta).
 
     ``index`` indexes :func:`all_states`; elementwise (broadcast) over index, phi and beta:
     :func:`flush_slopes` of many states, evaluated at their beta (condition 2 is left < 0 < right).
+    With ``points``, phi and beta are configurations and element k is at configuration ``points[k]``
+    (many states at one configuration share its trigonometry). Only the slopes are computed, not the
+    placements (the hot path of the transition graph's events).
     """
-    return _slope_values(state_slopes(part, index, phi), np.asarray(beta, dtype=float))
+    geo = _geometry(part)
+    phi, beta = np.asarray(phi, dtype=float), np.asarray(beta, dtype=float)
+    trig, sin_b, cos_b = _trig(phi), np.sin(beta), np.cos(beta)
+    if points is not None:
+        points = np.asarray(points, dtype=np.intp)
+        phi = phi[points]
+        trig, sin_b, cos_b = tuple(x[points] for x in trig), sin_b[points], cos_b[points]
+    cand = np.asarray(index)
+    sign = geo.sign[cand]
+    breaks_below, flat = _other_contact(geo, cand, sign, phi)
+    along_other = geo.x_flat[flat] * trig[0] + geo.y_flat[flat] * trig[1]
+    return _slopes_at(_contact_slopes(geo, cand, sign, breaks_below, along_other, trig)[0], sin_b, cos_b)
 
 
 def rest_pose(part: Part, state: StateId, phi: float, beta: float) -> RestPose:
@@ -754,29 +784,92 @@ def _unsupported(part: Part, phi: NDArray, psi: NDArray, palm_length: float) -> 
     return beyond
 
 
-def _first_along(flags: NDArray, start: NDArray, sense: NDArray) -> NDArray[np.intp]:
-    """Index of the first True of ``flags[..., p, :]`` walking cyclically from ``start[..., p]`` in ``sense`` (+-1).
+#: Half-width (kinks either side of psi0) of the first window of U that the falls of a large batch look at
+#: (:func:`_falls_with_kinks`): most falls end at the first or second kink and their next maximum soon after,
+#: so U is not evaluated at all 2N kinks of every row.
+FALL_WINDOW = 4
 
-    ``flags`` (..., P, M); ``start`` and ``sense`` broadcast to (..., P) (any integers: taken mod M).
-    Returns the walk's start where a row has no True.
+#: Batches with fewer (rows x kinks) than this evaluate U over the whole turn at once (one pass: the per-call
+#: overhead of a second pass would outweigh the work saved).
+FALL_WHOLE_TURN = 4096
+
+
+def _first_along(flags: NDArray, start: NDArray, sense: NDArray, cyclic: bool) -> tuple[NDArray, NDArray | None]:
+    """(index, found) of the first True of ``flags[..., p, :]`` walking from ``start[..., p]`` in ``sense`` (+-1).
+
+    ``flags`` (..., P, L); ``start`` and ``sense`` broadcast to (..., P). Cyclic: the walk wraps around
+    (``start`` is taken mod L) and found is None (the index is 0 where a row has no True), else it stops
+    at the ends and found tells where a True was found.
     """
-    m = flags.shape[-1]
-    distance = (sense[..., None] * (np.arange(m) - start[..., None])) % m
-    return np.where(flags, distance, m).argmin(axis=-1)
+    length = flags.shape[-1]
+    distance = sense[..., None] * (np.arange(length) - start[..., None])
+    if cyclic:
+        return np.where(flags, distance % length, length).argmin(axis=-1), None
+    flags = flags & (distance >= 0)
+    first = np.where(flags, distance, length).argmin(axis=-1)
+    return first, np.take_along_axis(flags, first[..., None], axis=-1)[..., 0]
 
 
-def _next_maxima(slope_start: NDArray, slope_end: NDArray, height: NDArray, after_kink: NDArray,
-                 sense: NDArray) -> NDArray[np.float64]:
-    """U at the first local maximum beyond kink ``after_kink[..., p]``, towards +psi where ``sense[..., p]`` is +1.
+def _falls_in_window(geo: _Geometry, phi: NDArray, beta: NDArray, psi0: NDArray, kink: NDArray,
+                     edge_zero: NDArray, half: int) -> tuple[NDArray, ...]:
+    """Falls of rows with M kinks, looking at U's segments within ``half`` segments either side of psi0.
 
-    Row p of the (P, M) arrays is one landscape; ``height[p, m]`` is the maximum |W| of
-    segment m's sinusoid. ``after_kink`` and ``sense`` (+-1) broadcast to (..., P), the result's shape.
+    ``kink`` (P, M + 1): the kinks' offsets from psi0, ascending, the first repeated a turn on; segment m runs
+    from kink m to kink m + 1 and psi0 lies on the last (or at kink 0). Window position q is segment
+    (q - half) mod M; with ``2 half >= M`` the window is the whole turn (cyclic), q = m. Returns (resolved, is rest,
+    target kink, margin, direction) per row; a row is unresolved where its fall or next maximum lies beyond
+    the window, or (whole turn) where U has no local minimum.
     """
-    forward = sense[..., None] > 0
-    peaks = np.where(forward, slope_end <= 0.0, slope_start >= 0.0)
-    # The walk starts on the kink's own segment ahead, on the one before it behind.
-    first = _first_along(peaks, np.where(forward[..., 0], after_kink, after_kink - 1), sense)
-    return height[np.arange(len(height)), first]
+    rows, m = kink.shape[0], kink.shape[1] - 1
+    cyclic = 2 * half >= m
+    if cyclic:      # the window is the turn from kink 0: its last segment, q = -1, is psi0's
+        half, segment, kinks = 0, None, kink
+        low_at, high_at = slice(0, m), slice(1, m + 1)
+    else:           # the window's kinks: M - half, ..., M (kink 0 a turn on), then 0, ..., half
+        segment = (np.arange(2 * half) - half) % m
+        kinks = kink[:, np.r_[m - half:m + 1, 0:half + 1]]
+        low_at = np.arange(2 * half) + (np.arange(2 * half) >= half)
+        high_at = low_at + 1
+    low, high = kinks[:, low_at], kinks[:, high_at]
+    # The touching vertices on each segment (support_vertices at its middle, psi0 + t): the outward normal -n_P
+    # is at edge_zero_P - t from edge 0's normal, since it is edge 0's normal when edge 0 lies flush on P.
+    middle = 0.5 * (low + high)
+    left, right = geo.support_offsets(edge_zero[:, :1] - middle), geo.support_offsets(edge_zero[:, 1:] - middle)
+    lam_left, lam_right = gravity_weights(phi, beta)
+    # With complex vertices z = x + iy and gravity g_P = lam_P n_P (palm_normal: n_L = (cos(phi/2), sin(phi/2)) =
+    # exp(i phi/2), n_R = (-cos(phi/2), sin(phi/2)) = -exp(-i phi/2)), g . R(psi) v = Re(conj(g) exp(i psi) z).
+    # Between kinks U = -Re(exp(i psi) W) (so dU/dpsi = Im(exp(i psi) W) and the segment's maximum is |W|).
+    half_turn = np.exp(0.5j * phi)
+    w = (lam_left * half_turn.conj())[:, None] * geo.z[left] - (lam_right * half_turn)[:, None] * geo.z[right]
+    turn = np.exp(1j * (psi0[:, None] + kinks))
+    slope_start = (turn[:, low_at] * w).imag
+    slope_end = (turn[:, high_at] * w).imag
+    # Kink q (the start of window segment q) is a minimum when U falls into it and rises out of it.
+    falls_in = np.concatenate([slope_end[:, -1:], slope_end[:, :-1]], axis=1) < 0.0
+    if not cyclic:
+        falls_in[:, 0] = False       # the segment before the window's first kink is not evaluated
+    is_minimum = falls_in & (slope_start > 0.0)
+    start = np.exp(1j * psi0) * w[:, half - 1]
+    at_kink = kink[:, 0] == 0.0
+    rest = at_kink & is_minimum[:, half]
+    forward = np.where(at_kink, slope_start[:, half], start.imag) <= 0.0
+    sense = np.where(forward, 1, -1)
+    # Kinks in the fall direction from psi0: ahead the one at psi0 (for a rest) or the next, behind the last.
+    target, resolved = _first_along(is_minimum, half + np.where(rest, 0, np.where(forward, at_kink, -1)), sense,
+                                    cyclic)
+    if cyclic:
+        resolved = is_minimum.any(axis=1)
+    # The next maximum in the fall direction (on the first segment on which U stops rising: the kink's own
+    # segment ahead, the one before it behind), and the other way (from a rest kink: the well's two sides).
+    senses = sense * np.array([[1], [-1]])
+    forwards = senses[..., None] > 0
+    peaks = np.where(forwards, slope_end <= 0.0, slope_start >= 0.0)
+    first, found = _first_along(peaks, np.where(forwards[..., 0], target, target - 1), senses, cyclic)
+    ahead, behind = np.abs(w[np.arange(rows), first])
+    margin = np.where(rest, np.minimum(ahead, behind), ahead) + start.real
+    if found is not None:
+        resolved &= found[0] & (found[1] | ~rest)
+    return resolved, rest, target if cyclic else segment[target], margin, np.where(rest, 0, sense)
 
 
 def _falls_with_kinks(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, offsets: NDArray,
@@ -785,43 +878,28 @@ def _falls_with_kinks(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, of
 
     ``offsets`` (P, M) are the kinks' offsets from psi0 (ascending, the first 0 at a kink),
     ``cands`` (P, M) their candidates, ``edge_zero`` (P, 2) the offsets (unsnapped) at which edge 0
-    is flush on the left and on the right palm. Between kinks U = -Re(exp(i psi) W) = A cos psi + B sin psi
-    (W complex per segment, so dU/dpsi = Im(exp(i psi) W) and the segment's maximum is |W|);
-    returns (is rest, target candidate, offset of the target's kink, margin, direction) per row.
+    is flush on the left and on the right palm. U is evaluated on a window of :data:`FALL_WINDOW`
+    segments either side of psi0 (the whole turn for small batches, :data:`FALL_WHOLE_TURN`); the
+    rows whose fall or next maximum lies beyond it are done again in a window four times as wide.
+    Returns (is rest, target candidate, offset of the target's kink, margin, direction) per row.
     """
     geo = _geometry(part)
     rows, m = offsets.shape
-    row = np.arange(rows)
     kink = np.concatenate([offsets, offsets[:, :1] + TWO_PI], axis=1)
-    # The touching vertices on each segment (support_vertices at its middle, psi0 + t): the outward normal -n_P
-    # is at edge_zero_P - t from edge 0's normal, since it is edge 0's normal when edge 0 lies flush on P.
-    middle = 0.5 * (kink[:, :-1] + kink[:, 1:])
-    left, right = geo.support_offsets(edge_zero[:, :1] - middle), geo.support_offsets(edge_zero[:, 1:] - middle)
-    lam_left, lam_right = gravity_weights(phi, beta)
-    # With complex vertices z = x + iy and gravity g_P = lam_P n_P (palm_normal: n_L = (cos(phi/2), sin(phi/2)) =
-    # exp(i phi/2), n_R = (-cos(phi/2), sin(phi/2)) = -exp(-i phi/2)), g . R(psi) v = Re(conj(g) exp(i psi) z).
-    half_turn = np.exp(0.5j * phi)
-    w = (lam_left * half_turn.conj())[:, None] * geo.z[left] - (lam_right * half_turn)[:, None] * geo.z[right]
-    turn = np.exp(1j * (psi0[:, None] + kink))
-    slope_start = (turn[:, :-1] * w).imag
-    slope_end = (turn[:, 1:] * w).imag
-    height = np.abs(w)
-    at_kink = kink[:, 0] == 0.0
-    is_minimum = (np.concatenate([slope_end[:, -1:], slope_end[:, :-1]], axis=1) < 0.0) & (slope_start > 0.0)
-    # psi0 lies on the last segment (which ends at psi0 + 2pi, or at kink 0 when not at a kink).
-    start = np.exp(1j * psi0) * w[:, -1]
-    rest = at_kink & is_minimum[:, 0]
-    forward = np.where(at_kink, slope_start[:, 0], start.imag) <= 0.0
-    sense = np.where(forward, 1, -1)
-    # Kinks in the fall direction from psi0: ahead the one at psi0 (for a rest) or the next, behind the last.
-    target_kink = _first_along(is_minimum, np.where(rest, 0, np.where(forward, at_kink, -1)), sense)
-    if not is_minimum.any(axis=1).all():
-        raise RuntimeError(f"no local minimum of U found for part {part.name!r}")
-    # The next maximum in the fall direction, and the other way (from a rest kink: the well's two sides).
-    ahead, behind = _next_maxima(slope_start, slope_end, height, target_kink, sense * np.array([[1], [-1]]))
-    margin = np.where(rest, np.minimum(ahead, behind), ahead) + start.real
-    direction = np.where(rest, 0, sense)
-    return rest, cands[row, target_kink], kink[row, target_kink], margin, direction
+    half = FALL_WINDOW if rows * m >= FALL_WHOLE_TURN and m > 4 * FALL_WINDOW else m
+    done, rest, target, margin, direction = _falls_in_window(geo, phi, beta, psi0, kink, edge_zero, half)
+    pending = np.flatnonzero(~done) if not done.all() else ()
+    while len(pending):
+        if 2 * half >= m:
+            raise RuntimeError(f"no local minimum of U found for part {part.name!r}")
+        half *= 4
+        done, *values = _falls_in_window(geo, phi[pending], beta[pending], psi0[pending], kink[pending],
+                                         edge_zero[pending], half)
+        for column, value in zip((rest, target, margin, direction), values):
+            column[pending] = value
+        pending = pending[~done]
+    row = np.arange(rows)
+    return rest, cands[row, target], kink[row, target], margin, direction
 
 
 def _supported_falls(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray,
