@@ -12,7 +12,7 @@ from cone_manipulator.core.conventions import (Palm, StateId, angle_difference, 
 from cone_manipulator.core.mechanics import (Condition, all_states, cg_position, check_state, fall, falls, flush_slopes,
                                              kink_slopes, potential_energy, release_from_state, releases_from_states,
                                              rest_pose, stable_beta_intervals, stable_states, state_id,
-                                             support_vertices)
+                                             state_placements, support_vertices)
 from cone_manipulator.core.part import Part, load_parts_library, make_part
 
 from fall_oracle import check_batch, contacts, flush_orientation, maxima, oracle_fall
@@ -550,3 +550,12 @@ def test_kink_slopes_are_the_flush_slopes_at_beta(library):
         a_left, b_left, a_right, b_right = flush_slopes(part, state.edge_index, state.palm, phi[k])
         assert left[k] == pytest.approx(a_left * math.sin(beta[k]) + b_left * math.cos(beta[k]), abs=1e-15)
         assert right[k] == pytest.approx(a_right * math.sin(beta[k]) + b_right * math.cos(beta[k]), abs=1e-15)
+
+
+def test_state_placements_are_the_rest_poses_placements(library):
+    part = library["hex_nut"]
+    states, index, phi, _ = _random_state_rows(part, 11, 40, (0.1, 3.0))
+    placements = state_placements(part, index, phi)
+    for k in range(40):
+        expected = rest_pose(part, states[index[k]], phi[k], 0.3).placement
+        assert tuple(field[k] for field in placements) == expected

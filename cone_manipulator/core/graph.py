@@ -65,8 +65,8 @@ from . import mechanics
 from .conventions import Palm, StateId, catch_limit, flush_psi, flush_psis
 from .part import Part
 from .regions import (BETA_DOMAIN, CURVE_KIND_CODES, PHI_DOMAIN, ROOT_TOLERANCE, BoundaryCurve, BoundaryKind,
-                      PhiBoundary, Shadow, Side, compute_shadows_in_boxes, curve_betas, palm_limit_openings,
-                      solve_brackets, support_switch_openings)
+                      PhiBoundary, Shadow, Side, compute_shadows_in_boxes, curve_betas, solve_brackets,
+                      states_palm_limit_openings, support_switch_openings)
 
 #: How far past a boundary (rad of the moving joint) an arc is evaluated. Small enough that
 #: the outcome is the one at the boundary itself (except within this of a split point), far
@@ -797,8 +797,8 @@ class _ArcFinder:
         count = len(paths.states)
         alpha = part.edge_normal_angles
         corners = np.mod(math.pi - np.mod(alpha - np.roll(alpha, 1), 2 * math.pi), 2 * math.pi)
-        per_state = [np.concatenate([palm_limit_openings(part, state, limits.palm_length),
-                                     support_switch_openings(part, state)]) for state in paths.states]
+        per_state = [np.concatenate([limit, support_switch_openings(part, state)]) for state, limit in
+                     zip(paths.states, states_palm_limit_openings(part, paths.states, limits.palm_length))]
         self.phi_events = np.concatenate([[limits.phi_min, limits.phi_max], corners, *per_state])
         self.phi_event_owner = np.concatenate([np.full(2 + len(corners), -1),
                                                *(np.full(len(e), k) for k, e in enumerate(per_state))])

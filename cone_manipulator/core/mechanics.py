@@ -561,10 +561,16 @@ def flush_slope_levels(part: Part, index: ArrayLike, phi: ArrayLike, right: Arra
 
 def flush_placements(part: Part, state: StateId, phi: ArrayLike) -> FlushPlacement:
     """:attr:`RestPose.placement` at many openings at once: fields are arrays over phi (the tilt changes nothing)."""
+    return state_placements(part, _resolve(part, state), phi)
+
+
+def state_placements(part: Part, index: ArrayLike, phi: ArrayLike) -> FlushPlacement:
+    """:func:`flush_placements` of states ``index`` (indices into :func:`all_states`), elementwise over both."""
     geo = _geometry(part)
-    flush = _flush(geo, _resolve(part, state), np.asarray(phi, dtype=float))
+    cand = np.asarray(index)
+    flush = _flush(geo, cand, np.asarray(phi, dtype=float))
     return FlushPlacement(flush.s_cg, flush.height, flush.s_first, flush.s_second, flush.s_other,
-                          (state.edge_index + 1) % geo.count, flush.other_vertex, flush.s_other_below,
+                          (geo.edge[cand] + 1) % geo.count, flush.other_vertex, flush.s_other_below,
                           flush.other_below)
 
 

@@ -9,8 +9,9 @@ The shadow of a state (edge e flush on palm P) is the set of cone configurations
   ``s = D cot(phi) + c`` (the flush edge's two vertices, constants c) and
   ``s = D / sin(phi)`` (the other contact), so ``s <= palm_length`` is a phi
   interval in closed form. (``s >= 0`` holds by construction.) D and c are read
-  from :func:`mechanics.rest_pose` once per smooth span, so that the placement
-  has one source.
+  from the flush placement (:func:`mechanics.state_placements`, the source of
+  :attr:`mechanics.RestPose.placement`) at each smooth span's middle, every span
+  of every state in one call.
 - At fixed phi the beta set is one interval: condition 1 is
   ``|beta| < pi/2 - phi/2`` and each of condition 2's inequalities
   ``a sin(beta) + b cos(beta) < 0`` (or ``> 0``) is, for ``|beta| < pi/2``,
@@ -537,15 +538,17 @@ class _Span:
     end_kinds: tuple[BoundaryKind | None, BoundaryKind | None]        # what ends it; None: a support switch
 
 
-def _on_palm_interval(part: Part, state: StateId, start: float, end: float,
+def _on_palm_interval(start: float, end: float, placement: tuple[float, float, float],
                       palm_length: float) -> tuple[tuple[float, float] | None, list[BoundaryKind | None]]:
-    """Condition 3's phi interval within a smooth span, in closed form (None when it is empty)."""
+    """Condition 3's phi interval within a smooth span, in closed form (None when it is empty).
+
+    ``placement``: (s_first, s_second, s_other) of the state's flush placement at the span's middle.
+    """
     kinds: list[BoundaryKind | None] = [None, None]
     if math.isinf(palm_length):
         return (start, end), kinds
     middle = 0.5 * (start + end)
-    placement = mechanics.rest_pose(part, state, middle, 0.0).placement
-    first, second, other = placement.s_first, placement.s_second, placement.s_other
+    first, second, other = placement
     depth = other * math.sin(middle)                      # s_other = D / sin(phi)
     if depth > palm_length:
         return None, kinds
@@ -563,23 +566,32 @@ def _on_palm_interval(part: Part, state: StateId, start: float, end: float,
     return ((low, high), kinds) if high - low > MIN_SPAN else (None, [None, None])
 
 
-def _state_spans(part: Part, state: StateId, palm_length: float, phi_range: tuple[float, float],
-                 switches: NDArray[np.float64]) -> list[_Span]:
-    """The smooth spans of a state within ``phi_range``, with condition 3's interval in each.
+def _state_spans(part: Part, jobs: list[tuple[StateId, tuple[float, float]]], palm_length: float,
+                 switches: Mapping[StateId, NDArray[np.float64]]) -> list[list[_Span]]:
+    """Per job (a state and a phi range): its smooth spans in the range, with condition 3's interval in each.
 
-    ``switches``: the state's :func:`support_switch_openings`.
+    ``switches[state]``: the state's :func:`support_switch_openings`. The flush placements at the
+    spans' middles (condition 3's D and c) are read in one call for all jobs.
     """
-    low, high = phi_range
-    cuts = np.concatenate([[low], switches[(switches > low) & (switches < high)], [high]]).tolist()
-    spans = []
-    for start, end in zip(cuts[:-1], cuts[1:]):
-        if end - start <= MIN_SPAN:
-            continue
-        on_palm, kinds = _on_palm_interval(part, state, start, end, palm_length)
+    bounds = []                                     # (job, start, end) of every span
+    for job, (state, (low, high)) in enumerate(jobs):
+        cuts = np.concatenate([[low], switches[state][(switches[state] > low) & (switches[state] < high)],
+                               [high]]).tolist()
+        bounds.extend((job, start, end) for start, end in zip(cuts[:-1], cuts[1:]) if end - start > MIN_SPAN)
+    if math.isinf(palm_length) or not bounds:
+        placements = [(math.nan, math.nan, math.nan)] * len(bounds)     # condition 3 always holds
+    else:
+        index = [mechanics.state_index(part, jobs[job][0]) for job, _, _ in bounds]
+        placement = mechanics.state_placements(part, index, [0.5 * (start + end) for _, start, end in bounds])
+        placements = list(zip(placement.s_first.tolist(), placement.s_second.tolist(), placement.s_other.tolist()))
+    spans: list[list[_Span]] = [[] for _ in jobs]
+    for (job, start, end), placement in zip(bounds, placements):
+        low, high = jobs[job][1]
+        on_palm, kinds = _on_palm_interval(start, end, placement, palm_length)
         if on_palm is not None:
             kinds = [kind or (BoundaryKind.DEVICE_LIMIT if phi in (low, high) else None)
                      for kind, phi in zip(kinds, on_palm)]
-        spans.append(_Span(start, end, on_palm, (kinds[0], kinds[1])))
+        spans[job].append(_Span(start, end, on_palm, (kinds[0], kinds[1])))
     return spans
 
 
@@ -588,18 +600,26 @@ def palm_limit_openings(part: Part, state: StateId, palm_length: float) -> NDArr
 
     Closed form (see the module docstring); empty for an infinite palm.
     """
+    return states_palm_limit_openings(part, [state], palm_length)[0]
+
+
+def states_palm_limit_openings(part: Part, states: list[StateId], palm_length: float) -> list[NDArray[np.float64]]:
+    """:func:`palm_limit_openings` of several states, computed together (one placement call)."""
     if math.isinf(palm_length):
-        return np.zeros(0)
-    merged: list[list[float]] = []
-    for span in _state_spans(part, state, palm_length, PHI_DOMAIN, support_switch_openings(part, state)):
-        if span.on_palm is None:
-            continue
-        if merged and abs(span.on_palm[0] - merged[-1][1]) <= ROOT_TOLERANCE:
-            merged[-1][1] = span.on_palm[1]
-        else:
-            merged.append(list(span.on_palm))
-    ends = [phi for interval in merged for phi in interval if phi not in PHI_DOMAIN]
-    return np.array(ends)
+        return [np.zeros(0) for _ in states]
+    switches = {state: support_switch_openings(part, state) for state in states}
+    result = []
+    for state_spans in _state_spans(part, [(state, PHI_DOMAIN) for state in states], palm_length, switches):
+        merged: list[list[float]] = []
+        for span in state_spans:
+            if span.on_palm is None:
+                continue
+            if merged and abs(span.on_palm[0] - merged[-1][1]) <= ROOT_TOLERANCE:
+                merged[-1][1] = span.on_palm[1]
+            else:
+                merged.append(list(span.on_palm))
+        result.append(np.array([phi for interval in merged for phi in interval if phi not in PHI_DOMAIN]))
+    return result
 
 
 class _Envelope:
@@ -772,7 +792,7 @@ def compute_shadows_in_boxes(part: Part, palm_length: float,
     jobs = [(state, box) for box in checked for state in states]
     envelope = _Envelope(part, [state for state, _ in jobs], [box[1] for _, box in jobs])
     switches = {state: support_switch_openings(part, state) for state in states}
-    spans = [_state_spans(part, state, palm_length, box[0], switches[state]) for state, box in jobs]
+    spans = _state_spans(part, [(state, box[0]) for state, box in jobs], palm_length, switches)
     segments = [_Segment(owner, k, span.on_palm[0], span.on_palm[1], (span.start, span.end), span.end_kinds)
                 for owner, state_spans in enumerate(spans) for k, span in enumerate(state_spans)
                 if span.on_palm is not None]
