@@ -467,17 +467,26 @@ def _section_roots(func: Callable[[NDArray, NDArray], NDArray], low: NDArray, hi
         live = np.flatnonzero(b - a > tolerance)
         if live.size == 0:
             return 0.5 * (a + b)
-        groups = [live[~sectioned[live]], live[sectioned[live]]]
-        low, high = a[groups[0]], b[groups[0]]
-        width = high - low
-        with np.errstate(divide="ignore", invalid="ignore"):
-            c = low - fa[groups[0]] * width / (fb[groups[0]] - fa[groups[0]])
-        guard = np.maximum(0.25 * tolerance, SECANT_GUARD * width)
-        c = np.clip(np.where(np.isfinite(c), c, low + 0.5 * width), low + guard, high - guard)
-        points = [np.stack([c - guard, c + guard], 1), a[groups[1], None] + (b - a)[groups[1], None] * sections]
-        values = func(np.concatenate([x.ravel() for x in points]),
-                      np.concatenate([np.repeat(group, x.shape[1]) for group, x in zip(groups, points)]))
-        values = np.split(values, [points[0].size])
+        secant, section = live[~sectioned[live]], live[sectioned[live]]
+        groups, points = [], []          # (only the groups that have brackets: each costs a few dozen numpy calls)
+        if secant.size:
+            low, high = a[secant], b[secant]
+            width = high - low
+            with np.errstate(divide="ignore", invalid="ignore"):
+                c = low - fa[secant] * width / (fb[secant] - fa[secant])
+            guard = np.maximum(0.25 * tolerance, SECANT_GUARD * width)
+            c = np.clip(np.where(np.isfinite(c), c, low + 0.5 * width), low + guard, high - guard)
+            groups.append(secant)
+            points.append(np.stack([c - guard, c + guard], 1))
+        if section.size:
+            groups.append(section)
+            points.append(a[section, None] + (b - a)[section, None] * sections)
+        if len(groups) == 1:
+            values = [func(points[0].ravel(), np.repeat(groups[0], points[0].shape[1]))]
+        else:
+            values = np.split(func(np.concatenate([x.ravel() for x in points]),
+                                   np.concatenate([np.repeat(group, x.shape[1]) for group, x in zip(groups, points)])),
+                              [points[0].size])
         for group, x, value in zip(groups, points, values):
             value = value.reshape(x.shape)
             change = np.sign(value) != sign[group, None]
