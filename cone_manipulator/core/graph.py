@@ -895,18 +895,22 @@ class _ArcFinder:
         limits = self.paths.limits
         fixed_rows = np.stack([beta - limits.beta_min, beta - limits.beta_max, catch - beta, catch + beta])
         source = paths.source[path]
-        left, right = mechanics.kink_slopes(paths.part, source, np.clip(phi, 1e-9, math.pi - 1e-9), beta)
-        values = np.concatenate([fixed_rows, left[None], right[None]])
+        reach = self.kinks | self.margin_kinks
+        reach[np.arange(len(reach)), paths.source] = False
+        kink, point = np.nonzero(reach[path].T)             # by kink, then along the grid
+        # The source's slopes at every grid point and those of the kinks in reach, in one call (one trigonometry).
+        grid = len(path)
+        left, right = mechanics.kink_slopes(paths.part, np.concatenate([source, kink]),
+                                            np.clip(phi, 1e-9, math.pi - 1e-9), beta,
+                                            np.concatenate([np.arange(grid), point]))
+        values = np.concatenate([fixed_rows, left[None, :grid], right[None, :grid]])
         same = np.append((path[:-1] == path[1:]) & ~cut[:-1], False)
         row, cell = np.nonzero((np.sign(values[:, :-1]) * np.sign(values[:, 1:]) < 0) & same[:-1])
         # (cell, event row, margin only, the values at the cell's ends) of every sign change
         found = [(cell, np.where(row < 4, row, _SLOPE_ROWS + 2 * source[cell] + row - 4),
                   np.zeros(len(cell), dtype=bool), values[row, cell], values[row, cell + 1])]
-        reach = self.kinks | self.margin_kinks
-        reach[np.arange(len(reach)), paths.source] = False
-        kink, point = np.nonzero(reach[path].T)             # by kink, then along the grid
         if kink.size:
-            left, right = mechanics.kink_slopes(paths.part, kink, np.clip(phi, 1e-9, math.pi - 1e-9), beta, point)
+            left, right = left[grid:], right[grid:]
             minimum = (left < 0.0) & (right > 0.0)
             nxt = np.flatnonzero((kink[:-1] == kink[1:]) & (point[1:] == point[:-1] + 1)
                                  & same[point[:-1]] & (minimum[:-1] != minimum[1:]))
