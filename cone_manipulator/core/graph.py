@@ -702,12 +702,15 @@ class _Paths:
         flags = key // self.key_base
         return key % 5, (key // 5) % (len(self.states) + 1) - 1, bool(flags & 1), bool(flags & 2), bool(flags & 4)
 
+    def fixed_rows(self, phi: NDArray, beta: NDArray) -> NDArray:
+        """The event functions that are not slopes (rows _BETA_MIN_ROW to _CATCH_LOWER_ROW) at (phi, beta), (4, n)."""
+        limits, catch = self.limits, np.asarray(catch_limit(phi), dtype=float)
+        return np.stack([beta - limits.beta_min, beta - limits.beta_max, catch - beta, catch + beta])
+
     def row_values(self, path: NDArray, row: NDArray, u: NDArray) -> NDArray:
         """Event functions ``row`` (see _SLOPE_ROWS) of paths ``path`` at ``u`` (elementwise)."""
         phi, beta = self.release_points(path, u)
-        limits, catch = self.limits, np.asarray(catch_limit(phi), dtype=float)
-        values = np.select([row == _BETA_MIN_ROW, row == _BETA_MAX_ROW, row == _CATCH_UPPER_ROW],
-                           [beta - limits.beta_min, beta - limits.beta_max, catch - beta], catch + beta)
+        values = self.fixed_rows(phi, beta)[np.minimum(row, _CATCH_LOWER_ROW), np.arange(len(row))]
         slope = row >= _SLOPE_ROWS
         if slope.any():
             kink, side = np.divmod(row[slope] - _SLOPE_ROWS, 2)
@@ -891,9 +894,7 @@ class _ArcFinder:
             order = np.lexsort((u, path))
             path, u, cut = path[order], u[order], cut[order]
         phi, beta = paths.release_points(path, u)
-        catch = np.asarray(catch_limit(phi), dtype=float)
-        limits = self.paths.limits
-        fixed_rows = np.stack([beta - limits.beta_min, beta - limits.beta_max, catch - beta, catch + beta])
+        fixed_rows = paths.fixed_rows(phi, beta)
         source = paths.source[path]
         reach = self.kinks | self.margin_kinks
         reach[np.arange(len(reach)), paths.source] = False
