@@ -14,7 +14,7 @@ from cone_manipulator.core.part import load_parts_library, make_part
 from cone_manipulator.core.regions import (BETA_DOMAIN, PHI_DOMAIN, BoundaryCurve, BoundaryKind, PhiBoundary, Side,
                                            compute_shadow, compute_shadows, compute_shadows_in_boxes,
                                            palm_limit_openings, slope_bounds, solve_brackets, states_at,
-                                           support_switch_openings)
+                                           states_palm_limit_openings, support_switch_openings)
 from conftest import conformance_parts
 
 PALM_LENGTH = 0.25
@@ -242,6 +242,27 @@ def test_support_switch_openings_change_the_other_contact():
                 left, right = mechanics.support_vertices(part, phi + side, psi)
                 vertices.append(int(right if state.palm is Palm.LEFT else left))
             assert vertices[0] != vertices[1], (state, phi)
+
+
+def test_support_switch_openings_are_cached_read_only_per_part_object():
+    part = LIBRARY["pentagon"]
+    twin = make_part(part.outline, center_of_gravity=part.center_of_gravity, name=part.name)
+    for state in mechanics.all_states(part):
+        openings = support_switch_openings(part, state)
+        assert support_switch_openings(part, state) is openings
+        assert not openings.flags.writeable
+        assert np.array_equal(openings, support_switch_openings(twin, mechanics.all_states(twin)[
+            mechanics.state_index(part, state)]))
+
+
+def test_palm_limit_openings_of_several_states_are_each_state_alone():
+    part = LIBRARY["l_bracket"]
+    states = mechanics.all_states(part)
+    together = states_palm_limit_openings(part, states[::-1], PALM_LENGTH)
+    for state, openings in zip(states[::-1], together):
+        alone = palm_limit_openings(part, state, PALM_LENGTH)
+        assert np.array_equal(openings, alone)
+    assert sum(len(openings) for openings in together) > 0
 
 
 def test_palm_limit_openings_are_where_a_contact_reaches_the_palm_end():

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import enum
 import math
+import weakref
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Callable, Mapping
@@ -509,13 +510,28 @@ class Shadow:
 # ----------------------------------------------------------------------------------------------
 # Computing a shadow.
 
+_SWITCH_CACHE: "weakref.WeakKeyDictionary[Part, dict[StateId, NDArray[np.float64]]]" = weakref.WeakKeyDictionary()
+
+
 def support_switch_openings(part: Part, state: StateId) -> NDArray[np.float64]:
     """Openings phi in (0, pi) at which the other palm's contact vertex of ``state`` changes.
 
     At the flush orientation the other palm's outward normal -n_Q points, in the part
     frame, in a direction that turns linearly with phi; the contact vertex changes where
     that direction crosses an edge normal (an edge lies flush on the other palm too).
+    Cached per Part object (as :mod:`mechanics` caches its tables; a graph asks for every
+    state's three times): the array is read-only.
     """
+    known = _SWITCH_CACHE.setdefault(part, {})
+    openings = known.get(state)
+    if openings is None:
+        openings = known[state] = _support_switch_openings(part, state)
+        openings.flags.writeable = False
+    return openings
+
+
+def _support_switch_openings(part: Part, state: StateId) -> NDArray[np.float64]:
+    """:func:`support_switch_openings`, computed."""
     other = state.palm.other
 
     def direction(phi: float) -> float:
