@@ -906,7 +906,8 @@ class _ArcFinder:
                                             np.concatenate([np.arange(grid), point]))
         values = np.concatenate([fixed_rows, left[None, :grid], right[None, :grid]])
         same = np.append((path[:-1] == path[1:]) & ~cut[:-1], False)
-        row, cell = np.nonzero((np.sign(values[:, :-1]) * np.sign(values[:, 1:]) < 0) & same[:-1])
+        signs = np.sign(values)
+        row, cell = np.nonzero((signs[:, :-1] * signs[:, 1:] < 0) & same[:-1])
         # (cell, event row, margin only, the values at the cell's ends) of every sign change
         found = [(cell, np.where(row < 4, row, _SLOPE_ROWS + 2 * source[cell] + row - 4),
                   np.zeros(len(cell), dtype=bool), values[row, cell], values[row, cell + 1])]
