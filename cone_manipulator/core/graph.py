@@ -601,14 +601,16 @@ _FIXED = -1       # an event at a known parameter (a phi event)
 
 
 def _locate(path: NDArray, u: NDArray, query_path: NDArray, query_u: NDArray) -> NDArray[np.intp]:
-    """How many entries of (path, u) (sorted by path, then u) come at or before each query (path, u)."""
-    count = len(path)
-    order = np.lexsort((np.concatenate([np.zeros(count), np.ones(len(query_path))]),
-                        np.concatenate([u, query_u]), np.concatenate([path, query_path])))
-    entry = order < count
-    result = np.empty(len(query_path), dtype=np.intp)
-    result[order[~entry] - count] = np.cumsum(entry)[~entry]
-    return result
+    """How many entries of (path, u) (sorted by path, then u) come at or before each query (path, u).
+
+    One binary search: as complex numbers path + i u, numpy orders the pairs lexicographically.
+    """
+    def pairs(first: NDArray, second: NDArray) -> NDArray[np.complex128]:
+        joined = np.empty(len(first), dtype=complex)
+        joined.real, joined.imag = first, second       # (not first + 1j * second: 1j * inf is nan + inf j)
+        return joined
+
+    return pairs(path, u).searchsorted(pairs(query_path, query_u), side="right")
 
 
 class _Falls(NamedTuple):
