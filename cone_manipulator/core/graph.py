@@ -65,8 +65,8 @@ from . import mechanics
 from .conventions import Palm, StateId, catch_limit, flush_psi, flush_psis
 from .part import Part
 from .regions import (BETA_DOMAIN, CURVE_KIND_CODES, PHI_DOMAIN, ROOT_TOLERANCE, BoundaryCurve, BoundaryKind,
-                      PhiBoundary, Shadow, Side, compute_shadows_in_boxes, curve_betas, palm_limit_openings,
-                      solve_brackets, support_switch_openings)
+                      PhiBoundary, Shadow, Side, compute_shadows_in_boxes, curve_betas, solve_brackets,
+                      states_palm_limit_openings, support_switch_openings)
 
 #: How far past a boundary (rad of the moving joint) an arc is evaluated. Small enough that
 #: the outcome is the one at the boundary itself (except within this of a split point), far
@@ -467,17 +467,26 @@ def _section_roots(func: Callable[[NDArray, NDArray], NDArray], low: NDArray, hi
         live = np.flatnonzero(b - a > tolerance)
         if live.size == 0:
             return 0.5 * (a + b)
-        groups = [live[~sectioned[live]], live[sectioned[live]]]
-        low, high = a[groups[0]], b[groups[0]]
-        width = high - low
-        with np.errstate(divide="ignore", invalid="ignore"):
-            c = low - fa[groups[0]] * width / (fb[groups[0]] - fa[groups[0]])
-        guard = np.maximum(0.25 * tolerance, SECANT_GUARD * width)
-        c = np.clip(np.where(np.isfinite(c), c, low + 0.5 * width), low + guard, high - guard)
-        points = [np.stack([c - guard, c + guard], 1), a[groups[1], None] + (b - a)[groups[1], None] * sections]
-        values = func(np.concatenate([x.ravel() for x in points]),
-                      np.concatenate([np.repeat(group, x.shape[1]) for group, x in zip(groups, points)]))
-        values = np.split(values, [points[0].size])
+        secant, section = live[~sectioned[live]], live[sectioned[live]]
+        groups, points = [], []          # (only the groups that have brackets: each costs a few dozen numpy calls)
+        if secant.size:
+            low, high = a[secant], b[secant]
+            width = high - low
+            with np.errstate(divide="ignore", invalid="ignore"):
+                c = low - fa[secant] * width / (fb[secant] - fa[secant])
+            guard = np.maximum(0.25 * tolerance, SECANT_GUARD * width)
+            c = np.clip(np.where(np.isfinite(c), c, low + 0.5 * width), low + guard, high - guard)
+            groups.append(secant)
+            points.append(np.stack([c - guard, c + guard], 1))
+        if section.size:
+            groups.append(section)
+            points.append(a[section, None] + (b - a)[section, None] * sections)
+        if len(groups) == 1:
+            values = [func(points[0].ravel(), np.repeat(groups[0], points[0].shape[1]))]
+        else:
+            values = np.split(func(np.concatenate([x.ravel() for x in points]),
+                                   np.concatenate([np.repeat(group, x.shape[1]) for group, x in zip(groups, points)])),
+                              [points[0].size])
         for group, x, value in zip(groups, points, values):
             value = value.reshape(x.shape)
             change = np.sign(value) != sign[group, None]
@@ -592,14 +601,16 @@ _FIXED = -1       # an event at a known parameter (a phi event)
 
 
 def _locate(path: NDArray, u: NDArray, query_path: NDArray, query_u: NDArray) -> NDArray[np.intp]:
-    """How many entries of (path, u) (sorted by path, then u) come at or before each query (path, u)."""
-    count = len(path)
-    order = np.lexsort((np.concatenate([np.zeros(count), np.ones(len(query_path))]),
-                        np.concatenate([u, query_u]), np.concatenate([path, query_path])))
-    entry = order < count
-    result = np.empty(len(query_path), dtype=np.intp)
-    result[order[~entry] - count] = np.cumsum(entry)[~entry]
-    return result
+    """How many entries of (path, u) (sorted by path, then u) come at or before each query (path, u).
+
+    One binary search: as complex numbers path + i u, numpy orders the pairs lexicographically.
+    """
+    def pairs(first: NDArray, second: NDArray) -> NDArray[np.complex128]:
+        joined = np.empty(len(first), dtype=complex)
+        joined.real, joined.imag = first, second       # (not first + 1j * second: 1j * inf is nan + inf j)
+        return joined
+
+    return pairs(path, u).searchsorted(pairs(query_path, query_u), side="right")
 
 
 class _Falls(NamedTuple):
@@ -693,12 +704,15 @@ class _Paths:
         flags = key // self.key_base
         return key % 5, (key // 5) % (len(self.states) + 1) - 1, bool(flags & 1), bool(flags & 2), bool(flags & 4)
 
+    def fixed_rows(self, phi: NDArray, beta: NDArray) -> NDArray:
+        """The event functions that are not slopes (rows _BETA_MIN_ROW to _CATCH_LOWER_ROW) at (phi, beta), (4, n)."""
+        limits, catch = self.limits, np.asarray(catch_limit(phi), dtype=float)
+        return np.stack([beta - limits.beta_min, beta - limits.beta_max, catch - beta, catch + beta])
+
     def row_values(self, path: NDArray, row: NDArray, u: NDArray) -> NDArray:
         """Event functions ``row`` (see _SLOPE_ROWS) of paths ``path`` at ``u`` (elementwise)."""
         phi, beta = self.release_points(path, u)
-        limits, catch = self.limits, np.asarray(catch_limit(phi), dtype=float)
-        values = np.select([row == _BETA_MIN_ROW, row == _BETA_MAX_ROW, row == _CATCH_UPPER_ROW],
-                           [beta - limits.beta_min, beta - limits.beta_max, catch - beta], catch + beta)
+        values = self.fixed_rows(phi, beta)[np.minimum(row, _CATCH_LOWER_ROW), np.arange(len(row))]
         slope = row >= _SLOPE_ROWS
         if slope.any():
             kink, side = np.divmod(row[slope] - _SLOPE_ROWS, 2)
@@ -797,8 +811,8 @@ class _ArcFinder:
         count = len(paths.states)
         alpha = part.edge_normal_angles
         corners = np.mod(math.pi - np.mod(alpha - np.roll(alpha, 1), 2 * math.pi), 2 * math.pi)
-        per_state = [np.concatenate([palm_limit_openings(part, state, limits.palm_length),
-                                     support_switch_openings(part, state)]) for state in paths.states]
+        per_state = [np.concatenate([limit, support_switch_openings(part, state)]) for state, limit in
+                     zip(paths.states, states_palm_limit_openings(part, paths.states, limits.palm_length))]
         self.phi_events = np.concatenate([[limits.phi_min, limits.phi_max], corners, *per_state])
         self.phi_event_owner = np.concatenate([np.full(2 + len(corners), -1),
                                                *(np.full(len(e), k) for k, e in enumerate(per_state))])
@@ -882,22 +896,25 @@ class _ArcFinder:
             order = np.lexsort((u, path))
             path, u, cut = path[order], u[order], cut[order]
         phi, beta = paths.release_points(path, u)
-        catch = np.asarray(catch_limit(phi), dtype=float)
-        limits = self.paths.limits
-        fixed_rows = np.stack([beta - limits.beta_min, beta - limits.beta_max, catch - beta, catch + beta])
+        fixed_rows = paths.fixed_rows(phi, beta)
         source = paths.source[path]
-        left, right = mechanics.kink_slopes(paths.part, source, np.clip(phi, 1e-9, math.pi - 1e-9), beta)
-        values = np.concatenate([fixed_rows, left[None], right[None]])
-        same = np.append((path[:-1] == path[1:]) & ~cut[:-1], False)
-        row, cell = np.nonzero((np.sign(values[:, :-1]) * np.sign(values[:, 1:]) < 0) & same[:-1])
-        # (cell, event row, margin only, the values at the cell's ends) of every sign change
-        found = [(cell, np.where(row < 4, row, _SLOPE_ROWS + 2 * source[cell] + row - 4),
-                  np.zeros(len(cell), dtype=bool), values[row, cell], values[row, cell + 1])]
         reach = self.kinks | self.margin_kinks
         reach[np.arange(len(reach)), paths.source] = False
         kink, point = np.nonzero(reach[path].T)             # by kink, then along the grid
+        # The source's slopes at every grid point and those of the kinks in reach, in one call (one trigonometry).
+        grid = len(path)
+        left, right = mechanics.kink_slopes(paths.part, np.concatenate([source, kink]),
+                                            np.clip(phi, 1e-9, math.pi - 1e-9), beta,
+                                            np.concatenate([np.arange(grid), point]))
+        values = np.concatenate([fixed_rows, left[None, :grid], right[None, :grid]])
+        same = np.append((path[:-1] == path[1:]) & ~cut[:-1], False)
+        signs = np.sign(values)
+        row, cell = np.nonzero((signs[:, :-1] * signs[:, 1:] < 0) & same[:-1])
+        # (cell, event row, margin only, the values at the cell's ends) of every sign change
+        found = [(cell, np.where(row < 4, row, _SLOPE_ROWS + 2 * source[cell] + row - 4),
+                  np.zeros(len(cell), dtype=bool), values[row, cell], values[row, cell + 1])]
         if kink.size:
-            left, right = mechanics.kink_slopes(paths.part, kink, np.clip(phi, 1e-9, math.pi - 1e-9), beta, point)
+            left, right = left[grid:], right[grid:]
             minimum = (left < 0.0) & (right > 0.0)
             nxt = np.flatnonzero((kink[:-1] == kink[1:]) & (point[1:] == point[:-1] + 1)
                                  & same[point[:-1]] & (minimum[:-1] != minimum[1:]))
