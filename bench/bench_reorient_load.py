@@ -8,7 +8,8 @@ CALLS times each, at once, back to back, cycling over REQUESTS; the latency of a
 answer. Each client waits for its answers in rclpy's EventsExecutor (no polling; its wait costs a fraction of a
 millisecond of CPU, a SingleThreadedExecutor's about 2 ms per call, which 20 clients would take from the node they
 measure on a small machine). Prints p50 / p90 / p99 / max over all calls of each repetition, and the medians over
-the repetitions.
+the repetitions. A client process that has not exited :data:`CLIENT_EXIT_TIMEOUT` after the last results is
+killed (with a warning).
 
 By default the requests repeat, so the node answers them from its answer cache; ``--distinct`` makes every
 call a new request (its start configuration moved by a few microradians), so that every call is planned.
@@ -52,6 +53,9 @@ REQUESTS = (("example", (0, Palm.LEFT), (1, Palm.LEFT), True, 0.25),
             ("pentagon", (0, Palm.LEFT), (4, Palm.LEFT), False, 0.25))
 START_TIMEOUT = 60.0
 ANSWER_TIMEOUT = 60.0
+#: A client process still running this long after its results came is killed, s: Fast DDS 2.14 can spin (a full
+#: core) in destroy_node (DomainParticipant::set_listener), which would hang the benchmark and load the machine.
+CLIENT_EXIT_TIMEOUT = 30.0
 #: Queue depth of each client's answers: every client of a DDS service receives every client's answers.
 RESPONSE_QUEUE_DEPTH = 100
 #: --distinct: the k-th call's start configuration is moved by k times this, rad.
@@ -175,8 +179,15 @@ def main() -> int:
         for _ in range(args.clients * args.repeats):
             repeat, _, latencies = results.get(timeout=START_TIMEOUT + ANSWER_TIMEOUT * args.calls)
             collected.setdefault(repeat, []).extend(latencies)
+        deadline = time.monotonic() + CLIENT_EXIT_TIMEOUT
         for worker in workers:
-            worker.join(timeout=30.0)
+            worker.join(timeout=max(deadline - time.monotonic(), 0.0))
+        stuck = [worker for worker in workers if worker.is_alive()]
+        for worker in stuck:
+            worker.kill()
+        if stuck:
+            print(f"bench_reorient_load: {len(stuck)} client process(es) did not exit within {CLIENT_EXIT_TIMEOUT:g} s "
+                  f"of the last results (all results are in): killed", file=sys.stderr)
         summary = []
         for repeat in sorted(collected):
             latencies = np.array([1e3 * t for t, _ in collected[repeat]])
