@@ -1373,7 +1373,7 @@ class Planner:
             phi, beta = np.repeat(samples[:, 0], len(mus)), np.repeat(samples[:, 1], len(mus))
             friction = np.tile(mus, len(samples))
             lifts = _squeeze_lifts_contact(self.part, state, phi, beta, q[0] > p[0], friction)
-            lifted = np.flatnonzero(np.append(lifts.reshape(len(samples), len(mus)).any(axis=1), False))
+            lifted = np.flatnonzero(lifts.reshape(len(samples), len(mus)).any(axis=1))
             if lifted.size == 0:
                 continue
             runs = np.split(lifted, np.flatnonzero(np.diff(lifted) > 1) + 1)     # consecutive lifted samples
