@@ -888,7 +888,8 @@ class Planner:
             wanted = max(wanted, self._friction_start_depth(mu_max) + self.settings.clearance)
         score = np.minimum(width, wanted) - 1e-3 * np.abs(phis - phis[touches].mean())
         best = int(np.argmax(score))
-        others = np.flatnonzero(touches)[np.linspace(0, touches.sum() - 1, _FLAT_START_OPENINGS - 1).astype(int)]
+        others = np.unique(np.flatnonzero(touches)[np.linspace(0, touches.sum() - 1,
+                                                              _FLAT_START_OPENINGS - 1).astype(int)])
         indices = [best] + ([int(i) for i in others[np.argsort(-score[others])] if i != best]
                             if phi is None and mu_max > 0 else [])
         into = -1.0 if state.palm is Palm.LEFT else 1.0      # the tilt direction from flat into the shadow
