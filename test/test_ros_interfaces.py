@@ -25,7 +25,7 @@ from cone_manipulator_msgs.msg import (
 )
 from cone_manipulator_msgs.srv import GetTransitionGraph, Reorient
 import conftest
-from conftest import stop_process, wait_for_line
+from conftest import process_output, stop_process, wait_for_line
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(90)]
 
@@ -121,7 +121,7 @@ def test_reorient_service_across_processes(node, ros_process):
     assert len(response.steps) == 0
     node.destroy_client(client)
 
-    assert stop_process(server) == 0, "the stub did not exit cleanly on SIGINT"
+    assert stop_process(server) == 0, f"the stub did not exit cleanly on SIGINT:\n{process_output(server)}"
 
 
 def test_object_state_across_processes(node, ros_process):
@@ -149,7 +149,7 @@ def test_object_state_across_processes(node, ros_process):
     assert state.rest_state.theta == 1.25
     assert state.lost is False
 
-    assert stop_process(publisher) == 0, "the stub did not exit cleanly on SIGINT"
+    assert stop_process(publisher) == 0, f"the stub did not exit cleanly on SIGINT:\n{process_output(publisher)}"
 
 
 def test_environment_is_local(ros_env):
