@@ -100,6 +100,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # The signal shut the context down while the executor built its wait set (RCLError "the given
+        # context is not valid"): a clean stop, as in the driver node; anything else is an error.
+        if node.context.ok():
+            raise
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
