@@ -2,20 +2,24 @@
 
 Brings up both nodes (``cone-manipulator bringup``'s supervisor, real time, the package's params file) on this
 machine only and in a ROS domain of its own (unless ROS_DOMAIN_ID is set), warms the planner's caches with one call
-per request, then starts CLIENTS client processes (each its own rclpy context and node). After each client's first
-call (Fast DDS answers a new client's first call late, see the README) all of them call ``/cone_planner/reorient``
-CALLS times each, at once, back to back, cycling over REQUESTS; the latency of a call is from the request to its
-answer. Each client waits for its answers in rclpy's EventsExecutor (no polling; its wait costs a fraction of a
+per request, then starts CLIENTS clients, spread as evenly as possible over K client processes (``--client-processes``,
+by default one per client). A process has one rclpy context and one node per client, each with its own
+``/cone_planner/reorient`` client, all in one rclpy EventsExecutor (no polling; its wait costs a fraction of a
 millisecond of CPU, a SingleThreadedExecutor's about 2 ms per call, which 20 clients would take from the node they
-measure on a small machine). Prints p50 / p90 / p99 / max over all calls of each repetition, and the medians over
-the repetitions. A client process that has not exited :data:`CLIENT_EXIT_TIMEOUT` after the last results is
-killed (with a warning).
+measure on a small machine). After each client's first call (Fast DDS answers a new client's first call late, see the
+README) all processes wait for each other, then every client calls ``/cone_planner/reorient`` CALLS times, all
+clients at once, each back to back (its next call sent from the previous call's done callback), cycling over
+REQUESTS; the latency of a call is from its sending to its answer's arrival. Fewer processes mean fewer DDS
+participants (and their threads) competing for the CPU with the node they measure; every client still receives and
+discards every other client's answers (ros2/rmw_fastrtps#559). Prints p50 / p90 / p99 / max over all calls of each
+repetition, and the medians over the repetitions. A client process that has not exited :data:`CLIENT_EXIT_TIMEOUT`
+after the last results is killed (with a warning).
 
 By default the requests repeat, so the node answers them from its answer cache; ``--distinct`` makes every
 call a new request (its start configuration moved by a few microradians), so that every call is planned.
 
 Run: ``make bench``, or ``.venv/bin/python bench/bench_reorient_load.py [--clients N] [--calls N] [--repeats N]
-[--distinct]`` from the repository root.
+[--client-processes K] [--distinct]`` from the repository root.
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ from rclpy.executors import Executor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.task import Future
 
 from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import Palm
@@ -81,32 +86,70 @@ def _distinct(message: Reorient.Request, start: tuple[float, float], offset: flo
     return message
 
 
-def _call(executor: Executor, client: Client, request: Reorient.Request
-          ) -> tuple[float, bool, Reorient.Response | None]:
-    began = time.perf_counter()
-    future = client.call_async(request)
-    executor.spin_until_future_complete(future, timeout_sec=ANSWER_TIMEOUT)
-    if not future.done():
-        return time.perf_counter() - began, False, None
-    return time.perf_counter() - began, bool(future.result().success), future.result()
+def _call_back_to_back(executor: Executor, sequences: list[tuple[Client, list[Reorient.Request]]]
+                       ) -> list[list[tuple[float, bool, Reorient.Response | None]]]:
+    """Each client's requests back to back, all clients at once; per call (latency, success, answer).
+
+    Each next call is sent from the previous one's done callback, and a call's latency runs from its sending to
+    its answer's arrival (that callback), so calls are timed one by one however many clients share the executor.
+    Calls not answered within :data:`ANSWER_TIMEOUT` per call of the longest sequence count as unanswered, each
+    with the time its client's pending call waited as its latency; answers arriving later are ignored.
+    """
+    outcomes: list[list[tuple[float, bool, Reorient.Response | None]]] = [[] for _ in sequences]
+    sent = [0.0] * len(sequences)
+    all_done = Future()
+    running = len(sequences)
+
+    def send(which: int) -> None:
+        nonlocal running
+        client, requests = sequences[which]
+        if len(outcomes[which]) == len(requests):
+            running -= 1
+            if running == 0:
+                all_done.set_result(None)
+            return
+        sent[which] = time.perf_counter()
+        client.call_async(requests[len(outcomes[which])]).add_done_callback(lambda future: answered(which, future))
+
+    def answered(which: int, future: Future) -> None:
+        if all_done.cancelled():
+            return
+        outcomes[which].append((time.perf_counter() - sent[which], bool(future.result().success), future.result()))
+        send(which)
+
+    for which in range(len(sequences)):
+        send(which)
+    executor.spin_until_future_complete(
+        all_done, timeout_sec=ANSWER_TIMEOUT * max(len(requests) for _, requests in sequences))
+    gave_up = time.perf_counter()
+    if not all_done.done():
+        all_done.cancel()
+    for outcome, (_, requests), began in zip(outcomes, sequences, sent):
+        outcome.extend([(gave_up - began, False, None)] * (len(requests) - len(outcome)))
+    return outcomes
 
 
-def _client_node(name: str) -> tuple[Executor, Node, Client]:
-    """A node of its own (in an EventsExecutor) and its ``/cone_planner/reorient`` client."""
+def _client_node(name: str) -> tuple[Node, Client]:
+    """A node of its own and its ``/cone_planner/reorient`` client."""
     node = rclpy.create_node(name, start_parameter_services=False)
-    executor = EventsExecutor()
-    executor.add_node(node)
-    return executor, node, node.create_client(Reorient, "/cone_planner/reorient",
-                                              qos_profile=QoSProfile(depth=RESPONSE_QUEUE_DEPTH))
+    return node, node.create_client(Reorient, "/cone_planner/reorient",
+                                    qos_profile=QoSProfile(depth=RESPONSE_QUEUE_DEPTH))
 
 
-def _client(index: int, calls: int, repeats: int, starts, barrier, results) -> None:
-    """One client process: connect, first call, then per repetition wait for all and call ``calls`` times."""
+def _client_process(indices: list[int], calls: int, repeats: int, starts, barrier, results) -> None:
+    """One client process, its clients (``indices``) each a node in one EventsExecutor.
+
+    Connects, makes each client's first call, then per repetition waits for all processes and has each of its
+    clients call ``calls`` times, all at once.
+    """
     rclpy.init()
-    executor, node, client = _client_node(f"load_client_{index}_{os.getpid()}")
+    executor = EventsExecutor()
+    nodes, clients = zip(*(_client_node(f"load_client_{index}_{os.getpid()}") for index in indices))
+    for node in nodes:
+        executor.add_node(node)
     messages = _messages()
 
-    def request(repeat: int, k: int) -> Reorient.Request:
+    def request(index: int, repeat: int, k: int) -> Reorient.Request:
         which = (index + k) % len(messages)
         if starts is None:
             return messages[which]
@@ -114,30 +157,36 @@ def _client(index: int, calls: int, repeats: int, starts, barrier, results) -> N
         return _distinct(_messages()[which], starts[which], serial * DISTINCT_STEP)
 
     try:
-        if not client.wait_for_service(timeout_sec=START_TIMEOUT):
-            raise RuntimeError("no /cone_planner/reorient")
-        _call(executor, client, messages[index % len(messages)])       # discovery's first-call delay
+        for client in clients:
+            if not client.wait_for_service(timeout_sec=START_TIMEOUT):
+                raise RuntimeError("no /cone_planner/reorient")
+        _call_back_to_back(executor, [(client, [messages[index % len(messages)]])    # discovery's first-call delay
+                                      for index, client in zip(indices, clients)])
         for repeat in range(repeats):
             barrier.wait()
-            latencies = [_call(executor, client, request(repeat, k))[:2] for k in range(calls)]
-            results.put((repeat, index, latencies))
+            outcomes = _call_back_to_back(executor, [(client, [request(index, repeat, k) for k in range(calls)])
+                                                     for index, client in zip(indices, clients)])
+            for index, outcome in zip(indices, outcomes):
+                results.put((repeat, index, [(latency, ok) for latency, ok, _ in outcome]))
     finally:
         executor.shutdown()
-        node.destroy_node()
+        for node in nodes:
+            node.destroy_node()
         rclpy.try_shutdown()
 
 
 def _warm_up() -> list[tuple[float, float]] | None:
     """One call per request (each part's graph and crossings); where each plan starts, None on a failure."""
     rclpy.init()
-    executor, node, client = _client_node(f"load_warm_up_{os.getpid()}")
+    executor = EventsExecutor()
+    node, client = _client_node(f"load_warm_up_{os.getpid()}")
+    executor.add_node(node)
     try:
         if not client.wait_for_service(timeout_sec=START_TIMEOUT):
             print("bench_reorient_load: the planner did not come up", file=sys.stderr)
             return None
         starts = []
-        for message in _messages():
-            _, ok, response = _call(executor, client, message)
+        for _, ok, response in _call_back_to_back(executor, [(client, _messages())])[0]:
             if not ok:
                 print(f"bench_reorient_load: a warm-up request failed: {response and response.message}",
                       file=sys.stderr)
@@ -155,8 +204,13 @@ def main() -> int:
     parser.add_argument("--clients", type=int, default=20)
     parser.add_argument("--calls", type=int, default=10)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--client-processes", type=int, metavar="K",
+                        help="spread the clients over K processes (default: one process per client)")
     parser.add_argument("--distinct", action="store_true", help="every call a new request (no answer cache)")
     args = parser.parse_args()
+    processes = args.clients if args.client_processes is None else args.client_processes
+    if not 1 <= processes <= args.clients:
+        parser.error(f"--client-processes must be between 1 and --clients ({args.clients})")
     print(f"bench_reorient_load: {use_local_ros_environment()}")
     command = " ".join([Path(sys.executable).name, *sys.argv])
     supervisor = Supervisor(node_commands(default_params_file(), "sim", False, None),
@@ -169,10 +223,11 @@ def main() -> int:
             return 1
         print(f"warm-up ({len(REQUESTS)} requests, 3 parts: graphs and crossings): {time.perf_counter() - began:.1f} s")
         context = multiprocessing.get_context("spawn")
-        barrier, results = context.Barrier(args.clients), context.Queue()
-        workers = [context.Process(target=_client, args=(i, args.calls, args.repeats,
-                                                         starts if args.distinct else None, barrier, results))
-                   for i in range(args.clients)]
+        barrier, results = context.Barrier(processes), context.Queue()
+        workers = [context.Process(target=_client_process,
+                                   args=(list(range(p, args.clients, processes)), args.calls, args.repeats,
+                                         starts if args.distinct else None, barrier, results))
+                   for p in range(processes)]
         for worker in workers:
             worker.start()
         collected: dict[int, list[tuple[float, bool]]] = {}
@@ -198,8 +253,9 @@ def main() -> int:
                   f"{p50:.1f} ms, p90 {p90:.1f} ms, p99 {p99:.1f} ms, max {latencies.max():.1f} ms")
         medians = [statistics.median(column) for column in zip(*summary)]
         kind = "distinct (all planned)" if args.distinct else "repeated (answer cache)"
-        print(f"{args.clients} clients x {args.calls} plan-only calls, {kind} requests, median of {len(summary)} "
-              f"repetitions: p50 {medians[0]:.1f} ms, p90 {medians[1]:.1f} ms, p99 {medians[2]:.1f} ms, max "
+        print(f"{args.clients} clients in {processes} processes x {args.calls} plan-only calls, {kind} requests, "
+              f"median of {len(summary)} repetitions: p50 {medians[0]:.1f} ms, p90 {medians[1]:.1f} ms, p99 "
+              f"{medians[2]:.1f} ms, max "
               f"{medians[3]:.1f} ms (target p99 < 50 ms); load average {os.getloadavg()[0]:.1f} on "
               f"{os.cpu_count()} CPUs")
         print(f"command: {command}")
