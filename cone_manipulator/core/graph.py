@@ -226,18 +226,21 @@ HINGE_CROSSING_REASON = "the part slides over the hinge from one palm to the oth
 # ----------------------------------------------------------------------------------------------
 # Hinge crossing.
 
-def corner_arcs(part: Part, phi: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def corner_arcs(part: Part, phi: ArrayLike,
+                vertices: ArrayLike | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Orientation intervals in which one hull vertex touches both palm lines (it sits in the hinge).
 
     Returns ``(psi_start, length)``, each of shape ``phi.shape + (vertex_count,)``: vertex ``i``
     (between edges i-1 and i) is the support point of both palms for psi in [psi_start,
     psi_start + length], from the flush orientation of edge i on the right palm to that of
     edge i-1 on the left palm. It exists (length > 0) where the cone's opening exceeds the
-    part's interior angle at the vertex.
+    part's interior angle at the vertex. With ``vertices`` (hull vertex indices), of those alone.
     """
     phi = np.asarray(phi, dtype=float)[..., None]
-    alpha = part.edge_normal_angles
+    alpha = np.asarray(part.edge_normal_angles, dtype=float)
     exterior = np.mod(alpha - np.roll(alpha, 1), 2.0 * math.pi)      # turn at vertex i
+    if vertices is not None:
+        alpha, exterior = alpha[vertices], exterior[vertices]
     return flush_psi(alpha, Palm.RIGHT, phi), exterior - (math.pi - phi)
 
 
@@ -249,13 +252,22 @@ def falls_cross_hinge(part: Part, phi: ArrayLike, psi_start: ArrayLike, psi_targ
     """
     phi, psi_start, psi_target, direction = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (
         phi, psi_start, psi_target, direction)))
-    start, length = corner_arcs(part, phi)
+    crosses = np.zeros(phi.shape, dtype=bool)
+    # Only where the cone is wider than the sharpest corner is there a corner arc, and only at the vertices
+    # sharper than the widest of those openings (a corner arc's length grows with phi).
+    sharpest = np.argmax(corner_arcs(part, 0.0)[1])
+    rows = corner_arcs(part, phi, [sharpest])[1][..., 0] > 0.0
+    if not rows.any():
+        return crosses
+    phi, psi_start, psi_target, direction = phi[rows], psi_start[rows], psi_target[rows], direction[rows]
+    start, length = corner_arcs(part, phi, np.flatnonzero(corner_arcs(part, phi.max())[1] > 0.0))
     psi_start, psi_target, direction = psi_start[..., None], psi_target[..., None], direction[..., None]
     two_pi = 2.0 * math.pi
     extent = np.mod((psi_target - psi_start) * direction, two_pi)
     begin = np.mod(np.where(direction > 0, start - psi_start, psi_start - (start + length)), two_pi)
     begin = np.where(begin > two_pi - 1e-9, 0.0, begin)
-    return np.any((length > 0.0) & (begin + length <= extent + 1e-9), axis=-1)
+    crosses[rows] = np.any((length > 0.0) & (begin + length <= extent + 1e-9), axis=-1)
+    return crosses
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1035,6 +1047,11 @@ def _grids(path: NDArray[np.intp], low: NDArray, high: NDArray, counts: NDArray)
 _REACH_KINKS = 4
 
 
+#: Kinks of each palm ahead of a fall's start that :func:`_kinks_in_reach` looks at first, for parts with at least
+#: four times as many edges (the rows whose kinks in reach go further: four times as many, then all kinks).
+_REACH_WINDOW = 8
+
+
 def _kinks_in_reach(paths: _Paths, path: NDArray, phi: NDArray, beta: NDArray, theta: NDArray,
                     direction: NDArray) -> tuple[NDArray, NDArray]:
     """The kinks that decide falls (path, phi, beta, target theta, direction): (their outcome and target, their margin).
@@ -1042,12 +1059,92 @@ def _kinks_in_reach(paths: _Paths, path: NDArray, phi: NDArray, beta: NDArray, t
     As (paths x states) masks. The target is decided by the kinks between the start and
     the target, the target and the first beyond it. The margin also by the kinks beyond
     the target up to the next local maximum of U and the first past it (one of them
-    becoming a minimum moves the maximum: the margin jumps).
+    becoming a minimum moves the maximum: the margin jumps). A part with many edges looks
+    at the first kinks of each palm ahead of the start (:func:`_kinks_ahead`, again four
+    times as many for the rows they do not decide while that is fewer than a palm's), at
+    all kinks only for the rows left over.
     """
     outcome = np.zeros((len(paths.paths), len(paths.states)), dtype=bool)
     margin = np.zeros_like(outcome)
-    if path.size == 0:
-        return outcome, margin
+    rows, count = np.arange(len(path)), paths.part.vertex_count
+    window = _REACH_WINDOW if 4 * _REACH_WINDOW <= count else count
+    pairs = []
+    while rows.size and window + 2 < count:
+        done, *found = _kinks_ahead(paths, path[rows], phi[rows], beta[rows], theta[rows], direction[rows], window)
+        pairs.append((rows, *found))
+        rows, window = rows[~done], 4 * window
+    if rows.size:
+        pairs.append((rows, *_kinks_in_turn(paths, path[rows], phi[rows], beta[rows], theta[rows], direction[rows])))
+    for rows, (outcome_row, outcome_state), (margin_row, margin_state) in pairs:
+        outcome[path[rows[outcome_row]], outcome_state] = True
+        margin[path[rows[margin_row]], margin_state] = True
+    return outcome, margin
+
+
+def _rising(part: Part, phi: NDArray, beta: NDArray, psi: NDArray, valid: NDArray) -> NDArray[np.bool_]:
+    """Of the kinks beyond targets (rows of orientations ``psi``, in order, where ``valid``): those on U's rise.
+
+    U rises from the target to the next maximum: the kinks up to the first that is no higher
+    than the one before. U at the first few kinks beyond the target, at all of them where it
+    still rises there.
+    """
+    first_few = min(_REACH_KINKS, psi.shape[1])
+    energy = np.full(psi.shape, np.nan)
+    energy[:, :first_few] = mechanics.potential_energy(part, phi[:, None], beta[:, None], psi[:, :first_few])
+    rises = valid[:, first_few - 1] & np.all(np.diff(energy[:, :first_few], axis=1) > 0.0, axis=1)
+    if rises.any() and first_few < psi.shape[1]:
+        energy[rises, first_few:] = mechanics.potential_energy(part, phi[rises, None], beta[rises, None],
+                                                               psi[rises, first_few:])
+    drops = np.zeros_like(valid)
+    drops[:, 1:] = valid[:, 1:] & (energy[:, 1:] <= energy[:, :-1])
+    before = np.cumsum(drops, axis=1) - drops
+    return valid & (before == 0)
+
+
+def _kinks_ahead(paths: _Paths, path: NDArray, phi: NDArray, beta: NDArray, theta: NDArray, direction: NDArray,
+                 window: int) -> tuple[NDArray, tuple[NDArray, NDArray], tuple[NDArray, NDArray]]:
+    """:func:`_kinks_in_turn` from the first ``window`` kinks of each palm ahead of the start.
+
+    They are found by :func:`mechanics.palm_kinks` (O(window + log N) per row). Returns (done,
+    outcome pairs, margin pairs); a row is done where every kink up to the target, and beyond it
+    up to the first no higher than the one before, lies within the kinks looked at.
+    """
+    two_pi = 2.0 * math.pi
+    source = paths.source[path]
+    start = flush_psis(paths.alphas[source], paths.is_left[source], phi)
+    # Along the fall from the start: on each palm from two kinks behind it (the search's rounding) on.
+    sense = direction[:, None, None]
+    steps = np.arange(-2, window)
+    cand = mechanics.palm_kinks(paths.part, phi, start, np.where(sense > 0, steps, -1 - steps))
+    psi = flush_psis(paths.alphas[cand], paths.is_left[cand], phi[:, None, None])
+    offsets = np.mod(sense * (psi - start[:, None, None]), two_pi)
+    # A palm's first kink in offset order is where its slice wraps: from it on, the slice holds all the palm's
+    # kinks up to the slice's last offset, so both slices all kinks up to the smaller of the two.
+    first = offsets.argmin(axis=2)
+    covered_to = offsets[..., -1].min(axis=1)
+    reach = np.mod(direction * (theta - beta - start), two_pi)
+    done = np.all(first >= 1, axis=1) & (reach + 1e-9 <= covered_to)
+    covered = (np.arange(len(steps)) >= first[..., None]) & (offsets <= covered_to[:, None, None])
+    cand, psi, offsets, covered = (x.reshape(len(path), -1) for x in (cand, psi, offsets, covered))
+    ahead = covered & (offsets > 1e-12)
+    within = ahead & (offsets <= reach[:, None] + 1e-9)
+    beyond = ahead & ~within
+    order = np.lexsort((cand, np.where(beyond, offsets, np.inf)), axis=1)     # as a stable sort over all states
+    valid = np.take_along_axis(beyond, order, axis=1)
+    cand_beyond = np.take_along_axis(cand, order, axis=1)
+    rising = _rising(paths.part, phi, beta, np.take_along_axis(psi, order, axis=1), valid)
+    # Done where the rise ends (at a kink no higher than the one before) among the kinks looked at.
+    done &= np.any(valid & ~rising, axis=1)
+    firsts = np.flatnonzero(done)
+    r, c = np.nonzero(within & done[:, None])
+    outcome_pairs = np.concatenate([r, firsts]), np.concatenate([cand[r, c], cand_beyond[firsts, 0]])
+    r, c = np.nonzero(rising & done[:, None])
+    return done, outcome_pairs, (r, cand_beyond[r, c])
+
+
+def _kinks_in_turn(paths: _Paths, path: NDArray, phi: NDArray, beta: NDArray, theta: NDArray,
+                   direction: NDArray) -> tuple[tuple[NDArray, NDArray], tuple[NDArray, NDArray]]:
+    """:func:`_kinks_in_reach` over all kinks of each row: (row, state) pairs of (outcome and target, margin)."""
     two_pi = 2.0 * math.pi
     psi = flush_psis(paths.alphas, paths.is_left, phi[:, None])
     rows = np.arange(len(path))
@@ -1059,30 +1156,12 @@ def _kinks_in_reach(paths: _Paths, path: NDArray, phi: NDArray, beta: NDArray, t
     beyond = ahead & ~within
     order = np.argsort(np.where(beyond, offsets, np.inf), axis=1, kind="stable")
     valid = np.take_along_axis(beyond, order, axis=1)
-    # U rises from the target to the next maximum: the kinks up to the first that is no higher than the one
-    # before. U at the first few kinks beyond the target, at all of them where it still rises there.
-    psi_beyond = np.take_along_axis(psi, order, axis=1)
-    first_few = min(_REACH_KINKS, psi.shape[1])
-    energy = np.full(psi.shape, np.nan)
-    energy[:, :first_few] = mechanics.potential_energy(paths.part, phi[:, None], beta[:, None],
-                                                       psi_beyond[:, :first_few])
-    rises = valid[:, first_few - 1] & np.all(np.diff(energy[:, :first_few], axis=1) > 0.0, axis=1)
-    if rises.any() and first_few < psi.shape[1]:
-        energy[rises, first_few:] = mechanics.potential_energy(paths.part, phi[rises, None], beta[rises, None],
-                                                               psi_beyond[rises, first_few:])
-    drops = np.zeros_like(valid)
-    drops[:, 1:] = valid[:, 1:] & (energy[:, 1:] <= energy[:, :-1])
-    before = np.cumsum(drops, axis=1) - drops
-    rising = valid & (before == 0)
-    first = np.zeros_like(valid)
-    first[:, 0] = valid[:, 0]
-    r, c = np.nonzero(within)
-    outcome[path[r], c] = True
-    r, c = np.nonzero(first)
-    outcome[path[r], order[r, c]] = True
+    rising = _rising(paths.part, phi, beta, np.take_along_axis(psi, order, axis=1), valid)
+    within_row, within_state = np.nonzero(within)
+    firsts = np.flatnonzero(valid[:, 0])
     r, c = np.nonzero(rising)
-    margin[path[r], order[r, c]] = True
-    return outcome, margin
+    return ((np.concatenate([within_row, firsts]), np.concatenate([within_state, order[firsts, 0]])),
+            (r, order[r, c]))
 
 
 # Modes of a margin refinement (see _refine_margins).

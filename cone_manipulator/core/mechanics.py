@@ -273,6 +273,12 @@ class _Geometry:
         self.psi_at_zero = flush_psis(alpha_c, self.is_left, 0.0)
         at_one = flush_psis(alpha_c, self.is_left, 1.0)
         self.psi_rate = np.round(2.0 * wrap_angle(at_one - self.psi_at_zero)) / 2.0
+        # So on one palm the kinks' cyclic order in psi is fixed (it does not depend on phi): each palm's
+        # candidates sorted by psi_at_zero, for finding the kinks near an orientation (palm_kinks).
+        by_palm = np.arange(2 * n).reshape(2, n)
+        self.palm_order = np.take_along_axis(by_palm, self.psi_at_zero[by_palm].argsort(axis=1), axis=1)
+        self.palm_psi_at_zero = self.psi_at_zero[self.palm_order]
+        self.palm_rate = self.psi_rate[by_palm[:, 0]]
         normal = np.stack([np.cos(alpha_c), np.sin(alpha_c)], -1)
         tangent = np.stack([-normal[:, 1], normal[:, 0]], -1)
         self.x_table = self.sign[:, None] * (tangent @ v.T)
@@ -427,6 +433,24 @@ def _check_phi(phi: float) -> None:
 def _flush_psis(geo: _Geometry, cands: NDArray[np.intp] | slice, phi: float) -> NDArray[np.float64]:
     """Flush orientations psi of candidates, in (-pi, pi] (:func:`conventions.flush_psi`, all at once)."""
     return wrap_angle(geo.psi_at_zero[cands] + geo.psi_rate[cands] * phi)
+
+
+def palm_kinks(part: Part, phi: ArrayLike, psi: ArrayLike, steps: ArrayLike) -> NDArray[np.intp]:
+    """Candidates (indices into :func:`all_states`) of the flush kinks about orientations ``psi``: (..., 2, L).
+
+    On one palm all kinks move with phi at the same rate (the paper's eq. 3), so their cyclic order in psi
+    is fixed: element [..., P, l] is the kink ``steps[..., l]`` places along it (ascending psi) from the
+    first kink of palm P at or after psi at opening phi, found by a search in a sorted table (O(log N); at
+    a tie to rounding either one). phi and psi have one shape (...); ``steps`` broadcasts to (..., 1, L).
+    For the few kinks about a point of a part with many: callers compute the kinks' offsets exactly
+    and check that the slice holds the ones they need.
+    """
+    geo = _geometry(part)
+    phi, psi = np.asarray(phi, dtype=float), np.asarray(psi, dtype=float)
+    key = wrap_angle(psi[..., None] - geo.palm_rate * phi[..., None])
+    first = np.stack([geo.palm_psi_at_zero[palm].searchsorted(key[..., palm]) for palm in range(2)], -1)
+    position = (first[..., None] + np.asarray(steps, dtype=np.intp)) % geo.count
+    return geo.palm_order[np.arange(2)[:, None], position]
 
 
 def _poses(part: Part, cands: NDArray[np.intp], phi: float, beta: float) -> list[RestPose]:
@@ -879,20 +903,21 @@ def _falls_in_window(geo: _Geometry, phi: NDArray, beta: NDArray, psi0: NDArray,
 
 
 def _falls_with_kinks(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, offsets: NDArray,
-                      cands: NDArray, edge_zero: NDArray) -> tuple[NDArray, ...]:
+                      cands: NDArray, edge_zero: NDArray, half: int = FALL_WINDOW) -> tuple[NDArray, ...]:
     """The falls of rows whose U has the same number M of kinks (after merging).
 
     ``offsets`` (P, M) are the kinks' offsets from psi0 (ascending, the first 0 at a kink),
     ``cands`` (P, M) their candidates, ``edge_zero`` (P, 2) the offsets (unsnapped) at which edge 0
-    is flush on the left and on the right palm. U is evaluated on a window of :data:`FALL_WINDOW`
-    segments either side of psi0 (the whole turn for small batches, :data:`FALL_WHOLE_TURN`); the
-    rows whose fall or next maximum lies beyond it are done again in a window four times as wide.
+    is flush on the left and on the right palm. U is evaluated on a window of ``half`` segments
+    either side of psi0 (the whole turn for small batches, :data:`FALL_WHOLE_TURN`, or a window
+    wider than a quarter of it); the rows whose fall or next maximum lies beyond it are done again
+    in a window four times as wide.
     Returns (is rest, target candidate, offset of the target's kink, margin, direction) per row.
     """
     geo = _geometry(part)
     rows, m = offsets.shape
     kink = np.concatenate([offsets, offsets[:, :1] + TWO_PI], axis=1)
-    half = FALL_WINDOW if rows * m >= FALL_WHOLE_TURN and m > 4 * FALL_WINDOW else m
+    half = half if rows * m >= FALL_WHOLE_TURN and m > 4 * half else m
     done, rest, target, margin, direction = _falls_in_window(geo, phi, beta, psi0, kink, edge_zero, half)
     pending = np.flatnonzero(~done) if not done.all() else ()
     while len(pending):
@@ -908,9 +933,62 @@ def _falls_with_kinks(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, of
     return rest, cands[row, target], kink[row, target], margin, direction
 
 
-def _supported_falls(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray,
-                     palm_length: float) -> tuple[NDArray, ...]:
-    """The falls of caught, supported release points: (is rest, target, theta, stable, margin, direction)."""
+def _window_falls(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, half: int) -> tuple[NDArray, ...]:
+    """:func:`_falls_in_window` from the kinks within ``half`` of psi0 alone, found by :func:`palm_kinks`.
+
+    O(half + log N) per row, for parts with many kinks (:func:`_window_fits`). Returns (done, is rest,
+    target candidate, offset of the target's kink, margin, direction); a row is not done where its fall
+    or next maximum lies beyond the window, or kinks next to the window's merge (KINK_MERGE: the
+    whole turn names them), or (a safeguard) the slice about psi0 missed a kink the window needs.
+    """
+    geo = _geometry(part)
+    rows = phi.size
+    ahead, behind = half + 2, half + 1      # the window's kinks and the next ones, for the merge test
+    steps = np.arange(-behind - 1, ahead + 1)
+    cand = palm_kinks(part, phi, psi0, steps)
+    offsets = np.mod(_flush_psis(geo, cand, phi[:, None, None]) - psi0[:, None, None], TWO_PI)
+    offsets[(offsets < KINK_SNAP) | (offsets > TWO_PI - KINK_SNAP)] = 0.0
+    # Each palm's first kink in offset order (the slice holds one wrap, the descent to it): its last
+    # `behind` kinks just before it and its first `ahead` from it.
+    first = offsets.argmin(axis=2)
+    done = np.all((first >= behind) & (first <= len(steps) - ahead), axis=1)
+    take = np.clip(first, behind, len(steps) - ahead)[..., None] + np.arange(-behind, ahead)
+    cand = np.take_along_axis(cand, take, axis=2).reshape(rows, -1)
+    offsets = np.take_along_axis(offsets, take, axis=2).reshape(rows, -1)
+    order = offsets.argsort(axis=1)
+    cand, offsets = np.take_along_axis(cand, order, axis=1), np.take_along_axis(offsets, order, axis=1)
+    # The first `ahead` and the last `behind` of both palms together are the turn's first and last kinks.
+    near, far = offsets[:, :ahead], offsets[:, -behind:]
+    done &= np.all(np.diff(near, axis=1) > KINK_MERGE, axis=1) & np.all(np.diff(far, axis=1) > KINK_MERGE, axis=1)
+    # The window's M = 2 half + 1 kinks as _falls_in_window takes them: kinks 0..half, the last half, kink 0 again.
+    columns = np.r_[0:half + 1, 2 * (ahead + behind) - half:2 * (ahead + behind)]
+    kink = np.concatenate([offsets[:, columns], offsets[:, :1] + TWO_PI], axis=1)
+    cand = cand[:, columns]
+    edge_zero = np.mod(_flush_psis(geo, geo.edge_zero, phi[:, None]) - psi0[:, None], TWO_PI)
+    rest, target = np.zeros(rows, dtype=bool), np.zeros(rows, dtype=np.intp)
+    margin, direction = np.zeros(rows), np.zeros(rows, dtype=np.intp)
+    clean = np.flatnonzero(done)
+    if clean.size == 0:
+        return done, rest, target, margin, margin, direction
+    resolved, rest[clean], target[clean], margin[clean], direction[clean] = _falls_in_window(
+        geo, phi[clean], beta[clean], psi0[clean], kink[clean], edge_zero[clean], half)
+    done[clean] = resolved
+    row = np.arange(rows)
+    return done, rest, cand[row, target], kink[row, target], margin, direction
+
+
+def _window_fits(geo: _Geometry, half: int) -> bool:
+    """Whether :func:`_window_falls` can look at ``half`` kinks either side: its slice is shorter than a palm."""
+    return 2 * half + 5 < geo.count
+
+
+def _turn_falls(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray,
+                half: int = FALL_WINDOW) -> tuple[NDArray, ...]:
+    """The falls of caught, supported release points from all 2N kinks of each row (sorted, merged).
+
+    ``half``: the first window of :func:`_falls_with_kinks`. Returns (is rest, target candidate,
+    offset of the target's kink, margin, direction).
+    """
     geo = _geometry(part)
     rows = phi.size
     offsets = np.mod(_flush_psis(geo, slice(None), phi[:, None]) - psi0[:, None], TWO_PI)
@@ -921,20 +999,49 @@ def _supported_falls(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray,
     # Flush orientations closer than KINK_MERGE are one kink: rows are grouped by their kink count.
     merged = offsets[:, 1:] - offsets[:, :-1] <= KINK_MERGE
     if not merged.any():
-        rest, cand, offset, margin, direction = _falls_with_kinks(part, phi, beta, psi0, offsets, order, edge_zero)
+        return _falls_with_kinks(part, phi, beta, psi0, offsets, order, edge_zero, half)
+    keep = np.concatenate([np.ones((rows, 1), dtype=bool), ~merged], axis=1)
+    kinks = keep.sum(axis=1)
+    # A merged kink is named by its first candidate in all_states order (as stable_states lists them).
+    order[keep] = np.minimum.reduceat(order.ravel(), np.flatnonzero(keep.ravel()))
+    rest, cand = np.empty(rows, dtype=bool), np.empty(rows, dtype=np.intp)
+    offset, margin, direction = np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.intp)
+    for m in np.unique(kinks).tolist():
+        group = np.flatnonzero(kinks == m)
+        mask = keep[group]
+        rest[group], cand[group], offset[group], margin[group], direction[group] = _falls_with_kinks(
+            part, phi[group], beta[group], psi0[group], offsets[group][mask].reshape(-1, m),
+            order[group][mask].reshape(-1, m), edge_zero[group], half)
+    return rest, cand, offset, margin, direction
+
+
+def _supported_falls(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray,
+                     palm_length: float) -> tuple[NDArray, ...]:
+    """The falls of caught, supported release points: (is rest, target, theta, stable, margin, direction).
+
+    A large batch of a part with many kinks looks at windows of kinks about each start first
+    (:func:`_window_falls`, four times as wide for the rows left over while it fits), then the rows
+    still left over at all kinks (:func:`_turn_falls`, from the next wider window on); a row's result
+    does not depend on which window resolves it.
+    """
+    geo = _geometry(part)
+    half, count = FALL_WINDOW, phi.size
+    # (A palm with fewer than about twice the first slice's kinks is as quick to do over the whole turn.)
+    if count * 2 * geo.count < FALL_WHOLE_TURN or not _window_fits(geo, 2 * half):
+        rest, cand, offset, margin, direction = _turn_falls(part, phi, beta, psi0)
     else:
-        keep = np.concatenate([np.ones((rows, 1), dtype=bool), ~merged], axis=1)
-        kinks = keep.sum(axis=1)
-        # A merged kink is named by its first candidate in all_states order (as stable_states lists them).
-        order[keep] = np.minimum.reduceat(order.ravel(), np.flatnonzero(keep.ravel()))
-        rest, cand = np.empty(rows, dtype=bool), np.empty(rows, dtype=np.intp)
-        offset, margin, direction = np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.intp)
-        for m in np.unique(kinks).tolist():
-            group = np.flatnonzero(kinks == m)
-            mask = keep[group]
-            rest[group], cand[group], offset[group], margin[group], direction[group] = _falls_with_kinks(
-                part, phi[group], beta[group], psi0[group], offsets[group][mask].reshape(-1, m),
-                order[group][mask].reshape(-1, m), edge_zero[group])
+        values = rest, cand, offset, margin, direction = (np.empty(count, dtype=bool), np.empty(count, dtype=np.intp),
+                                                          np.empty(count), np.empty(count),
+                                                          np.empty(count, dtype=np.intp))
+        pending = np.arange(count)
+        while pending.size and _window_fits(geo, half):
+            done, *found = _window_falls(part, phi[pending], beta[pending], psi0[pending], half)
+            for column, value in zip(values, found):
+                column[pending[done]] = value[done]
+            pending, half = pending[~done], 4 * half
+        if pending.size:
+            for column, value in zip(values, _turn_falls(part, phi[pending], beta[pending], psi0[pending], half)):
+                column[pending] = value
     flush = _flush(geo, cand, phi)      # the target's three conditions (the points are caught)
     stable = _is_minimum(flush.slopes, beta) & _on_palm(flush, palm_length)
     return rest, cand, wrap_angle(psi0 + offset + beta), stable, margin, direction
