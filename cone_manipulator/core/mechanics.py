@@ -632,11 +632,26 @@ def kink_slopes(part: Part, index: ArrayLike, phi: ArrayLike, beta: ArrayLike,
     geo = _geometry(part)
     phi, beta = np.asarray(phi, dtype=float), np.asarray(beta, dtype=float)
     trig, sin_b, cos_b = _trig(phi), np.sin(beta), np.cos(beta)
-    if points is not None:
-        points = np.asarray(points, dtype=np.intp)
-        phi = phi[points]
-        trig, sin_b, cos_b = tuple(x[points] for x in trig), sin_b[points], cos_b[points]
     cand = np.asarray(index)
+    if points is None:
+        return _kink_slopes(geo, cand, phi, trig, sin_b, cos_b)
+    points = np.asarray(points, dtype=np.intp)
+    # In chunks (the same values): the few temporaries of a chunk stay in the cache.
+    left, right = np.empty(points.shape), np.empty(points.shape)
+    for start in range(0, points.size, _SLOPE_CHUNK):
+        at = points[start:start + _SLOPE_CHUNK]
+        left[start:start + _SLOPE_CHUNK], right[start:start + _SLOPE_CHUNK] = _kink_slopes(
+            geo, cand[start:start + _SLOPE_CHUNK], phi[at], tuple(x[at] for x in trig), sin_b[at], cos_b[at])
+    return left, right
+
+
+#: Elements per chunk of :func:`kink_slopes` at configurations ``points``.
+_SLOPE_CHUNK = 1 << 16
+
+
+def _kink_slopes(geo: _Geometry, cand: NDArray, phi: NDArray, trig: tuple, sin_b: NDArray,
+                 cos_b: NDArray) -> tuple[NDArray, NDArray]:
+    """:func:`kink_slopes` of candidates ``cand`` at openings ``phi`` (``trig``: :func:`_trig` of them) and tilts."""
     sign = geo.sign[cand]
     breaks_below, flat = _other_contact(geo, cand, sign, phi)
     along_other = geo.x_flat[flat] * trig[0] + geo.y_flat[flat] * trig[1]
