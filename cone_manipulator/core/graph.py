@@ -826,8 +826,8 @@ class _ArcFinder:
         per_state = [np.concatenate([limit, support_switch_openings(part, state)]) for state, limit in
                      zip(paths.states, states_palm_limit_openings(part, paths.states, limits.palm_length))]
         self.phi_events = np.concatenate([[limits.phi_min, limits.phi_max], corners, *per_state])
-        self.phi_event_owner = np.concatenate([np.full(2 + len(corners), -1),
-                                               *(np.full(len(e), k) for k, e in enumerate(per_state))])
+        # phi_events[phi_event_start[k]:phi_event_start[k + 1]] are state k's, the ones before them every path's.
+        self.phi_event_start = np.cumsum([2 + len(corners)] + [len(e) for e in per_state])
         self.samples = _Samples(paths)
         self.events = _Events.empty()
         size = (len(paths.paths), count)
@@ -876,10 +876,13 @@ class _ArcFinder:
         curves = active[~paths.vertical[active]]
         phi_path, phi_u = np.zeros(0, dtype=np.intp), np.zeros(0)
         if curves.size:       # phi events of the source and the targets seen (and the device's phi limits)
-            owner = self.phi_event_owner
-            wanted = (owner < 0) | (owner == paths.source[curves, None]) | self.targets[curves][:, np.maximum(owner, 0)]
             offset = paths.release_points(curves, paths.low[curves])[0] - paths.low[curves]
-            row, column = np.nonzero(wanted)
+            shared = self.phi_event_start[0]
+            row, owner = np.nonzero(self.targets[curves] | (np.arange(len(paths.states)) == paths.source[curves, None]))
+            count = self.phi_event_start[owner + 1] - self.phi_event_start[owner]
+            row = np.concatenate([np.repeat(np.arange(len(curves)), shared), np.repeat(row, count)])
+            column = np.concatenate([np.tile(np.arange(shared), len(curves)), np.repeat(
+                self.phi_event_start[owner] - np.cumsum(count) + count, count) + np.arange(count.sum())])
             path, u = curves[row], self.phi_events[column] - offset[row]
             inside = (paths.low[path] < u) & (u < paths.high[path])
             path, u = path[inside], u[inside]
@@ -912,7 +915,14 @@ class _ArcFinder:
         source = paths.source[path]
         reach = self.kinks | self.margin_kinks
         reach[np.arange(len(reach)), paths.source] = False
-        kink, point = np.nonzero(reach[path].T)             # by kink, then along the grid
+        # (kink, grid point) pairs by kink, then along the grid: each path's kinks over its run of the grid.
+        pair_path, kink = np.nonzero(reach[active])
+        order = np.argsort(kink, kind="stable")
+        pair_path, kink = active[pair_path[order]], kink[order]
+        first = path.searchsorted(pair_path, side="left")
+        count = path.searchsorted(pair_path, side="right") - first
+        point = np.repeat(first - np.cumsum(count) + count, count) + np.arange(count.sum())
+        kink = np.repeat(kink, count)
         # The source's slopes at every grid point and those of the kinks in reach, in one call (one trigonometry).
         grid = len(path)
         left, right = mechanics.kink_slopes(paths.part, np.concatenate([source, kink]),
