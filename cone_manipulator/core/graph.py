@@ -1126,7 +1126,7 @@ def _kinks_ahead(paths: _Paths, path: NDArray, phi: NDArray, beta: NDArray, thet
     sense = direction[:, None, None]
     steps = np.arange(-2, window)
     cand = mechanics.palm_kinks(paths.part, phi, start, np.where(sense > 0, steps, -1 - steps))
-    psi = flush_psis(paths.alphas[cand], paths.is_left[cand], phi[:, None, None])
+    psi = np.stack([flush_psi(paths.alphas[cand[:, palm]], palm, phi[:, None]) for palm in Palm], axis=1)
     offsets = np.mod(sense * (psi - start[:, None, None]), two_pi)
     # A palm's first kink in offset order is where its slice wraps: from it on, the slice holds all the palm's
     # kinks up to the slice's last offset, so both slices all kinks up to the smaller of the two.

@@ -953,8 +953,9 @@ def _window_falls(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, half: 
 
     O(half + log N) per row, for parts with many kinks (:func:`_window_fits`). Returns (done, is rest,
     target candidate, offset of the target's kink, margin, direction); a row is not done where its fall
-    or next maximum lies beyond the window, or kinks next to the window's merge (KINK_MERGE: the
-    whole turn names them), or (a safeguard) the slice about psi0 missed a kink the window needs.
+    or next maximum lies beyond the window, where two of the window's kinks or the next ones merge
+    (KINK_MERGE: the whole turn names merged kinks), or (a safeguard) where the slice about psi0
+    misses a kink the window needs.
     """
     geo = _geometry(part)
     rows = phi.size
@@ -963,20 +964,18 @@ def _window_falls(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, half: 
     cand = palm_kinks(part, phi, psi0, steps)
     offsets = np.mod(_flush_psis(geo, cand, phi[:, None, None]) - psi0[:, None, None], TWO_PI)
     offsets[(offsets < KINK_SNAP) | (offsets > TWO_PI - KINK_SNAP)] = 0.0
-    # Each palm's first kink in offset order (the slice holds one wrap, the descent to it): its last
-    # `behind` kinks just before it and its first `ahead` from it.
+    # Each palm's first kink in offset order (the slice holds one wrap, the descent to it): with its last
+    # `behind` kinks before it in the slice and its first `ahead` from it on, the slices of both palms hold the
+    # turn's first `ahead` and last `behind` kinks.
     first = offsets.argmin(axis=2)
     done = np.all((first >= behind) & (first <= len(steps) - ahead), axis=1)
-    take = np.clip(first, behind, len(steps) - ahead)[..., None] + np.arange(-behind, ahead)
-    cand = np.take_along_axis(cand, take, axis=2).reshape(rows, -1)
-    offsets = np.take_along_axis(offsets, take, axis=2).reshape(rows, -1)
+    cand, offsets = cand.reshape(rows, -1), offsets.reshape(rows, -1)
     order = offsets.argsort(axis=1)
     cand, offsets = np.take_along_axis(cand, order, axis=1), np.take_along_axis(offsets, order, axis=1)
-    # The first `ahead` and the last `behind` of both palms together are the turn's first and last kinks.
     near, far = offsets[:, :ahead], offsets[:, -behind:]
     done &= np.all(np.diff(near, axis=1) > KINK_MERGE, axis=1) & np.all(np.diff(far, axis=1) > KINK_MERGE, axis=1)
     # The window's M = 2 half + 1 kinks as _falls_in_window takes them: kinks 0..half, the last half, kink 0 again.
-    columns = np.r_[0:half + 1, 2 * (ahead + behind) - half:2 * (ahead + behind)]
+    columns = np.r_[0:half + 1, offsets.shape[1] - half:offsets.shape[1]]
     kink = np.concatenate([offsets[:, columns], offsets[:, :1] + TWO_PI], axis=1)
     cand = cand[:, columns]
     edge_zero = np.mod(_flush_psis(geo, geo.edge_zero, phi[:, None]) - psi0[:, None], TWO_PI)
