@@ -26,10 +26,13 @@ every release point, every margin search advanced one step per round (Brent's pa
 steps, done when the vertex is within :data:`MARGIN_TOLERANCE`). A library part's graph
 takes some 7 to 13 vectorised fall calls over 1,200 to 3,300 release points and some 16
 rounds of root search; what remains is the falls' cost per release point (a large batch
-evaluates U only in a window of kinks about each start, :data:`mechanics.FALL_WINDOW`), the
-slopes of the kinks in reach on the event grid (slopes only, the trigonometry once per grid
-point: ``mechanics.kink_slopes(..., points)``), and the stages' numpy overhead. The number of arcs
-grows with the square of the hull's vertex count and each fall with the vertex count
+evaluates U only in a window of kinks about each start, :data:`mechanics.FALL_WINDOW`, and a
+part with many edges finds those kinks without placing all of them, ``mechanics.palm_kinks``;
+so does :func:`_kinks_in_reach`), the slopes of the kinks in reach on the event grid (slopes
+only, the trigonometry once per grid point: ``mechanics.kink_slopes(..., points)``), and the
+stages' numpy overhead. The number of arcs grows with the square of the hull's vertex count;
+a fall's cost with the number of kinks it passes (all of them, a whole turn, for the long
+falls of a nearly round part), and the event grid's with the kinks in reach of each path
 (timings: README.md, from ``bench/bench_graph.py``).
 
 Arcs are computed on the shadows over the whole joint domain (found in one vectorised
