@@ -6,11 +6,13 @@ import math
 
 import numpy as np
 import pytest
+from numpy.typing import NDArray
 
 from cone_manipulator.core.conventions import (Palm, StateId, angle_difference, catch_limit, flush_psi, palm_direction,
                                                palm_normal, rotation, wrap_angle)
 from cone_manipulator.core.mechanics import (Condition, all_states, cg_position, check_state, fall, falls, flush_slopes,
-                                             kink_slopes, potential_energy, release_from_state, releases_from_states,
+                                             kink_slopes, palm_kinks, potential_energy, release_from_state,
+                                             releases_from_states,
                                              rest_pose, stable_beta_intervals, stable_states, state_id,
                                              state_placements, support_vertices)
 from cone_manipulator.core.part import Part, load_parts_library, make_part
@@ -539,6 +541,64 @@ def test_batch_rows_are_the_scalar_calls(library):
     assert releases == [release_from_state(library["pentagon"], states[i], p, b, 0.05)
                         for i, p, b in zip(index, phi, beta)]
     assert {row.outcome for row in releases} >= {"fall", "drop"}
+
+
+def many_edged_part(angles: NDArray, seed: int) -> Part:
+    """The polygon of the points at ``angles`` on a circle of 2 cm, with its CG off-centre."""
+    points = 0.02 * np.stack([np.cos(angles), np.sin(angles)], -1)
+    offset = np.random.default_rng(seed).uniform(-0.002, 0.002, 2)
+    return make_part(points, center_of_gravity=points.mean(axis=0) + offset, name="many")
+
+
+def jittered_angles(count: int, jitter: float, seed: int) -> NDArray:
+    """``count`` angles about a circle, each jittered by up to ``jitter`` steps."""
+    return (np.arange(count) + jitter * np.random.default_rng(seed).uniform(-1.0, 1.0, count)) * (2.0 * math.pi / count)
+
+
+def test_palm_kinks_are_each_palms_kinks_in_order():
+    """Slice 0 is each palm's first flush kink at or after psi; the slice goes on in ascending psi."""
+    part = many_edged_part(jittered_angles(24, 0.25, 3), 3)
+    rng = np.random.default_rng(4)
+    phi, psi = rng.uniform(0.1, 3.0, 50), rng.uniform(-math.pi, math.pi, 50)
+    cand = palm_kinks(part, phi, psi, np.arange(-1, 3))
+    states = all_states(part)
+    for k in range(50):
+        for palm in Palm:
+            kinks = [flush_psi(states[c].edge_normal_angle, palm, phi[k]) for c in cand[k, palm]]
+            assert all(states[c].palm is palm for c in cand[k, palm])
+            ahead = np.mod(np.array(kinks) - psi[k], 2.0 * math.pi)
+            assert ahead[1] == min(np.mod(flush_psi(part.edge_normal_angles, palm, phi[k]) - psi[k], 2.0 * math.pi))
+            assert np.all(np.diff(np.unwrap(kinks)) > 0.0)
+
+
+@pytest.mark.parametrize("angles", [jittered_angles(40, 0.0, 8), jittered_angles(40, 0.25, 8),
+                                    np.r_[np.linspace(0.0, 1.2, 34), 2.0:6.0]])
+def test_large_batch_rows_of_a_many_edged_part_are_the_scalar_calls(angles):
+    """A large batch of a part with many edges finds the kinks about each start alone (windows ahead, either side,
+    the whole turn for the rows left over); each row is the scalar call (one row: the whole turn at once).
+
+    Nearly round, the part falls far (past many kinks); the regular one has every kink doubled at
+    phi = pi/2 (merged kinks, which the windows leave to the whole turn); the one with most of its
+    edges on a quarter of the circle has runs of kinks of one palm (slices about a start that do
+    not hold the window); starts on kinks are rests or falls from a kink.
+    """
+    part = many_edged_part(angles, 8)
+    rng = np.random.default_rng(9)
+    count = 300
+    phi = np.where(np.arange(count) % 3 == 0, 0.5 * math.pi, rng.uniform(0.2, 2.9, count))
+    beta = rng.uniform(-0.9, 0.9, count) * catch_limit(phi)
+    theta = rng.uniform(-math.pi, math.pi, count)
+    on_kink = np.arange(count) % 4 == 1
+    index = rng.integers(0, 2 * part.vertex_count, count)
+    theta[on_kink] = [b + flush_psi(all_states(part)[i].edge_normal_angle, all_states(part)[i].palm, p)
+                      for i, p, b in zip(index[on_kink], phi[on_kink], beta[on_kink])]
+    batch = falls(part, phi, beta, theta, 0.1)
+    assert {"rest", "fall"} <= {row.outcome for row in batch.results(part)}
+    assert np.abs(batch.direction).sum() > 150
+    for k, row in enumerate(batch.results(part)):
+        assert row == fall(part, phi[k], beta[k], theta[k], 0.1), k
+    ties, _ = check_batch(part, type(batch)(*(column[:40] for column in batch)), phi[:40], beta[:40], theta[:40], 0.1)
+    assert ties <= 2
 
 
 def test_kink_slopes_are_the_flush_slopes_at_beta(library):

@@ -856,24 +856,27 @@ def _first_along(flags: NDArray, start: NDArray, sense: NDArray, cyclic: bool) -
 
 
 def _falls_in_window(geo: _Geometry, phi: NDArray, beta: NDArray, psi0: NDArray, kink: NDArray,
-                     edge_zero: NDArray, half: int) -> tuple[NDArray, ...]:
-    """Falls of rows with M kinks, looking at U's segments within ``half`` segments either side of psi0.
+                     edge_zero: NDArray, half: int, after: int | None = None) -> tuple[NDArray, ...]:
+    """Falls of rows with M kinks, looking at U's segments within ``half`` segments behind psi0 and ``after`` ahead.
 
     ``kink`` (P, M + 1): the kinks' offsets from psi0, ascending, the first repeated a turn on; segment m runs
-    from kink m to kink m + 1 and psi0 lies on the last (or at kink 0). Window position q is segment
-    (q - half) mod M; with ``2 half >= M`` the window is the whole turn (cyclic), q = m. Returns (resolved, is rest,
-    target kink, margin, direction) per row; a row is unresolved where its fall or next maximum lies beyond
-    the window, or (whole turn) where U has no local minimum.
+    from kink m to kink m + 1 and psi0 lies on the last (or at kink 0). ``after`` is ``half`` unless given.
+    Window position q is segment (q - half) mod M; with ``half + after >= M`` the window is the whole turn
+    (cyclic), q = m. Returns (resolved, is rest, target kink, margin, direction) per row; a row is unresolved
+    where its fall or next maximum lies beyond the window (a rest's on either side), or (whole turn) where U
+    has no local minimum. The direction is found for unresolved rows too (from psi0's segment and the next).
     """
     rows, m = kink.shape[0], kink.shape[1] - 1
-    cyclic = 2 * half >= m
+    after = half if after is None else after
+    cyclic = half + after >= m
     if cyclic:      # the window is the turn from kink 0: its last segment, q = -1, is psi0's
         half, segment, kinks = 0, None, kink
         low_at, high_at = slice(0, m), slice(1, m + 1)
-    else:           # the window's kinks: M - half, ..., M (kink 0 a turn on), then 0, ..., half
-        segment = (np.arange(2 * half) - half) % m
-        kinks = kink[:, np.r_[m - half:m + 1, 0:half + 1]]
-        low_at = np.arange(2 * half) + (np.arange(2 * half) >= half)
+    else:           # the window's kinks: M - half, ..., M (kink 0 a turn on), then 0, ..., after
+        width = half + after
+        segment = (np.arange(width) - half) % m
+        kinks = kink[:, np.r_[m - half:m + 1, 0:after + 1]]
+        low_at = np.arange(width) + (np.arange(width) >= half)
         high_at = low_at + 1
     low, high = kinks[:, low_at], kinks[:, high_at]
     # The touching vertices on each segment (support_vertices at its middle, psi0 + t): the outward normal -n_P
@@ -948,34 +951,38 @@ def _falls_with_kinks(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, of
     return rest, cands[row, target], kink[row, target], margin, direction
 
 
-def _window_falls(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, half: int) -> tuple[NDArray, ...]:
-    """:func:`_falls_in_window` from the kinks within ``half`` of psi0 alone, found by :func:`palm_kinks`.
+def _window_falls(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, before: int,
+                  after: int) -> tuple[NDArray, ...]:
+    """:func:`_falls_in_window` (``before`` segments behind psi0, ``after`` ahead) from those kinks alone.
 
-    O(half + log N) per row, for parts with many kinks (:func:`_window_fits`). Returns (done, is rest,
-    target candidate, offset of the target's kink, margin, direction); a row is not done where its fall
-    or next maximum lies beyond the window, where two of the window's kinks or the next ones merge
-    (KINK_MERGE: the whole turn names merged kinks), or (a safeguard) where the slice about psi0
-    misses a kink the window needs.
+    The kinks are found by :func:`palm_kinks`: O(window + log N) per row, for parts with many kinks
+    (:func:`_window_fits`). Returns (done, is rest, target candidate, offset of the target's kink,
+    margin, direction); a row is not done where its fall or next maximum lies beyond the window, where
+    two of the window's kinks or the next ones merge (KINK_MERGE: the whole turn names merged kinks),
+    or where the slices about psi0 do not hold all of the window's kinks. The direction is found where
+    the slices hold the window and no kinks merge, even if the fall is not resolved.
     """
     geo = _geometry(part)
     rows = phi.size
-    ahead, behind = half + 2, half + 1      # the window's kinks and the next ones, for the merge test
-    steps = np.arange(-behind - 1, ahead + 1)
+    ahead, behind = after + 2, before + 1       # the window's kinks and the next ones, for the merge test
+    steps = np.arange(-_palm_share(behind) - 1, _palm_share(ahead) + 1)
     cand = palm_kinks(part, phi, psi0, steps)
     offsets = np.mod(_flush_psis(geo, cand, phi[:, None, None]) - psi0[:, None, None], TWO_PI)
     offsets[(offsets < KINK_SNAP) | (offsets > TWO_PI - KINK_SNAP)] = 0.0
-    # Each palm's first kink in offset order (the slice holds one wrap, the descent to it): with its last
-    # `behind` kinks before it in the slice and its first `ahead` from it on, the slices of both palms hold the
-    # turn's first `ahead` and last `behind` kinks.
-    first = offsets.argmin(axis=2)
-    done = np.all((first >= behind) & (first <= len(steps) - ahead), axis=1)
+    # Where a palm's slice wraps (descends to its first kink in offset order), it holds all the palm's kinks
+    # from its first offset on and up to its last: both slices all kinks up to the smaller last offset and
+    # from the larger first one.
+    wraps = np.all(offsets.argmin(axis=2) >= 1, axis=1)
+    up_to, down_to = offsets[..., -1].min(axis=1), offsets[..., 0].max(axis=1)
     cand, offsets = cand.reshape(rows, -1), offsets.reshape(rows, -1)
     order = offsets.argsort(axis=1)
     cand, offsets = np.take_along_axis(cand, order, axis=1), np.take_along_axis(offsets, order, axis=1)
     near, far = offsets[:, :ahead], offsets[:, -behind:]
+    done = wraps & (near[:, -1] <= up_to) & (far[:, 0] >= down_to)
     done &= np.all(np.diff(near, axis=1) > KINK_MERGE, axis=1) & np.all(np.diff(far, axis=1) > KINK_MERGE, axis=1)
-    # The window's M = 2 half + 1 kinks as _falls_in_window takes them: kinks 0..half, the last half, kink 0 again.
-    columns = np.r_[0:half + 1, offsets.shape[1] - half:offsets.shape[1]]
+    # The window's M = before + after + 1 kinks as _falls_in_window takes them: kinks 0..after, the last
+    # `before`, kink 0 again.
+    columns = np.r_[0:after + 1, offsets.shape[1] - before:offsets.shape[1]]
     kink = np.concatenate([offsets[:, columns], offsets[:, :1] + TWO_PI], axis=1)
     cand = cand[:, columns]
     edge_zero = np.mod(_flush_psis(geo, geo.edge_zero, phi[:, None]) - psi0[:, None], TWO_PI)
@@ -985,15 +992,20 @@ def _window_falls(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray, half: 
     if clean.size == 0:
         return done, rest, target, margin, margin, direction
     resolved, rest[clean], target[clean], margin[clean], direction[clean] = _falls_in_window(
-        geo, phi[clean], beta[clean], psi0[clean], kink[clean], edge_zero[clean], half)
+        geo, phi[clean], beta[clean], psi0[clean], kink[clean], edge_zero[clean], before, after)
     done[clean] = resolved
     row = np.arange(rows)
     return done, rest, cand[row, target], kink[row, target], margin, direction
 
 
-def _window_fits(geo: _Geometry, half: int) -> bool:
-    """Whether :func:`_window_falls` can look at ``half`` kinks either side: its slice is shorter than a palm."""
-    return 2 * half + 5 < geo.count
+def _palm_share(kinks: int) -> int:
+    """Kinks of each palm's slice in :func:`_window_falls` for ``kinks`` of both (their share, and a margin)."""
+    return (kinks + 1) // 2 + 2
+
+
+def _window_fits(geo: _Geometry, before: int, after: int) -> bool:
+    """Whether :func:`_window_falls` can look at this window: its slice of each palm is shorter than the palm."""
+    return _palm_share(before + 1) + _palm_share(after + 2) + 2 < geo.count
 
 
 def _turn_falls(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray,
@@ -1034,28 +1046,41 @@ def _supported_falls(part: Part, phi: NDArray, beta: NDArray, psi0: NDArray,
     """The falls of caught, supported release points: (is rest, target, theta, stable, margin, direction).
 
     A large batch of a part with many kinks looks at windows of kinks about each start first
-    (:func:`_window_falls`, four times as wide for the rows left over while it fits), then the rows
-    still left over at all kinks (:func:`_turn_falls`, from the next wider window on); a row's result
-    does not depend on which window resolves it.
+    (:func:`_window_falls`), for the rows left over again four times as far while the window fits:
+    ahead only where the first window found the fall's direction (a long fall of a nearly round
+    part passes many kinks), either side for a rest. The rows still left over are done over all
+    kinks (:func:`_turn_falls`, from the next wider window on). A row's result does not depend on
+    which window resolves it.
     """
     geo = _geometry(part)
     half, count = FALL_WINDOW, phi.size
     # (A palm with fewer than about twice the first slice's kinks is as quick to do over the whole turn.)
-    if count * 2 * geo.count < FALL_WHOLE_TURN or not _window_fits(geo, 2 * half):
+    if count * 2 * geo.count < FALL_WHOLE_TURN or not _window_fits(geo, 2 * half, 2 * half):
         rest, cand, offset, margin, direction = _turn_falls(part, phi, beta, psi0)
     else:
         values = rest, cand, offset, margin, direction = (np.empty(count, dtype=bool), np.empty(count, dtype=np.intp),
                                                           np.empty(count), np.empty(count),
                                                           np.empty(count, dtype=np.intp))
-        pending = np.arange(count)
-        while pending.size and _window_fits(geo, half):
-            done, *found = _window_falls(part, phi[pending], beta[pending], psi0[pending], half)
-            for column, value in zip(values, found):
-                column[pending[done]] = value[done]
-            pending, half = pending[~done], 4 * half
-        if pending.size:
-            for column, value in zip(values, _turn_falls(part, phi[pending], beta[pending], psi0[pending], half)):
-                column[pending] = value
+        direction[:] = 0
+        pending, turn = np.arange(count), [np.zeros(0, dtype=np.intp)]
+        while pending.size:
+            # A fall whose direction is known looks ahead only (a rest, or one not known yet, either side).
+            sense, left_over = direction[pending], []
+            for rows, before, after in ((pending[sense == 0], half, half), (pending[sense > 0], 1, half),
+                                        (pending[sense < 0], half, 1)):
+                if not _window_fits(geo, before, after):
+                    turn.append(rows)
+                elif rows.size:
+                    done, *found = _window_falls(part, phi[rows], beta[rows], psi0[rows], before, after)
+                    for column, value in zip(values, found):
+                        column[rows[done]] = value[done]
+                    direction[rows[~done]] = found[-1][~done]
+                    left_over.append(rows[~done])
+            pending, half = np.concatenate([pending[:0], *left_over]), 4 * half
+        turn = np.sort(np.concatenate(turn))
+        if turn.size:
+            for column, value in zip(values, _turn_falls(part, phi[turn], beta[turn], psi0[turn], half)):
+                column[turn] = value
     flush = _flush(geo, cand, phi)      # the target's three conditions (the points are caught)
     stable = _is_minimum(flush.slopes, beta) & _on_palm(flush, palm_length)
     return rest, cand, wrap_angle(psi0 + offset + beta), stable, margin, direction
