@@ -1056,7 +1056,7 @@ def _grids(path: NDArray[np.intp], low: NDArray, high: NDArray, counts: NDArray)
     return path[rows], u
 
 
-#: Kinks beyond a fall's target whose U is computed at first (all of them where U still rises there).
+#: Kinks beyond a fall's target whose U is computed at first (twice as many where U still rises there, and so on).
 _REACH_KINKS = 4
 
 
@@ -1098,16 +1098,18 @@ def _rising(part: Part, phi: NDArray, beta: NDArray, psi: NDArray, valid: NDArra
     """Of the kinks beyond targets (rows of orientations ``psi``, in order, where ``valid``): those on U's rise.
 
     U rises from the target to the next maximum: the kinks up to the first that is no higher
-    than the one before. U at the first few kinks beyond the target, at all of them where it
-    still rises there.
+    than the one before. U at the first few kinks beyond the target, at twice as many where it
+    still rises there, and so on.
     """
-    first_few = min(_REACH_KINKS, psi.shape[1])
+    end = min(_REACH_KINKS, psi.shape[1])
     energy = np.full(psi.shape, np.nan)
-    energy[:, :first_few] = mechanics.potential_energy(part, phi[:, None], beta[:, None], psi[:, :first_few])
-    rises = valid[:, first_few - 1] & np.all(np.diff(energy[:, :first_few], axis=1) > 0.0, axis=1)
-    if rises.any() and first_few < psi.shape[1]:
-        energy[rises, first_few:] = mechanics.potential_energy(part, phi[rises, None], beta[rises, None],
-                                                               psi[rises, first_few:])
+    energy[:, :end] = mechanics.potential_energy(part, phi[:, None], beta[:, None], psi[:, :end])
+    rows = np.flatnonzero(valid[:, end - 1] & np.all(np.diff(energy[:, :end], axis=1) > 0.0, axis=1))
+    while rows.size and end < psi.shape[1]:
+        start, end = end, min(2 * end, psi.shape[1])
+        energy[rows, start:end] = mechanics.potential_energy(part, phi[rows, None], beta[rows, None],
+                                                             psi[rows, start:end])
+        rows = rows[valid[rows, end - 1] & np.all(np.diff(energy[rows, start - 1:end], axis=1) > 0.0, axis=1)]
     drops = np.zeros_like(valid)
     drops[:, 1:] = valid[:, 1:] & (energy[:, 1:] <= energy[:, :-1])
     before = np.cumsum(drops, axis=1) - drops
