@@ -71,9 +71,17 @@ def report(part: Part, repeats: int, with_graph: bool) -> None:
     shadows = median_time(lambda: compute_shadows(part, LIMITS.palm_length), repeats)
     line = f"{part.name:<18} {part.vertex_count:>4} {shadows * 1e3:>10.1f}"
     if with_graph:
-        graph = build_transition_graph(part, LIMITS)
-        seconds = median_time(lambda: build_transition_graph(part, LIMITS), repeats)
-        points, calls = counted_falls(lambda: build_transition_graph(part, LIMITS))
+        # Each build is timed; the first is also counted (counting adds a wrapper call per fall call), so a
+        # large part's graph is built once.
+        graphs, times = [], []
+        for repeat in range(repeats):
+            began = time.perf_counter()
+            if repeat == 0:
+                points, calls = counted_falls(lambda: graphs.append(build_transition_graph(part, LIMITS)))
+            else:
+                build_transition_graph(part, LIMITS)
+            times.append(time.perf_counter() - began)
+        graph, seconds = graphs[0], statistics.median(times)
         line += (f" {seconds * 1e3:>10.1f} {points:>8} {calls:>6} {len(graph.all_arcs):>6} {len(graph.arcs):>5}"
                  f" {1e6 * seconds / points:>8.1f}")
     print(line, flush=True)
