@@ -605,7 +605,8 @@ MIN_FLAT_START_TILT = 1e-3
 
 #: How many times the search may drop an unrealisable edge and search again.
 MAX_SEARCH_ROUNDS = 50
-#: How many in-shadow paths and segment replays a planner keeps (legs recur from plan to plan).
+#: How many in-shadow paths and replayed segments (each with its replays from the states it was replayed from) a
+#: planner keeps (legs recur from plan to plan); a memo that would grow past this is emptied.
 _CACHE_SIZE = 20000
 
 #: Edges out of one search node: (next node, cost).
@@ -633,7 +634,7 @@ class Planner:
         self._candidate_lists: dict[tuple[float, bool], _Candidates] = {}
         self._edges: dict[tuple[float, bool, Objective], list[_Edges | None]] = {}
         self._paths: dict[tuple[StateId, Point, Point], tuple[Point, ...] | None] = {}
-        self._replays: dict[tuple[StateId, Point, Point], tuple[ReplayResult, int]] = {}
+        self._replays: dict[tuple[Point, Point], dict[StateId, tuple[ReplayResult, int]]] = {}
         self._interiors: dict[StateId, Point] = {}
 
     # -- public API -----------------------------------------------------------------------------
@@ -738,19 +739,22 @@ class Planner:
         boundary), then each segment's samples after its start. Segment by segment, the replay
         from a state is memoised (the model is deterministic and the legs between crossings
         recur from plan to plan); chained, the pieces give the replay of the whole sample path.
+        A run of segments not memoised from the state it starts in is replayed in one go, up to
+        the next segment memoised from any state (a plan from a new start configuration replays
+        only its first leg: the legs after it recur).
         """
         points = [tuple(map(float, w)) for w in waypoints]
         segments = list(zip(points[:-1], points[1:]))
         if not request.flat_start:
             segments.insert(0, (points[0], points[0]))     # a zero-length segment: the first sample alone
         state, offset, transitions = request.start, 0, []
-        for k, (p, q) in enumerate(segments):
+        for k, segment in enumerate(segments):
             if state is None:
                 break
-            key = (state, p, q)
-            if key not in self._replays:
-                self._replay_segments(state, segments[k:])
-            piece, count = self._replays[key]
+            if state not in self._replays.get(segment, {}):
+                known = (j for j in range(k + 1, len(segments)) if segments[j] in self._replays)
+                self._replay_segments(state, segments[k:next(known, len(segments))])
+            piece, count = self._replays[segment][state]
             transitions += [replace(t, index=t.index + offset) for t in piece.transitions]
             state, offset = piece.final_state, offset + count
         return ReplayResult(tuple(transitions), state)
@@ -775,7 +779,7 @@ class Planner:
                 end += 1
             piece = tuple(replace(t, index=t.index - offset) for t in whole[taken:end])
             final = piece[-1].to_state if piece else state
-            self._replays[state, p, q] = (ReplayResult(piece, final), count)
+            self._replays.setdefault((p, q), {})[state] = (ReplayResult(piece, final), count)
             state, offset, taken = final, offset + count, end
 
     def unverified_transitions(self, plan: Plan) -> tuple[PlanStep, ...]:
