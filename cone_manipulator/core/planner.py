@@ -66,7 +66,7 @@ from typing import TYPE_CHECKING, Callable, Mapping, NamedTuple, Sequence
 
 import networkx as nx
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from . import mechanics
 from .conventions import (GRAVITY, Palm, StateId, catch_limit, flat_palm_beta, flush_psi, palm_direction, palm_normal,
@@ -547,7 +547,7 @@ def _friction_grid(mu: float) -> NDArray[np.float64]:
 
 
 def _squeeze_lifts_contact(part: Part, state: StateId, phi: NDArray, beta: NDArray, opening: bool,
-                           mu: float) -> NDArray[np.bool_]:
+                           mu: ArrayLike) -> NDArray[np.bool_]:
     """True where opening (or closing) the cone with friction ``mu`` lifts a contact of ``state`` off its palm.
 
     As phi changes, the contacts slide along the palms (:func:`mechanics.flush_sliding_rates`)
@@ -558,6 +558,10 @@ def _squeeze_lifts_contact(part: Part, state: StateId, phi: NDArray, beta: NDArr
     pentagon's edge 0 on the right palm, closed at beta -0.52, lifted its edge at mu >= 0.1
     (here from mu 0.08 on) and rolled into a neighbouring state; tilted to beta >= 0.2 first,
     it closes with every normal force positive up to mu 0.25.
+
+    ``phi``, ``beta`` and ``mu`` broadcast (the placement is computed at the shape of phi and
+    beta: give many friction values as a trailing axis of ``mu`` against a (N, 1) phi); the
+    three-by-three systems are solved in closed form (:func:`_balance_weights`).
     """
     phi, beta = np.broadcast_arrays(np.asarray(phi, dtype=float), np.asarray(beta, dtype=float))
     placement = mechanics.flush_placements(part, state, phi)
@@ -569,17 +573,36 @@ def _squeeze_lifts_contact(part: Part, state: StateId, phi: NDArray, beta: NDArr
     for s_contact, palm, rate in ((placement.s_first, 0, rates[0]), (placement.s_second, 0, rates[0]),
                                   (placement.s_other, 1, rates[1])):
         sliding = np.where(np.abs(rate) > 1e-12, np.sign(rate) * (1.0 if opening else -1.0), 0.0)
-        force = normal[palm] - (mu * sliding)[..., None] * along[palm]
+        friction = np.asarray(mu, dtype=float) * sliding
+        force = (normal[palm][..., 0] - friction * along[palm][..., 0],
+                 normal[palm][..., 1] - friction * along[palm][..., 1])
         lever = s_contact[..., None] * along[palm] - cg
-        torque = (lever[..., 0] * force[..., 1] - lever[..., 1] * force[..., 0]) / part.radius
-        columns.append(np.concatenate([force, torque[..., None]], -1))
-    system = np.stack(columns, -1)                                                  # (..., 3, 3)
-    wanted = np.concatenate([world_up_in_cone(beta), np.zeros(beta.shape + (1,))], -1)
-    solvable = np.abs(np.linalg.det(system)) > 1e-12
-    forces = np.full(beta.shape + (3,), -1.0)
-    if solvable.any():
-        forces[solvable] = np.linalg.solve(system[solvable], wanted[solvable][..., None])[..., 0]
-    return np.any(forces < 0.0, axis=-1)
+        torque = (lever[..., 0] * force[1] - lever[..., 1] * force[0]) / part.radius
+        columns.append((*force, torque))
+    up = world_up_in_cone(beta)
+    determinant, forces = _balance_weights(*columns, up[..., 0], up[..., 1])
+    return ~(np.abs(determinant) > 1e-12) | (forces[0] < 0.0) | (forces[1] < 0.0) | (forces[2] < 0.0)
+
+
+Wrench = tuple[NDArray, NDArray, NDArray]
+
+
+def _balance_weights(a: Wrench, b: Wrench, c: Wrench, up_x: NDArray,
+                     up_y: NDArray) -> tuple[NDArray, tuple[NDArray, NDArray, NDArray]]:
+    """Weights x with x0 a + x1 b + x2 c = (up_x, up_y, 0), and the system's determinant, by Cramer's rule.
+
+    ``a``, ``b``, ``c`` are wrenches (force x, force y, torque), each component an array; all
+    broadcast. Many tiny systems cost a few dozen array operations this way, where
+    np.linalg's det and solve cost far more per call. The weights are not finite where the
+    determinant is 0 (callers mask by the determinant).
+    """
+    (ax, ay, at), (bx, by, bt), (cx, cy, ct) = a, b, c
+    determinant = ax * (by * ct - bt * cy) + bx * (cy * at - ct * ay) + cx * (ay * bt - at * by)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        weights = ((up_x * (by * ct - bt * cy) + up_y * (bt * cx - bx * ct)) / determinant,
+                   (up_x * (cy * at - ct * ay) + up_y * (ct * ax - cx * at)) / determinant,
+                   (up_x * (ay * bt - at * by) + up_y * (at * bx - ax * bt)) / determinant)
+    return determinant, weights
 
 
 def _fall_can_stop(part: Part, phi: float, beta: float, psi_start: float, fall: mechanics.FallResult,
@@ -1375,10 +1398,8 @@ class Planner:
                 continue                      # a pure tilt slides no contact
             samples, _ = _segment_samples([p], [q], _SQUEEZE_CHECK_STEP)
             samples = np.concatenate([[p], samples])
-            phi, beta = np.repeat(samples[:, 0], len(mus)), np.repeat(samples[:, 1], len(mus))
-            friction = np.tile(mus, len(samples))
-            lifts = _squeeze_lifts_contact(self.part, state, phi, beta, q[0] > p[0], friction)
-            lifted = np.flatnonzero(lifts.reshape(len(samples), len(mus)).any(axis=1))
+            lifts = _squeeze_lifts_contact(self.part, state, samples[:, :1], samples[:, 1:], q[0] > p[0], mus)
+            lifted = np.flatnonzero(lifts.any(axis=1))
             if lifted.size == 0:
                 continue
             runs = np.split(lifted, np.flatnonzero(np.diff(lifted) > 1) + 1)     # consecutive lifted samples
