@@ -531,14 +531,12 @@ def _friction_can_hold(part: Part, phi: NDArray, beta: NDArray, psi: NDArray, mu
                 force = normal + sign * mu[:, None] * along
                 torque = (lever[:, 0] * force[:, 1] - lever[:, 1] * force[:, 0]) / part.radius
                 columns.append(np.stack([force[:, 0], force[:, 1], torque], -1) * touching[:, None])
-    triples = np.stack(columns, -1)[:, :, _GENERATOR_TRIPLES].transpose(0, 2, 1, 3)        # (N, T, 3, 3)
-    wanted = np.concatenate([world_up_in_cone(beta), np.zeros((psi.size, 1))], -1)
-    solvable = np.abs(np.linalg.det(triples)) > 1e-12
-    weights = np.full(solvable.shape + (3,), -1.0)
-    if solvable.any():
-        right = np.broadcast_to(wanted[:, None, :], weights.shape)[solvable]
-        weights[solvable] = np.linalg.solve(triples[solvable], right[..., None])[..., 0]
-    return np.any(np.all(weights >= -1e-9, axis=-1), axis=-1)
+    generators = np.stack(columns, -1)                                                      # (N, 3, 8)
+    triples = [tuple(generators[:, row, _GENERATOR_TRIPLES[:, k]] for row in range(3)) for k in range(3)]  # (N, T)
+    up = world_up_in_cone(beta)
+    determinant, weights = _balance_weights(*triples, up[:, :1], up[:, 1:])
+    balanced = (np.abs(determinant) > 1e-12) & (weights[0] >= -1e-9) & (weights[1] >= -1e-9) & (weights[2] >= -1e-9)
+    return np.any(balanced, axis=-1)
 
 
 def _friction_grid(mu: float) -> NDArray[np.float64]:
