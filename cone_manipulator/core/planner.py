@@ -1495,10 +1495,14 @@ def _shortest_path(edges: Callable[[int], Sequence[tuple[int, float]]],
 
 
 def _time_at(trajectory: JointTrajectory, point: Point, after: float) -> float:
-    """First trajectory time >= ``after`` at which the joints are at ``point`` and at rest."""
-    distance = np.linalg.norm(trajectory.positions - np.asarray(point), axis=1)
-    candidates = np.flatnonzero((distance < 1e-9) & (trajectory.times >= after - 1e-12))
-    return float(trajectory.times[candidates[0]]) if candidates.size else float(trajectory.duration)
+    """First trajectory time >= ``after`` at which the joints are at ``point`` and at rest.
+
+    Only the points from ``after`` on are looked at (a plan's steps are timed one after the other).
+    """
+    first = int(np.searchsorted(trajectory.times, after - 1e-12))
+    distance = np.linalg.norm(trajectory.positions[first:] - np.asarray(point), axis=1)
+    candidates = np.flatnonzero(distance < 1e-9)
+    return float(trajectory.times[first + candidates[0]]) if candidates.size else float(trajectory.duration)
 
 
 class _BrokenLeg(Exception):
