@@ -88,9 +88,9 @@ class Part:
         """Number of hull vertices (= number of hull edges)."""
         return len(self.hull)
 
-    @property
+    @cached_property
     def radius(self) -> float:
-        """Largest distance from the CG to a hull vertex, m (the scale for margins)."""
+        """Largest distance from the CG to a hull vertex, m (the scale for margins; computed once)."""
         return float(np.max(np.linalg.norm(self.hull_from_cg, axis=1)))
 
     @property
