@@ -24,7 +24,8 @@ from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 from trajectory_msgs.msg import JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
-from cone_manipulator.core.conventions import JOINT_NAMES, Palm, StateId, flush_theta, palm_direction, rotation
+from cone_manipulator.core.conventions import (JOINT_NAMES, Palm, StateId, flush_psis, palm_direction, rotation,
+                                                wrap_angle)
 from cone_manipulator.core.graph import DeviceLimits, Motion, TransitionGraph
 from cone_manipulator.core.part import InvalidPartError, Part, make_part, resolve_part
 from cone_manipulator.core.planner import Objective, Plan, PlanRequest, PlanStep
@@ -454,19 +455,22 @@ def plan_from_response(response, request: PlanRequest, part: Part) -> Plan:
 
 
 def plan_steps_to_msgs(plan: Plan) -> list[PlanStepMsg]:
-    """``PlanStep`` messages of a plan; each state's theta is its flush orientation where the step starts / ends."""
-    msgs = []
-    previous = tuple(plan.waypoints[0])
-    for step in plan.steps:
-        start, end = step.from_state, step.to_state
-        msgs.append(PlanStepMsg(
-            from_state=state_to_msg(start, flush_theta(start.edge_normal_angle, start.palm, *previous)),
-            to_state=state_to_msg(end, flush_theta(end.edge_normal_angle, end.palm, *step.configuration)),
-            motion=int(step.motion),
-            configuration=ConeConfiguration(phi=float(step.configuration[0]), beta=float(step.configuration[1])),
-            energy_margin=float(step.energy_margin), start_time=float(step.start_time)))
-        previous = step.configuration
-    return msgs
+    """``PlanStep`` messages of a plan; each state's theta is its flush orientation where the step starts / ends.
+
+    The thetas of all steps are computed at once (:func:`flush_psis`; a response is built per request).
+    """
+    steps = plan.steps
+    states = [s.from_state for s in steps] + [s.to_state for s in steps]
+    where = np.array([tuple(plan.waypoints[0])] + [s.configuration for s in steps[:-1]]
+                     + [s.configuration for s in steps], dtype=float).reshape(-1, 2)
+    thetas = np.asarray(wrap_angle(where[:, 1] + flush_psis([s.edge_normal_angle for s in states],
+                                                            [s.palm is Palm.LEFT for s in states], where[:, 0])))
+    return [PlanStepMsg(from_state=state_to_msg(step.from_state, float(thetas[k])),
+                        to_state=state_to_msg(step.to_state, float(thetas[len(steps) + k])), motion=int(step.motion),
+                        configuration=ConeConfiguration(phi=float(step.configuration[0]),
+                                                        beta=float(step.configuration[1])),
+                        energy_margin=float(step.energy_margin), start_time=float(step.start_time))
+            for k, step in enumerate(steps)]
 
 
 def fill_plan_response(response, plan: Plan, joint_names: Sequence[str] = JOINT_NAMES):
