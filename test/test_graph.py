@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from cone_manipulator import figures
+from cone_manipulator.core import graph as graph_module
 from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import flush_psi
 from cone_manipulator.core.graph import (HINGE_CROSSING_REASON, ArcOutcome, DeviceLimits, Motion,
@@ -167,6 +168,20 @@ def test_failures_are_drops_and_unsupported(example_graph):
         else:   # the fall's target lies off the palm
             assert check_state(part, arc.target, phi, beta, palm).condition is Condition.OFF_PALM
     assert any(arc.boundary is BoundaryKind.PALM_LIMIT and arc.target is None for arc in example_graph.failures)
+
+
+def test_arcs_found_in_batches_of_paths_are_the_same(monkeypatch):
+    """A large part's boundary paths are done in batches (memory): the paths are independent, so batches of a
+    few paths give the same arcs, in the same order, as all paths at once."""
+    def arcs():
+        return [(arc.source, arc.motion, arc.boundary, arc.interval, arc.boundary_value, arc.outcome, arc.target,
+                 arc.margin_min, arc.margin_max, arc.crosses_hinge, arc.removed_reason, arc.u_range)
+                for arc in build_transition_graph(LIBRARY["pentagon"]).all_arcs]
+
+    monkeypatch.setattr(graph_module, "ARC_BATCH_PATHS", 10**9)
+    together = arcs()
+    monkeypatch.setattr(graph_module, "ARC_BATCH_PATHS", 7)
+    assert arcs() == together and len(together) > 300
 
 
 def test_allowing_hinge_crossing_keeps_those_arcs():

@@ -18,8 +18,9 @@ grid, the events are tested on either side, a change no event explains is k-sect
 are found from those samples, both sides of every event (the margin can jump there) and
 a short refinement of interior extremes.
 
-Performance: all boundary paths of a part (80 to 250 for a library part, about 16,000
-for 64 hull vertices) are processed together, stage by stage: the grids of all paths,
+Performance: all boundary paths of a part (80 to 250 for a library part) are processed
+together (a larger part's in batches of :data:`ARC_BATCH_PATHS`: 64 hull vertices have
+about 16,000), stage by stage: the grids of all paths,
 the events of all paths on one fine grid, all event roots in one vectorised root search
 (guarded secant steps), the falls of a stage in one :func:`mechanics.falls` call over
 every release point, every margin search advanced one step per round (Brent's parabolic
@@ -1347,12 +1348,23 @@ def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sig
         steps[live] += 1
 
 
+#: Most boundary paths whose arcs are found together: a larger part's paths are done in batches of this many.
+#: The paths are independent (the same arcs either way, in the same order), and a batch's memory grows with
+#: its size: a 64-vertex part's 15,700 paths took 0.75 GB at once, 0.33 GB in batches (and 20 % less time);
+#: a 256-vertex part's 198,000 paths at once took more than this machine's 23 GB.
+ARC_BATCH_PATHS = 4096
+
+
 def transition_arcs(shadows: Mapping[StateId, Shadow], limits: DeviceLimits,
                     overshoot: float = DEFAULT_OVERSHOOT) -> list[TransitionArc]:
     """Every arc leaving the given shadows (transitions, arcs the limits remove, drops, unsupported)."""
     boundary = boundary_paths(shadows.values())
-    if not boundary:
-        return []
+    return [arc for start in range(0, len(boundary), ARC_BATCH_PATHS)
+            for arc in _path_arcs(boundary[start:start + ARC_BATCH_PATHS], limits, overshoot)]
+
+
+def _path_arcs(boundary: list[BoundaryPath], limits: DeviceLimits, overshoot: float) -> list[TransitionArc]:
+    """The arcs along the boundary paths ``boundary`` (a non-empty list), all found together."""
     paths = _Paths(boundary, limits, overshoot)
     finder = _ArcFinder(paths)
     finder.run()
