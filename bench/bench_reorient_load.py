@@ -92,8 +92,9 @@ def _call_back_to_back(executor: Executor, sequences: list[tuple[Client, list[Re
 
     Each next call is sent from the previous one's done callback, and a call's latency runs from its sending to
     its answer's arrival (that callback), so calls are timed one by one however many clients share the executor.
-    Calls not answered within :data:`ANSWER_TIMEOUT` per call of the longest sequence count as unanswered, each
-    with the time its client's pending call waited as its latency; answers arriving later are ignored.
+    Calls not answered within :data:`ANSWER_TIMEOUT` of the start (all sequences together: a lost answer
+    must not hold a repetition for long) count as unanswered, each with the time its client's pending call
+    waited as its latency; answers arriving later are ignored.
     """
     outcomes: list[list[tuple[float, bool, Reorient.Response | None]]] = [[] for _ in sequences]
     sent = [0.0] * len(sequences)
@@ -119,8 +120,7 @@ def _call_back_to_back(executor: Executor, sequences: list[tuple[Client, list[Re
 
     for which in range(len(sequences)):
         send(which)
-    executor.spin_until_future_complete(
-        all_done, timeout_sec=ANSWER_TIMEOUT * max(len(requests) for _, requests in sequences))
+    executor.spin_until_future_complete(all_done, timeout_sec=ANSWER_TIMEOUT)
     gave_up = time.perf_counter()
     if not all_done.done():
         all_done.cancel()
@@ -232,7 +232,7 @@ def main() -> int:
             worker.start()
         collected: dict[int, list[tuple[float, bool]]] = {}
         for _ in range(args.clients * args.repeats):
-            repeat, _, latencies = results.get(timeout=START_TIMEOUT + ANSWER_TIMEOUT * args.calls)
+            repeat, _, latencies = results.get(timeout=START_TIMEOUT + ANSWER_TIMEOUT)
             collected.setdefault(repeat, []).extend(latencies)
         deadline = time.monotonic() + CLIENT_EXIT_TIMEOUT
         for worker in workers:
