@@ -12,7 +12,8 @@ clients at once, each back to back (its next call sent from the previous call's 
 REQUESTS; the latency of a call is from its sending to its answer's arrival. Fewer processes mean fewer DDS
 participants (and their threads) competing for the CPU with the node they measure; every client still receives and
 discards every other client's answers (ros2/rmw_fastrtps#559). Prints p50 / p90 / p99 / max over all calls of each
-repetition, and the medians over the repetitions. A client process that has not exited :data:`CLIENT_EXIT_TIMEOUT`
+repetition, the medians over the repetitions, and how many calls were answered with success (exit status 1 if
+any was not). A client process that has not exited :data:`CLIENT_EXIT_TIMEOUT`
 after the last results is killed (with a warning).
 
 By default the requests repeat, so the node answers them from its answer cache; ``--distinct`` makes every
@@ -243,12 +244,13 @@ def main() -> int:
         if stuck:
             print(f"bench_reorient_load: {len(stuck)} client process(es) did not exit within {CLIENT_EXIT_TIMEOUT:g} s "
                   f"of the last results (all results are in): killed", file=sys.stderr)
-        summary = []
+        summary, calls, failures = [], 0, 0
         for repeat in sorted(collected):
             latencies = np.array([1e3 * t for t, _ in collected[repeat]])
             answered = sum(ok for _, ok in collected[repeat])
             p50, p90, p99 = np.percentile(latencies, [50, 90, 99])
             summary.append((p50, p90, p99, latencies.max()))
+            calls, failures = calls + len(latencies), failures + len(latencies) - answered
             print(f"repetition {repeat + 1}: {answered}/{len(latencies)} answered with success; latency p50 "
                   f"{p50:.1f} ms, p90 {p90:.1f} ms, p99 {p99:.1f} ms, max {latencies.max():.1f} ms")
         medians = [statistics.median(column) for column in zip(*summary)]
@@ -258,8 +260,9 @@ def main() -> int:
               f"{medians[2]:.1f} ms, max "
               f"{medians[3]:.1f} ms (target p99 < 50 ms); load average {os.getloadavg()[0]:.1f} on "
               f"{os.cpu_count()} CPUs")
+        print(f"answered with success: {calls - failures} of {calls} calls" + (" (a failure)" if failures else ""))
         print(f"command: {command}")
-        return 0
+        return 1 if failures else 0
     finally:
         problems = supervisor.stop()
         if problems:
