@@ -31,6 +31,7 @@ import os
 import statistics
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -130,6 +131,15 @@ def _call_back_to_back(executor: Executor, sequences: list[tuple[Client, list[Re
     return outcomes
 
 
+def _failure(ok: bool, answer: Reorient.Response | None) -> str:
+    """Why a call failed ("" if it did not): the answer's error code and message, or that none came."""
+    if ok:
+        return ""
+    if answer is None:
+        return f"no answer within {ANSWER_TIMEOUT:g} s"
+    return f"error_code {answer.error_code}: {answer.message}"
+
+
 def _client_node(name: str) -> tuple[Node, Client]:
     """A node of its own and its ``/cone_planner/reorient`` client."""
     node = rclpy.create_node(name, start_parameter_services=False)
@@ -168,7 +178,7 @@ def _client_process(indices: list[int], calls: int, repeats: int, starts, barrie
             outcomes = _call_back_to_back(executor, [(client, [request(index, repeat, k) for k in range(calls)])
                                                      for index, client in zip(indices, clients)])
             for index, outcome in zip(indices, outcomes):
-                results.put((repeat, index, [(latency, ok) for latency, ok, _ in outcome]))
+                results.put((repeat, index, [(latency, ok, _failure(ok, answer)) for latency, ok, answer in outcome]))
     finally:
         executor.shutdown()
         for node in nodes:
@@ -231,7 +241,7 @@ def main() -> int:
                    for p in range(processes)]
         for worker in workers:
             worker.start()
-        collected: dict[int, list[tuple[float, bool]]] = {}
+        collected: dict[int, list[tuple[float, bool, str]]] = {}
         for _ in range(args.clients * args.repeats):
             repeat, _, latencies = results.get(timeout=START_TIMEOUT + ANSWER_TIMEOUT)
             collected.setdefault(repeat, []).extend(latencies)
@@ -246,8 +256,8 @@ def main() -> int:
                   f"of the last results (all results are in): killed", file=sys.stderr)
         summary, calls, failures = [], 0, 0
         for repeat in sorted(collected):
-            latencies = np.array([1e3 * t for t, _ in collected[repeat]])
-            answered = sum(ok for _, ok in collected[repeat])
+            latencies = np.array([1e3 * t for t, _, _ in collected[repeat]])
+            answered = sum(ok for _, ok, _ in collected[repeat])
             p50, p90, p99 = np.percentile(latencies, [50, 90, 99])
             summary.append((p50, p90, p99, latencies.max()))
             calls, failures = calls + len(latencies), failures + len(latencies) - answered
@@ -261,6 +271,9 @@ def main() -> int:
               f"{medians[3]:.1f} ms (target p99 < 50 ms); load average {os.getloadavg()[0]:.1f} on "
               f"{os.cpu_count()} CPUs")
         print(f"answered with success: {calls - failures} of {calls} calls" + (" (a failure)" if failures else ""))
+        reasons = Counter(reason for repeat in collected.values() for _, ok, reason in repeat if not ok)
+        for reason, count in reasons.most_common():
+            print(f"  {count} x {reason}")
         print(f"command: {command}")
         return 1 if failures else 0
     finally:
