@@ -52,6 +52,7 @@ from cone_manipulator.core.planner import PlanRequest
 from cone_manipulator.plan_command import default_params_file
 from cone_manipulator.ros.bringup import Supervisor, node_commands, use_local_ros_environment
 from cone_manipulator.ros.conversions import part_to_msg, plan_request_to_msg
+from cone_manipulator.ros.reorient_command import RESPONSE_QUEUE_DEPTH
 
 #: The requests, cycled over the calls: (part, start (edge, palm), goal, flat start, mu_max).
 REQUESTS = (("example", (0, Palm.LEFT), (1, Palm.LEFT), True, 0.25),
@@ -63,8 +64,6 @@ ANSWER_TIMEOUT = 60.0
 #: A client process still running this long after its results came is killed, s: Fast DDS 2.14 can spin (a full
 #: core) in destroy_node (DomainParticipant::set_listener), which would hang the benchmark and load the machine.
 CLIENT_EXIT_TIMEOUT = 30.0
-#: Queue depth of each client's answers: every client of a DDS service receives every client's answers.
-RESPONSE_QUEUE_DEPTH = 100
 #: --distinct: the k-th call's start configuration is moved by k times this, rad.
 DISTINCT_STEP = 1e-6
 

@@ -41,8 +41,11 @@ from cone_manipulator.ros.conversions import object_state_from_msg, part_to_msg,
 SERVICE = "/cone_planner/reorient"
 #: Exit statuses.
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_UNAVAILABLE = 0, 1, 2, 3
-#: Queue depth of the client's answers.
-RESPONSE_QUEUE_DEPTH = 100
+#: Queue depth of a ``~/reorient`` client's answers. Every client of a DDS service receives every client's answers
+#: (ros2/rmw_fastrtps#559) and its queue keeps the latest of them: with many clients calling at once, a shallow queue
+#: drops the client's own answer. 40 clients calling 20 times each, back to back, lost an answer in 1 of 2 runs at
+#: depth 100 and in none of 3 at this depth.
+RESPONSE_QUEUE_DEPTH = 2000
 #: While waiting for an answer, check this often that the service is still there, s.
 ALIVE_PERIOD = 0.5
 
