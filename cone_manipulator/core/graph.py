@@ -885,8 +885,8 @@ class _ArcFinder:
             row, owner = np.nonzero(self.targets[curves] | (np.arange(len(paths.states)) == paths.source[curves, None]))
             count = self.phi_event_start[owner + 1] - self.phi_event_start[owner]
             row = np.concatenate([np.repeat(np.arange(len(curves)), shared), np.repeat(row, count)])
-            column = np.concatenate([np.tile(np.arange(shared), len(curves)), np.repeat(
-                self.phi_event_start[owner] - np.cumsum(count) + count, count) + np.arange(count.sum())])
+            column = np.concatenate([np.tile(np.arange(shared), len(curves)),
+                                     _concatenated_ranges(self.phi_event_start[owner], count)])
             path, u = curves[row], self.phi_events[column] - offset[row]
             inside = (paths.low[path] < u) & (u < paths.high[path])
             path, u = path[inside], u[inside]
@@ -925,7 +925,7 @@ class _ArcFinder:
         pair_path, kink = active[pair_path[order]], kink[order]
         first = path.searchsorted(pair_path, side="left")
         count = path.searchsorted(pair_path, side="right") - first
-        point = np.repeat(first - np.cumsum(count) + count, count) + np.arange(count.sum())
+        point = _concatenated_ranges(first, count)
         kink = np.repeat(kink, count)
         # The source's slopes at every grid point and those of the kinks in reach, in one call (one trigonometry).
         grid = len(path)
@@ -1045,6 +1045,11 @@ class _ArcFinder:
         joined = np.concatenate([[True], (run_path[1:] != run_path[:-1]) | (run_key[1:] != run_key[:-1])])
         group = np.flatnonzero(joined)
         return run_path[group], run_key[group], start[group], np.append(last[group[1:] - 1], last[-1:])
+
+
+def _concatenated_ranges(start: NDArray[np.intp], count: NDArray[np.intp]) -> NDArray[np.intp]:
+    """``np.arange(start[k], start[k] + count[k])`` for every k, concatenated (one vectorised expression)."""
+    return np.repeat(start - np.cumsum(count) + count, count) + np.arange(count.sum())
 
 
 def _grids(path: NDArray[np.intp], low: NDArray, high: NDArray, counts: NDArray) -> tuple[NDArray, NDArray]:
@@ -1199,7 +1204,7 @@ def _margin_ranges(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, firs
     u0, u1 = samples.u[first], samples.u[last]
     # The runs' samples, and both sides of each event root strictly inside a run (if they have its key).
     lengths = last - first + 1
-    index = np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths) + np.repeat(first, lengths)
+    index = _concatenated_ranges(first, lengths)
     run_of = np.repeat(np.arange(runs), lengths)
     mine = samples.falls.key[index] == run_key[run_of]
     run_of, index = run_of[mine], index[mine]
