@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import enum
 import math
+import weakref
 from dataclasses import dataclass, field, fields
 from typing import Any, Callable, Iterable, Iterator, Mapping, NamedTuple
 
@@ -241,11 +242,26 @@ def corner_arcs(part: Part, phi: ArrayLike,
     part's interior angle at the vertex. With ``vertices`` (hull vertex indices), of those alone.
     """
     phi = np.asarray(phi, dtype=float)[..., None]
-    alpha = np.asarray(part.edge_normal_angles, dtype=float)
-    exterior = np.mod(alpha - np.roll(alpha, 1), 2.0 * math.pi)      # turn at vertex i
+    alpha, exterior, _ = _vertex_turns(part)
     if vertices is not None:
         alpha, exterior = alpha[vertices], exterior[vertices]
     return flush_psi(alpha, Palm.RIGHT, phi), exterior - (math.pi - phi)
+
+
+_TURNS_CACHE: "weakref.WeakKeyDictionary[Part, tuple[NDArray, NDArray, int]]" = weakref.WeakKeyDictionary()
+
+
+def _vertex_turns(part: Part) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
+    """(edge normal angles, turn at each hull vertex, the sharpest vertex) of ``part``, cached per Part object.
+
+    The sharpest vertex has the longest corner arc at every opening (:func:`corner_arcs`).
+    """
+    turns = _TURNS_CACHE.get(part)
+    if turns is None:
+        alpha = np.asarray(part.edge_normal_angles, dtype=float)
+        exterior = np.mod(alpha - np.roll(alpha, 1), 2.0 * math.pi)      # turn at vertex i
+        turns = _TURNS_CACHE[part] = alpha, exterior, int(np.argmax(exterior - math.pi))
+    return turns
 
 
 def falls_cross_hinge(part: Part, phi: ArrayLike, psi_start: ArrayLike, psi_target: ArrayLike,
@@ -259,12 +275,12 @@ def falls_cross_hinge(part: Part, phi: ArrayLike, psi_start: ArrayLike, psi_targ
     crosses = np.zeros(phi.shape, dtype=bool)
     # Only where the cone is wider than the sharpest corner is there a corner arc, and only at the vertices
     # sharper than the widest of those openings (a corner arc's length grows with phi).
-    sharpest = np.argmax(corner_arcs(part, 0.0)[1])
-    rows = corner_arcs(part, phi, [sharpest])[1][..., 0] > 0.0
+    _, exterior, sharpest = _vertex_turns(part)
+    rows = exterior[sharpest] - (math.pi - phi) > 0.0
     if not rows.any():
         return crosses
     phi, psi_start, psi_target, direction = phi[rows], psi_start[rows], psi_target[rows], direction[rows]
-    start, length = corner_arcs(part, phi, np.flatnonzero(corner_arcs(part, phi.max())[1] > 0.0))
+    start, length = corner_arcs(part, phi, np.flatnonzero(exterior - (math.pi - phi.max()) > 0.0))
     psi_start, psi_target, direction = psi_start[..., None], psi_target[..., None], direction[..., None]
     two_pi = 2.0 * math.pi
     extent = np.mod((psi_target - psi_start) * direction, two_pi)
@@ -745,7 +761,8 @@ class _Samples:
         self.paths = paths
         self.path = np.zeros(0, dtype=np.intp)
         self.u = np.zeros(0)
-        self.falls = paths.falls(self.path, self.u)
+        self.falls = _Falls(*(np.zeros(0, dtype=dtype) for dtype in (float, float, np.int64, np.intp, np.intp, float,
+                                                                      float, np.intp)))
         self.reached = np.zeros(0, dtype=bool)      # the sample's targets and kinks are in the reach tables
 
     def add(self, path: NDArray, u: NDArray) -> None:
