@@ -549,7 +549,8 @@ def _monotone_pieces(curves: list[BoundaryCurve]) -> list[list[tuple[float, floa
 
     def slope(x: NDArray, index: NDArray) -> NDArray:
         x = np.clip(x, start[index] + step[index], end[index] - step[index])
-        return table.betas(index, x + step[index]) - table.betas(index, x - step[index])
+        ahead, behind = np.split(table.betas(np.tile(index, 2), np.concatenate([x + step[index], x - step[index]])), 2)
+        return ahead - behind
 
     counts = np.maximum(9, np.ceil((end - start) / EXTREMUM_SAMPLE_SPACING).astype(int) + 1)
     index, phi = _grids(np.arange(len(curves)), start, end, counts)
@@ -680,7 +681,7 @@ class _Paths:
         low, high = np.minimum(self.u_start, self.u_end), np.maximum(self.u_start, self.u_end)
         inset = np.minimum(PATH_END_INSET, 0.25 * (high - low))
         self.low, self.high = low + inset, high - inset
-        self.key_base = 5 * (len(self.states) + 1)
+        self.key_base = _OUTCOME_CODES * (len(self.states) + 1)
 
     def boundary_points(self, path: NDArray, u: NDArray) -> tuple[NDArray, NDArray]:
         """Boundary points (phi, beta) of paths ``path`` at parameters ``u`` (elementwise)."""
@@ -693,7 +694,10 @@ class _Paths:
 
     def release_points(self, path: NDArray, u: NDArray) -> tuple[NDArray, NDArray]:
         """The points the overshoot past the boundary points, in the paths' motions (elementwise)."""
-        phi, beta = self.boundary_points(path, u)
+        return self.past(path, *self.boundary_points(path, u))
+
+    def past(self, path: NDArray, phi: NDArray, beta: NDArray) -> tuple[NDArray, NDArray]:
+        """The points the overshoot past boundary points (phi, beta) of paths ``path``, in their motions."""
         tilt, step = self.tilt[path], self.step[path]
         return np.where(tilt, phi, phi + step), np.where(tilt, beta + step, beta)
 
@@ -731,10 +735,11 @@ class _Paths:
         key = outcome + _OUTCOME_CODES * (np.where(keyed, target, -1) + 1) + self.key_base * flags
         return _Falls(phi, beta, key.astype(np.int64), outcome, target, theta, margin, direction)
 
-    def decode(self, key: int) -> tuple[int, int, bool, bool, bool]:
-        """(outcome code, target index or -1, target stable, crosses the hinge, within the limits) of a key."""
+    def decode(self, key: NDArray[np.int64]) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
+        """(outcome code, target index or -1, target stable, crosses the hinge, within the limits) of keys."""
         flags = key // self.key_base
-        return key % 5, (key // 5) % (len(self.states) + 1) - 1, bool(flags & 1), bool(flags & 2), bool(flags & 4)
+        return (key % _OUTCOME_CODES, (key // _OUTCOME_CODES) % (len(self.states) + 1) - 1, (flags & 1) > 0,
+                (flags & 2) > 0, (flags & 4) > 0)
 
     def fixed_rows(self, phi: NDArray, beta: NDArray) -> NDArray:
         """The event functions that are not slopes (rows _BETA_MIN_ROW to _CATCH_LOWER_ROW) at (phi, beta), (4, n)."""
@@ -897,7 +902,8 @@ class _ArcFinder:
         curves = active[~paths.vertical[active]]
         phi_path, phi_u = np.zeros(0, dtype=np.intp), np.zeros(0)
         if curves.size:       # phi events of the source and the targets seen (and the device's phi limits)
-            offset = paths.release_points(curves, paths.low[curves])[0] - paths.low[curves]
+            low = paths.low[curves]      # (u is phi on a curve: the release point's phi - u)
+            offset = np.where(paths.tilt[curves], low, low + paths.step[curves]) - low
             shared = self.phi_event_start[0]
             row, owner = np.nonzero(self.targets[curves] | (np.arange(len(paths.states)) == paths.source[curves, None]))
             count = self.phi_event_start[owner + 1] - self.phi_event_start[owner]
@@ -1239,21 +1245,34 @@ def _margin_ranges(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, firs
     known = (sampled >= 0) & (samples.path[sampled] == probe_path) & (samples.u[sampled] == probe_u)
     key, margin = samples.falls.key[sampled], samples.falls.margin[sampled]
     new = np.flatnonzero(~known)
-    probes = paths.falls(probe_path[new], probe_u[new])
-    key[new], margin[new] = probes.key, probes.margin
+    # A run of two samples gets its middle sampled too. Those with no event inside keep two samples: their
+    # middles are evaluated with the probes, in one fall call.
+    u = samples.u[index]
+    counts = np.bincount(run_of, minlength=runs)
+    starts = np.cumsum(counts) - counts
+    alone = np.flatnonzero((counts == 2) & (np.bincount(root_run, minlength=runs) == 0)
+                           & (u[starts + 1] - u[starts] > SPLIT_TOLERANCE))
+    probes = paths.falls(np.concatenate([probe_path[new], run_path[alone]]),
+                         np.concatenate([probe_u[new], 0.5 * (u[starts[alone]] + u[starts[alone] + 1])]))
+    key[new], margin[new] = probes.key[:new.size], probes.margin[:new.size]
     kept = key == run_key[probe_run]
     run_of = np.concatenate([run_of, probe_run[kept]])
-    u = np.concatenate([samples.u[index], probe_u[kept]])
+    u = np.concatenate([u, probe_u[kept]])
     margin = np.concatenate([samples.falls.margin[index], margin[kept]])
     run_of, u, margin = _sorted_unique(run_of, u, margin)
-    # Two samples only: add the middle.
+    # Two samples only (the runs alone, and those whose probes all had another outcome): add the middle.
     counts = np.bincount(run_of, minlength=runs)
     starts = np.cumsum(counts) - counts
     two = np.flatnonzero((counts == 2) & (u[starts + 1] - u[starts] > SPLIT_TOLERANCE))
     if two.size:
         middle = 0.5 * (u[starts[two]] + u[starts[two] + 1])
+        middle_margin = np.empty(two.size)
+        evaluated = np.isin(two, alone)
+        middle_margin[evaluated] = probes.margin[new.size:]
+        if not evaluated.all():
+            middle_margin[~evaluated] = paths.falls(run_path[two[~evaluated]], middle[~evaluated]).margin
         run_of, u, margin = _sorted_unique(np.concatenate([run_of, two]), np.concatenate([u, middle]),
-                                           np.concatenate([margin, paths.falls(run_path[two], middle).margin]))
+                                           np.concatenate([margin, middle_margin]))
         counts = np.bincount(run_of, minlength=runs)
         starts = np.cumsum(counts) - counts
     ends = starts + counts - 1
@@ -1391,18 +1410,20 @@ def _path_arcs(boundary: list[BoundaryPath], limits: DeviceLimits, overshoot: fl
     finder = _ArcFinder(paths)
     finder.run()
     run_path, run_key, first, last = finder.runs()
-    decoded = [paths.decode(key) for key in run_key.tolist()]
-    outcome = np.array([d[0] for d in decoded], dtype=np.intp)
-    arcs_at = np.flatnonzero((outcome != _OUTSIDE) & (outcome != _REST))
-    run_path, run_key, first, last, outcome = (a[arcs_at] for a in (run_path, run_key, first, last, outcome))
-    decoded = [decoded[k] for k in arcs_at]
+    decoded = paths.decode(run_key)
+    arcs_at = np.flatnonzero((decoded[0] != _OUTSIDE) & (decoded[0] != _REST))
+    run_path, run_key, first, last = (a[arcs_at] for a in (run_path, run_key, first, last))
+    decoded = [column[arcs_at] for column in decoded]
+    outcome = decoded[0]
     margin_min, margin_max = np.full(len(arcs_at), np.nan), np.full(len(arcs_at), np.nan)
     fallen = np.flatnonzero(outcome == _FALL)
     margin_min[fallen], margin_max[fallen] = _margin_ranges(finder, run_path[fallen], run_key[fallen],
                                                             first[fallen], last[fallen])
     u_start, u_end = finder.samples.u[first], finder.samples.u[last]
     tilt = paths.tilt[run_path]
-    ends = [paths.boundary_points(run_path, u) for u in (u_start, u_end)]
+    # The release points of the arcs' end samples: their other joint is the boundary point's.
+    sampled = finder.samples.falls
+    ends = [(sampled.phi[sample], sampled.beta[sample]) for sample in (first, last)]
     other = np.sort(np.stack([np.where(tilt, phi, beta) for phi, beta in ends], 1), axis=1)
     u_middle = 0.5 * (u_start + u_end)
     squeeze = np.flatnonzero(~tilt & ~paths.vertical[run_path])     # u is phi on a curve: invert beta(u)
@@ -1414,11 +1435,12 @@ def _path_arcs(boundary: list[BoundaryPath], limits: DeviceLimits, overshoot: fl
                                            u_end[squeeze], f_start, f_end, ROOT_TOLERANCE)
     middle_phi, middle_beta = paths.boundary_points(run_path, u_middle)
     moved = np.where(tilt, middle_beta, middle_phi)
-    release_phi, release_beta = paths.release_points(run_path, u_middle)
+    release_phi, release_beta = paths.past(run_path, middle_phi, middle_beta)
     arcs = []
     rows = zip(*(column.tolist() for column in (run_path, other, moved, margin_min, margin_max, u_start, u_end,
                                                 release_phi, release_beta)))
-    for (code, target, target_stable, crosses, inside), row in zip(decoded, rows):
+    for (code, target, target_stable, crosses, inside), row in zip(zip(*(column.tolist() for column in decoded)),
+                                                                   rows):
         p, (low, high), value, lowest, highest, start, end, phi, beta = row
         path = boundary[p]
         if code == _FALL:
