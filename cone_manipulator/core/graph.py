@@ -931,12 +931,17 @@ class _ArcFinder:
         # either side, so that a slope crossing zero next to a jump is bracketed on its own side of it (a
         # cell holding both would show no sign change); the cell across the jump is not searched.
         cut = np.zeros(len(u), dtype=bool)
-        if phi_u.size:
-            path = np.concatenate([path, np.repeat(phi_path, 2)])
-            u = np.concatenate([u, (phi_u[:, None] + np.array([-EVENT_PROBE, EVENT_PROBE])).ravel()])
-            cut = np.concatenate([cut, np.tile([True, False], len(phi_u))])
-            order = np.lexsort((u, path))
-            path, u, cut = path[order], u[order], cut[order]
+        if phi_u.size:      # (the cut points merged into the sorted grid, each after the grid points it equals)
+            cut_path, cut_u = np.repeat(phi_path, 2), (phi_u[:, None] + np.array([-EVENT_PROBE, EVENT_PROBE])).ravel()
+            order = np.lexsort((cut_u, cut_path))
+            cut_path, cut_u, cut_starts = cut_path[order], cut_u[order], np.tile([True, False], len(phi_u))[order]
+            at = _locate(path, u, cut_path, cut_u) + np.arange(len(cut_u))
+            grid = np.ones(len(u) + len(cut_u), dtype=bool)
+            grid[at] = False
+            merged_path, merged_u = np.empty(len(grid), dtype=path.dtype), np.empty(len(grid))
+            merged_path[grid], merged_u[grid], merged_path[at], merged_u[at] = path, u, cut_path, cut_u
+            path, u, cut = merged_path, merged_u, np.zeros(len(grid), dtype=bool)
+            cut[at] = cut_starts
         phi, beta = paths.release_points(path, u)
         fixed_rows = paths.fixed_rows(phi, beta)
         source = paths.source[path]
