@@ -879,6 +879,8 @@ class _ArcFinder:
         """Add the targets and kinks the samples reach; the paths that saw new ones (all on the first pass)."""
         paths, samples = self.paths, self.samples
         fresh = np.flatnonzero(~samples.reached)
+        if fresh.size == 0 and not first:
+            return fresh
         samples.reached[:] = True
         falls, path = samples.falls, samples.path
         targets = np.zeros_like(self.targets)
