@@ -24,14 +24,20 @@ about 16,000), stage by stage: the grids of all paths,
 the events of all paths on one fine grid, all event roots in one vectorised root search
 (guarded secant steps), the falls of a stage in one :func:`mechanics.falls` call over
 every release point, every margin search advanced one step per round (Brent's parabolic
-steps, done when the vertex is within :data:`MARGIN_TOLERANCE`). A library part's graph
-takes some 7 to 13 vectorised fall calls over 1,200 to 3,300 release points and some 16
-rounds of root search; what remains is the falls' cost per release point (a large batch
-evaluates U only in a window of kinks about each start, :data:`mechanics.FALL_WINDOW`, and a
-part with many edges finds those kinks without placing all of them, ``mechanics.palm_kinks``;
-so does :func:`_kinks_in_reach`), the slopes of the kinks in reach on the event grid (slopes
-only, the trigonometry once per grid point: ``mechanics.kink_slopes(..., points)``), and the
-stages' numpy overhead. The number of arcs grows with the square of the hull's vertex count;
+steps, done when the vertex is within :data:`MARGIN_TOLERANCE`). Nothing is evaluated twice:
+the arcs' end points are their samples' release points, the middles of runs of two samples are
+evaluated in the fall call of the event probes, a pass that added no samples updates no reach. A
+library part's graph takes 5 to 11 vectorised fall calls over 1,200 to 3,300 release points, 5 to
+8 rounds of event root search per pass (the kink slopes jump at the support switches of kinks in
+reach: those brackets are k-sectioned) and 11 for the squeeze arcs' middles; what remains is the
+falls' cost per release point (a large batch evaluates U only in a window of kinks about each
+start, :data:`mechanics.FALL_WINDOW`, and a part with many edges finds those kinks without placing
+all of them, ``mechanics.palm_kinks``; so does :func:`_kinks_in_reach`), the slopes of the kinks in
+reach on the event grid (slopes only, the trigonometry once per grid point:
+``mechanics.kink_slopes(..., points)``, in chunks whose temporaries stay in the cache), and the
+stages' call overhead: 10,000 to 17,000 Python calls and as many calls into numpy per build (a
+fifth to a third of them building the shadows, an eighth in the root searches). The number of arcs
+grows with the square of the hull's vertex count;
 a fall's cost with the number of kinks it passes (all of them, a whole turn, for the long
 falls of a nearly round part), and the event grid's with the kinks in reach of each path
 (timings: README.md, from ``bench/bench_graph.py``).
