@@ -687,9 +687,15 @@ def _find_corners(envelope: _Envelope, segments: list[_Segment]) -> list[tuple[l
     there every candidate bound is continuous (a bound jumps only where its condition
     holds for no beta, which empties the interval).
     """
-    grids = [_grid(seg.start, seg.end) for seg in segments]
-    phi = np.concatenate(grids)
-    where = np.concatenate([np.full(len(g), n) for n, g in enumerate(grids)])
+    # Each segment's grid: np.linspace from just inside its start to just inside its end (all in one expression).
+    start, end = np.array([seg.start for seg in segments]), np.array([seg.end for seg in segments])
+    counts = np.maximum(MIN_SAMPLES, np.ceil((end - start) / SAMPLE_SPACING).astype(int) + 1)
+    inset = np.minimum(SPAN_INSET, 0.25 * (end - start))
+    low, high = start + inset, end - inset
+    where = np.repeat(np.arange(len(segments)), counts)
+    steps = np.arange(len(where)) - np.repeat(np.cumsum(counts) - counts, counts)
+    phi = steps * ((high - low) / (counts - 1))[where] + low[where]
+    phi[np.cumsum(counts) - 1] = high
     owner_of_segment = np.array([seg.owner for seg in segments])
     lower, upper = envelope.candidates(phi, owner_of_segment[where])
     gap = upper.min(0) - lower.max(0)
@@ -741,12 +747,6 @@ def _find_corners(envelope: _Envelope, segments: list[_Segment]) -> list[tuple[l
                 found[segment][kind].append(r)
         brackets = split
     return [(sorted(g), sorted(lo_), sorted(hi_)) for g, lo_, hi_ in found]
-
-
-def _grid(start: float, end: float) -> NDArray[np.float64]:
-    count = max(MIN_SAMPLES, int(math.ceil((end - start) / SAMPLE_SPACING)) + 1)
-    inset = min(SPAN_INSET, 0.25 * (end - start))
-    return np.linspace(start + inset, end - inset, count)
 
 
 def _inside(phi: float, span: tuple[float, float]) -> float:
@@ -816,10 +816,7 @@ def compute_shadows_in_boxes(part: Part, palm_length: float,
 
     # Where the beta interval is open: between consecutive corner phis (tested at the middle).
     cut_lists = [[seg.start, *gaps, seg.end] for seg, (gaps, _, _) in zip(segments, corners)]
-    middles = np.concatenate([0.5 * (np.array(c[:-1]) + np.array(c[1:])) for c in cut_lists]) if segments \
-        else np.zeros(0)
-    owners = np.concatenate([np.full(len(c) - 1, seg.owner) for c, seg in zip(cut_lists, segments)]) \
-        if segments else np.zeros(0, dtype=int)
+    middles, owners = _middles(cut_lists, [seg.owner for seg in segments])
     low, high, _, _ = envelope.interval(middles, owners)
     drafts: list[_PieceDraft] = []
     k = 0
@@ -841,6 +838,15 @@ def compute_shadows_in_boxes(part: Part, palm_length: float,
     return [dict(shadows[n * len(states):(n + 1) * len(states)]) for n in range(len(checked))]
 
 
+def _middles(cut_lists: list[list[float]], owners: list[int]) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
+    """The middles between consecutive cuts of every list, concatenated, with the owner of the list of each."""
+    counts = np.array([len(cuts) for cuts in cut_lists], dtype=np.intp)
+    cuts = np.array([x for c in cut_lists for x in c], dtype=float)
+    within = np.ones(max(len(cuts) - 1, 0), dtype=bool)
+    within[np.cumsum(counts)[:-1] - 1] = False          # (no middle between one list's last cut and the next's first)
+    return (0.5 * (cuts[:-1] + cuts[1:]))[within], np.repeat(np.array(owners, dtype=np.intp), counts - 1)
+
+
 def _tag_pieces(part: Part, envelope: _Envelope, drafts: list[_PieceDraft]) -> list[ShadowPiece]:
     """Split each piece's lower and upper boundary where the bounding condition changes, and tag it."""
     cut_sets = []
@@ -853,8 +859,7 @@ def _tag_pieces(part: Part, envelope: _Envelope, drafts: list[_PieceDraft]) -> l
             cut_sets.append([*cuts, draft.end])
     if not cut_sets:
         return []
-    middles = np.concatenate([0.5 * (np.array(c[:-1]) + np.array(c[1:])) for c in cut_sets])
-    owners = np.concatenate([np.full(len(c) - 1, drafts[n // 2].segment.owner) for n, c in enumerate(cut_sets)])
+    middles, owners = _middles(cut_sets, [drafts[n // 2].segment.owner for n in range(len(cut_sets))])
     _, _, lower_index, upper_index = envelope.interval(middles, owners)
     other_vertices = _other_vertices(part, [envelope.states[d.segment.owner] for d in drafts],
                                      [d.segment.span for d in drafts])
