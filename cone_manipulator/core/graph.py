@@ -991,10 +991,22 @@ class _ArcFinder:
         event_path = path[cell]
         low, high = u[cell], u[cell + 1]
 
-        def value(x: NDArray, index: NDArray) -> NDArray:
-            return paths.row_values(event_path[index], row[index], x)
+        # A bracket searched in an earlier pass (the same path, event function and cell) has the root it had then.
+        root = np.full(len(row), np.nan)
+        earlier = self.events.select(np.isin(self.events.path, active) & (self.events.row != _FIXED))
+        if earlier.path.size:
+            def brackets(*columns: NDArray) -> Iterator[tuple]:
+                return zip(*(column.tolist() for column in columns))
 
-        root = _section_roots(value, low, high, f_low, f_high, 0.1 * EVENT_PROBE)
+            roots = dict(zip(brackets(earlier.path, earlier.row, earlier.low, earlier.high), earlier.root.tolist()))
+            root[:] = [roots.get(bracket, math.nan) for bracket in brackets(event_path, row, low, high)]
+        search = np.flatnonzero(np.isnan(root))
+
+        def value(x: NDArray, index: NDArray) -> NDArray:
+            return paths.row_values(event_path[search[index]], row[search[index]], x)
+
+        root[search] = _section_roots(value, low[search], high[search], f_low[search], f_high[search],
+                                      0.1 * EVENT_PROBE)
         tables.append(_Events(event_path, low, high, row, margin_only, root))
         self.events = _Events.join(tables)
 
