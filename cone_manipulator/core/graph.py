@@ -906,7 +906,8 @@ class _ArcFinder:
     def _find_events(self, active: NDArray[np.intp]) -> None:
         """The events along the paths ``active`` (replacing theirs), with their roots."""
         paths = self.paths
-        tables = [self.events.select(~np.isin(self.events.path, active))]
+        is_active = _mask(len(paths.paths), active)
+        tables = [self.events.select(~is_active[self.events.path])]
         curves = active[~paths.vertical[active]]
         phi_path, phi_u = np.zeros(0, dtype=np.intp), np.zeros(0)
         if curves.size:       # phi events of the source and the targets seen (and the device's phi limits)
@@ -993,7 +994,7 @@ class _ArcFinder:
 
         # A bracket searched in an earlier pass (the same path, event function and cell) has the root it had then.
         root = np.full(len(row), np.nan)
-        earlier = self.events.select(np.isin(self.events.path, active) & (self.events.row != _FIXED))
+        earlier = self.events.select(is_active[self.events.path] & (self.events.row != _FIXED))
         if earlier.path.size:
             def brackets(*columns: NDArray) -> Iterator[tuple]:
                 return zip(*(column.tolist() for column in columns))
@@ -1013,7 +1014,7 @@ class _ArcFinder:
     def _outcome_roots(self, active: NDArray[np.intp]) -> _Events:
         """The events of paths ``active`` that can change the outcome."""
         events = self.events
-        return events.select(~events.margin_only & np.isin(events.path, active))
+        return events.select(~events.margin_only & _mask(len(self.paths.paths), active)[events.path])
 
     # -- sampling --------------------------------------------------------------------------------
 
@@ -1043,8 +1044,9 @@ class _ArcFinder:
         """
         samples = self.samples
         roots = self._outcome_roots(active)
+        is_active = _mask(len(self.paths.paths), active)
         left, differs = samples.pairs()
-        change = left[differs & np.isin(samples.path[left], active)]
+        change = left[differs & is_active[samples.path[left]]]
         right = _locate(samples.path[change], samples.u[change], roots.path, roots.root) - 1
         valid = right >= 0
         pair = change[np.where(valid, right, 0)]
@@ -1055,7 +1057,7 @@ class _ArcFinder:
         sections = np.arange(1, SPLIT_SECTIONS + 1) / (SPLIT_SECTIONS + 1)
         while True:
             left, differs = samples.pairs()
-            change = left[differs & np.isin(samples.path[left], active)]
+            change = left[differs & is_active[samples.path[left]]]
             low, high = samples.u[change], samples.u[change + 1]
             # Explained: a probe pair around an event root.
             right = _locate(samples.path[change], low, roots.path, roots.root) - 1
@@ -1093,6 +1095,13 @@ class _ArcFinder:
         joined = np.concatenate([[True], (run_path[1:] != run_path[:-1]) | (run_key[1:] != run_key[:-1])])
         group = np.flatnonzero(joined)
         return run_path[group], run_key[group], start[group], np.append(last[group[1:] - 1], last[-1:])
+
+
+def _mask(count: int, rows: NDArray[np.intp]) -> NDArray[np.bool_]:
+    """``count`` flags, True at ``rows``: ``np.isin(x, rows)`` is ``_mask(count, rows)[x]`` (a lookup, no search)."""
+    mask = np.zeros(count, dtype=bool)
+    mask[rows] = True
+    return mask
 
 
 def _concatenated_ranges(start: NDArray[np.intp], count: NDArray[np.intp]) -> NDArray[np.intp]:
@@ -1292,7 +1301,7 @@ def _margin_ranges(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, firs
     if two.size:
         middle = 0.5 * (u[starts[two]] + u[starts[two] + 1])
         middle_margin = np.empty(two.size)
-        evaluated = np.isin(two, alone)
+        evaluated = _mask(runs, alone)[two]
         middle_margin[evaluated] = probes.margin[new.size:]
         if not evaluated.all():
             middle_margin[~evaluated] = paths.falls(run_path[two[~evaluated]], middle[~evaluated]).margin
