@@ -817,6 +817,8 @@ def _unsupported(part: Part, phi: NDArray, psi: NDArray, palm_length: float) -> 
         return beyond
     t = cg_position(part, phi[rows], psi[rows])
     near = np.hypot(t[:, 0], t[:, 1]) + geo.radius > palm_length
+    if not near.any():
+        return beyond
     rows, phi, t = rows[near], phi[rows[near]], t[near]
     cos_psi, sin_psi = np.cos(psi[rows])[:, None], np.sin(psi[rows])[:, None]
     vx, vy = geo.vertices[:, 0], geo.vertices[:, 1]
