@@ -560,10 +560,12 @@ def _monotone_pieces(curves: list[BoundaryCurve]) -> list[list[tuple[float, floa
 
     counts = np.maximum(9, np.ceil((end - start) / EXTREMUM_SAMPLE_SPACING).astype(int) + 1)
     index, phi = _grids(np.arange(len(curves)), start, end, counts)
-    rising = slope(phi, index) > 0.0
+    slopes = slope(phi, index)
+    rising = slopes > 0.0
     turns = np.flatnonzero((index[:-1] == index[1:]) & (rising[:-1] != rising[1:]))
     turning = index[turns]
-    extrema = solve_brackets(lambda x, k: slope(x, turning[k]), phi[turns], phi[turns + 1], tolerance=1e-10)
+    extrema = solve_brackets(lambda x, k: slope(x, turning[k]), phi[turns], phi[turns + 1], tolerance=1e-10,
+                             f_lower=slopes[turns], f_upper=slopes[turns + 1])
     firsts = np.cumsum(counts) - counts
     result = []
     for k, curve in enumerate(curves):

@@ -142,7 +142,8 @@ def slope_bounds(slopes: tuple[ArrayLike, ArrayLike, ArrayLike, ArrayLike]
 
 
 def solve_brackets(func: Callable[[NDArray, NDArray], NDArray], lower: ArrayLike, upper: ArrayLike,
-                   tolerance: float = ROOT_TOLERANCE, max_iterations: int = 200) -> NDArray[np.float64]:
+                   tolerance: float = ROOT_TOLERANCE, max_iterations: int = 200, f_lower: ArrayLike | None = None,
+                   f_upper: ArrayLike | None = None) -> NDArray[np.float64]:
     """Roots of a family of functions, one per bracket [lower[k], upper[k]] (vectorised).
 
     ``func(x, index)`` returns the values of the functions of brackets ``index`` at ``x``
@@ -150,14 +151,16 @@ def solve_brackets(func: Callable[[NDArray, NDArray], NDArray], lower: ArrayLike
     may jump (then the jump is found). Illinois regula falsi, bisecting where the secant
     step fails or a bracket shrank by less than half in three steps, and stepping at
     least ``tolerance / 2`` from the ends; only unfinished brackets are evaluated. Each
-    bracket ends narrower than ``tolerance``.
+    bracket ends narrower than ``tolerance``. ``f_lower``, ``f_upper``: the functions'
+    values at the brackets' ends, when the caller has them (else they are evaluated).
     """
     a = np.array(lower, dtype=float)
     b = np.array(upper, dtype=float)
     if a.size == 0:
         return a
     everything = np.arange(a.size)
-    fa, fb = func(a, everything), func(b, everything)
+    fa = func(a, everything) if f_lower is None else np.array(f_lower, dtype=float)
+    fb = func(b, everything) if f_upper is None else np.array(f_upper, dtype=float)
     kept = np.zeros(a.size, dtype=int)      # Illinois: the end kept last time (-1 a, +1 b)
     width_before = b - a
     for iteration in range(max_iterations):
@@ -707,7 +710,7 @@ def _find_corners(envelope: _Envelope, segments: list[_Segment]) -> list[tuple[l
         lo, hi = envelope.candidates(x, owner_of_segment[where[cells[index]]])
         return hi.min(0) - lo.max(0)
 
-    gap_roots = solve_brackets(gap_function, phi[cells], phi[cells + 1])
+    gap_roots = solve_brackets(gap_function, phi[cells], phi[cells + 1], f_lower=gap[cells], f_upper=gap[cells + 1])
     for cell, root in zip(cells, gap_roots):
         found[where[cell]][_GAP].append(float(root))
 
