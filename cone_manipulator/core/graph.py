@@ -26,10 +26,11 @@ the events of all paths on one fine grid, all event roots in one vectorised root
 every release point, every margin search advanced one step per round (Brent's parabolic
 steps, done when the vertex is within :data:`MARGIN_TOLERANCE`). Nothing is evaluated twice:
 the arcs' end points are their samples' release points, the middles of runs of two samples are
-evaluated in the fall call of the event probes, a pass that added no samples updates no reach. A
-library part's graph takes 5 to 11 vectorised fall calls over 1,200 to 3,300 release points, 5 to
-8 rounds of event root search per pass (the kink slopes jump at the support switches of kinks in
-reach: those brackets are k-sectioned) and 11 for the squeeze arcs' middles; what remains is the
+evaluated in the fall call of the event probes, a later event pass searches only the brackets it
+has not searched before, a pass that added no samples updates no reach. A library part's graph
+takes 5 to 11 vectorised fall calls over 1,200 to 3,300 release points, 5 to 8 rounds of event
+root search per pass (the kink slopes jump at the support switches of kinks in reach: those
+brackets are k-sectioned) and 11 for the squeeze arcs' middles; what remains is the
 falls' cost per release point (a large batch evaluates U only in a window of kinks about each
 start, :data:`mechanics.FALL_WINDOW`, and a part with many edges finds those kinks without placing
 all of them, ``mechanics.palm_kinks``; so does :func:`_kinks_in_reach`), the slopes of the kinks in
