@@ -7,13 +7,13 @@ by default one per client). A process has one rclpy context and one node per cli
 ``/cone_planner/reorient`` client, all in one rclpy EventsExecutor (no polling; its wait costs a fraction of a
 millisecond of CPU, a SingleThreadedExecutor's about 2 ms per call, which 20 clients would take from the node they
 measure on a small machine). After each client's first call (Fast DDS answers a new client's first call late, see the
-README) all processes wait for each other, then every client calls ``/cone_planner/reorient`` CALLS times, all
-clients at once, each back to back (its next call sent from the previous call's done callback), cycling over
-REQUESTS; the latency of a call is from its sending to its answer's arrival. Fewer processes mean fewer DDS
-participants (and their threads) competing for the CPU with the node they measure; every client still receives and
-discards every other client's answers (ros2/rmw_fastrtps#559). Prints p50 / p90 / p99 / max over all calls of each
-repetition, the medians over the repetitions, and how many calls were answered with success (exit status 1 if
-any was not). A client process that has not exited :data:`CLIENT_EXIT_TIMEOUT`
+README) all processes build their requests and wait for each other, then every client calls
+``/cone_planner/reorient`` CALLS times, all clients at once, each back to back (its next call sent from the previous
+call's done callback), cycling over REQUESTS; the latency of a call is from its sending to its answer's arrival.
+Fewer processes mean fewer DDS participants (and their threads) competing for the CPU with the node they measure;
+every client still receives and discards every other client's answers (ros2/rmw_fastrtps#559). Prints p50 / p90 /
+p99 / max over all calls of each repetition, the medians over the repetitions, and how many calls were answered with
+success (exit status 1 if any was not). A client process that has not exited :data:`CLIENT_EXIT_TIMEOUT`
 after the last results is killed (with a warning).
 
 By default the requests repeat, so the node answers them from its answer cache; ``--distinct`` makes every
@@ -26,6 +26,7 @@ Run: ``make bench``, or ``.venv/bin/python bench/bench_reorient_load.py [--clien
 from __future__ import annotations
 
 import argparse
+import copy
 import multiprocessing
 import os
 import statistics
@@ -149,8 +150,8 @@ def _client_node(name: str) -> tuple[Node, Client]:
 def _client_process(indices: list[int], calls: int, repeats: int, starts, barrier, results) -> None:
     """One client process, its clients (``indices``) each a node in one EventsExecutor.
 
-    Connects, makes each client's first call, then per repetition waits for all processes and has each of its
-    clients call ``calls`` times, all at once.
+    Connects, makes each client's first call, then per repetition builds its clients' requests, waits for all
+    processes and has each of its clients call ``calls`` times, all at once.
     """
     rclpy.init()
     executor = EventsExecutor()
@@ -164,7 +165,9 @@ def _client_process(indices: list[int], calls: int, repeats: int, starts, barrie
         if starts is None:
             return messages[which]
         serial = 1 + (repeat * calls + k) * 1000 + index     # unique over all calls of the run
-        return _distinct(_messages()[which], starts[which], serial * DISTINCT_STEP)
+        # A shallow copy (the part message is shared, never changed): building the messages anew takes
+        # some 5 ms of CPU per call (the parts library is read), which the node would lose to the clients.
+        return _distinct(copy.copy(messages[which]), starts[which], serial * DISTINCT_STEP)
 
     try:
         for client in clients:
@@ -173,9 +176,10 @@ def _client_process(indices: list[int], calls: int, repeats: int, starts, barrie
         _call_back_to_back(executor, [(client, [messages[index % len(messages)]])    # discovery's first-call delay
                                       for index, client in zip(indices, clients)])
         for repeat in range(repeats):
+            sequences = [(client, [request(index, repeat, k) for k in range(calls)])
+                         for index, client in zip(indices, clients)]
             barrier.wait()
-            outcomes = _call_back_to_back(executor, [(client, [request(index, repeat, k) for k in range(calls)])
-                                                     for index, client in zip(indices, clients)])
+            outcomes = _call_back_to_back(executor, sequences)
             for index, outcome in zip(indices, outcomes):
                 results.put((repeat, index, [(latency, ok, _failure(ok, answer)) for latency, ok, answer in outcome]))
     finally:
