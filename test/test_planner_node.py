@@ -316,6 +316,48 @@ def test_execute_while_executing_is_busy_and_planning_goes_on_then_timeout_witho
     assert "joint states" in timed_out.message
 
 
+#: An octagon not in the library: a graph and crossings to compute (a second or more), on a worker thread.
+OCTAGON = outline((0.03, 0.0), (0.0212, 0.0141), (0.0, 0.02), (-0.0212, 0.0141), (-0.03, 0.0), (-0.0212, -0.0141),
+                  (0.0, -0.02), (0.0212, -0.0141))
+
+
+def test_new_plan_only_requests_are_planned_during_an_execution_and_while_a_graph_is_built(client):
+    first = assert_good_plan_is_served(client)  # the example's planner is cached and prepared
+    waiting = client.reorient.call_async(reorient_request(execute=True))
+    cold = reorient_request(part="")
+    cold.part.outline.points = OCTAGON
+    building = client.reorient.call_async(cold)
+    moved = reorient_request()
+    phi, beta = first.trajectory.points[0].positions
+    moved.start_configuration.phi, moved.start_configuration.beta = phi, beta + 1e-4   # not a remembered answer
+    response = client.call(moved)
+    assert response.success and response.error_code == CODES.OK, response.message
+    assert tuple(response.trajectory.points[0].positions) == (phi, beta + 1e-4)
+    assert not waiting.done(), "the plan-only request was answered only after the execution ended"
+    assert not building.done(), "the plan-only request was answered only after the new part's graph was built"
+    built = client.wait(building, "the new part's plan")
+    assert built.success and built.error_code == CODES.OK, built.message
+    timed_out = client.wait(waiting, "the waiting execution's answer")
+    assert (timed_out.success, timed_out.error_code) == (False, CODES.TIMEOUT)
+
+
+def test_a_planner_computing_new_crossings_holds_up_neither_the_executor_nor_the_requests_for_it(client):
+    first = assert_good_plan_is_served(client)
+    friction = reorient_request()
+    friction.mu_max = 0.3      # the crossings for a new friction bound: a second or more, holding the planner
+    computing = client.reorient.call_async(friction)
+    time.sleep(0.2)        # the crossings are being computed
+    moved = reorient_request()
+    phi, beta = first.trajectory.points[0].positions
+    moved.start_configuration.phi, moved.start_configuration.beta = phi, beta + 2e-4
+    queued = client.reorient.call_async(moved)    # the same planner: it waits on a worker, not on the executor
+    assert_good_plan_is_served(client)            # a remembered answer
+    assert not computing.done(), "a request was answered only after another had computed its crossings"
+    for future, what in ((computing, "the plan with friction"), (queued, "the plan from a moved start")):
+        response = client.wait(future, what)
+        assert response.success and response.error_code == CODES.OK, response.message
+
+
 def test_action_without_driver_times_out(client):
     assert client.action.wait_for_server(timeout_sec=START_TIMEOUT)
     goal = ReorientPart.Goal()

@@ -36,18 +36,25 @@ the palms are. ``objective`` 0 and ``mu_max`` 0 take the node's defaults.
 
 Concurrency: a :class:`SingleThreadedExecutor` (its overhead per request is a
 fraction of a :class:`MultiThreadedExecutor`'s, which rebuilds its wait set in
-contention with its threads), whose thread answers the requests whose answer is
-known (remembered, or an invalid request) and runs the subscriptions and the
-estimate timer; these feed a :class:`threading.Condition` on which an execution
-waits (no callback spins). Everything that takes long (planning, transition
-graphs, executions) runs on a pool of :data:`WORKER_THREADS` threads, awaited
-by coroutine callbacks (services and the action server in a reentrant callback
+contention with its threads), whose thread answers the plan-only requests that
+take milliseconds and runs the subscriptions and the estimate timer (these feed
+a :class:`threading.Condition` on which an execution waits: no callback spins).
+Quick are: a remembered answer, an invalid request, and a plan by a cached
+planner prepared for the request (:meth:`Planner.is_prepared`: its crossings
+for the request's friction bound computed, no simulation check) that no other
+request holds (its lock is taken without blocking). Planned there, such a
+request costs no hand-off to a thread and back (two executor wake-ups) and no
+contention for the GIL between planning threads. Everything that takes long (a
+graph or crossings to compute, simulation checks, transition graphs,
+executions) runs on a pool of :data:`WORKER_THREADS` threads, awaited by
+coroutine callbacks (services and the action server in a reentrant callback
 group), so that the executor serves on meanwhile: plan-only requests are served
-while an execution runs. One execution at a time (a lock taken without
-blocking: BUSY otherwise). Planners (each with its transition graph)
-are cached by part geometry and settings (LRU, ``graph_cache_size``) under a
-lock; each cached planner has its own lock around ``plan`` and remembers its
-latest plan-only answers (a repeated request is answered without planning).
+while an execution runs or a graph is built. One execution at a time (a lock
+taken without blocking: BUSY otherwise). Planners (each with its transition
+graph) are cached by part geometry and settings (LRU, ``graph_cache_size``)
+under a lock; each cached planner has its own lock around ``plan`` and
+remembers its latest plan-only answers (a repeated request is answered without
+planning).
 """
 
 from __future__ import annotations
@@ -109,7 +116,7 @@ REST_SPEED = 1e-3
 HOLD_TIME = 0.2
 #: How often waits re-check timeouts, cancels and shutdown, s.
 POLL_PERIOD = 0.05
-#: Threads for the requests that take long (an execution, and concurrent planning and graph requests).
+#: Threads for the requests that take long (an execution, and plans and graphs with a graph or crossings to compute).
 WORKER_THREADS = 8
 #: Executing with a goal theta, the observed theta must be this close to it, rad.
 GOAL_THETA_TOLERANCE = 0.05
@@ -267,6 +274,18 @@ class CachedPlanner:
         """:meth:`Planner.plan`, one request at a time."""
         with self._lock:
             return self.planner.plan(request)
+
+    def plan_if_prepared(self, request: PlanRequest) -> Plan | None:
+        """:meth:`Planner.plan` if it takes milliseconds (:meth:`Planner.is_prepared`) and no one else plans; else None.
+
+        Never waits: the planner's lock is taken without blocking (another request may hold it for seconds).
+        """
+        if not self._lock.acquire(blocking=False):
+            return None
+        try:
+            return self.planner.plan(request) if self.planner.is_prepared(request) else None
+        finally:
+            self._lock.release()
 
     def answer(self, key: tuple) -> Reorient.Response | None:
         """The answer remembered for ``key`` (a request and the joint names), or None."""
@@ -568,8 +587,8 @@ class ConePlannerNode(Node):
 
     async def _on_reorient(self, request: Reorient.Request, response: Reorient.Response) -> Reorient.Response:
         execute = bool(request.execute)
-        known = None if execute else self._serve(request, response, False, known_only=True)
-        return known if known is not None else await self._in_worker(self._serve, request, response, execute)
+        quick = None if execute else self._serve(request, response, False, quick_only=True)
+        return quick if quick is not None else await self._in_worker(self._serve, request, response, execute)
 
     async def _on_reorient_part(self, goal_handle) -> ReorientPart.Result:
         def feedback(index: int, count: int, predicted, observed: ObjectState) -> None:
@@ -587,10 +606,11 @@ class ConePlannerNode(Node):
         return result
 
     def _serve(self, request, response, execute: bool, feedback: Callable | None = None,
-               cancelled: Callable[[], bool] = lambda: False, known_only: bool = False):
+               cancelled: Callable[[], bool] = lambda: False, quick_only: bool = False):
         """Answer a Reorient request or ReorientPart goal; never raises.
 
-        With ``known_only`` (plan-only): None where the answer would have to be planned.
+        With ``quick_only`` (plan-only, on the executor's thread): None where the answer would take long
+        (no cached planner, one not prepared for the request, or one busy planning).
         """
         try:
             config = self.config
@@ -598,11 +618,15 @@ class ConePlannerNode(Node):
             plan_request = plan_request_from_msg(request, part, config.default_objective, config.default_mu_max)
             if not execute:
                 key = (plan_request, config.joint_names)
-                planner = (self.planners.find if known_only else self.planners.get)(part, config.settings)
-                answer = planner.answer(key) if planner is not None else None
-                if answer is not None or known_only:
+                planner = (self.planners.find if quick_only else self.planners.get)(part, config.settings)
+                if planner is None:     # quick_only: the graph is to be built
+                    return None
+                answer = planner.answer(key)
+                if answer is not None:
                     return answer
-                plan = planner.plan(plan_request)
+                plan = planner.plan_if_prepared(plan_request) if quick_only else planner.plan(plan_request)
+                if plan is None:
+                    return None
                 fill_plan_response(response, plan, config.joint_names)
                 return planner.remember(key, self._succeed(response, self._plan_summary(plan)))
             if not self._execution_lock.acquire(blocking=False):
