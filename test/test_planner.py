@@ -319,20 +319,6 @@ def test_unverified_transitions_are_named_in_a_warning() -> None:
     assert not planner.unverified_transitions(frictionless) and not frictionless.warnings
 
 
-def test_a_planner_is_prepared_for_a_friction_bound_once_it_has_its_crossings_and_never_with_simulation() -> None:
-    part = LIBRARY["example"]
-    planner = Planner(part, SETTINGS)
-    request = PlanRequest(start=mechanics.state_id(part, 0, Palm.LEFT), goal=mechanics.state_id(part, 1, Palm.LEFT),
-                          mu_max=0.2)
-    assert not planner.is_prepared(request)
-    planner.plan(request)
-    assert planner.is_prepared(request) and not planner.is_prepared(PlanRequest(start=request.start,
-                                                                                goal=request.goal))
-    simulating = Planner(planner.part, PlannerSettings(simulation_trials=1), graph=planner.graph)
-    simulating.crossings(0.2)
-    assert not simulating.is_prepared(request)
-
-
 def test_segment_replay_memo_matches_one_replay_of_all_samples() -> None:
     """The planner's memoised segment-by-segment replay is the tracker's replay of the whole sample path.
 

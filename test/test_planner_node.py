@@ -11,6 +11,7 @@ import math
 import os
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -27,9 +28,11 @@ from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import Palm
 from cone_manipulator.core.graph import build_transition_graph
 from cone_manipulator.core.part import load_parts_library
-from cone_manipulator.core.planner import PlannerSettings
+from cone_manipulator.core.planner import Planner, PlannerSettings, PlanRequest
 from cone_manipulator.core.tracker import replay
+from cone_manipulator.ros import planner_node
 from cone_manipulator.ros.conversions import joint_trajectory_from_msg
+from cone_manipulator.ros.planner_node import CachedPlanner
 from cone_manipulator_msgs.action import ReorientPart
 from cone_manipulator_msgs.msg import ObjectState, PlanStep, RestState
 from cone_manipulator_msgs.srv import GetTransitionGraph, Reorient
@@ -321,18 +324,29 @@ OCTAGON = outline((0.03, 0.0), (0.0212, 0.0141), (0.0, 0.02), (-0.0212, 0.0141),
                   (0.0, -0.02), (0.0212, -0.0141))
 
 
+def moved_start(first: Reorient.Response, offset: float) -> Reorient.Request:
+    """The good request from the start of ``first`` (its answer) moved by ``offset`` in beta: a new request."""
+    request = reorient_request()
+    phi, beta = first.trajectory.points[0].positions
+    request.start_configuration.phi, request.start_configuration.beta = phi, beta + offset
+    return request
+
+
+def assert_planned_from(request: Reorient.Request, response: Reorient.Response) -> None:
+    assert response.success and response.error_code == CODES.OK, response.message
+    start = request.start_configuration
+    assert tuple(response.trajectory.points[0].positions) == (start.phi, start.beta)
+
+
 def test_new_plan_only_requests_are_planned_during_an_execution_and_while_a_graph_is_built(client):
-    first = assert_good_plan_is_served(client)  # the example's planner is cached and prepared
+    first = assert_good_plan_is_served(client)
+    assert_planned_from(moved := moved_start(first, 1e-4), client.call(moved))   # this kind now plans quickly
     waiting = client.reorient.call_async(reorient_request(execute=True))
     cold = reorient_request(part="")
     cold.part.outline.points = OCTAGON
     building = client.reorient.call_async(cold)
-    moved = reorient_request()
-    phi, beta = first.trajectory.points[0].positions
-    moved.start_configuration.phi, moved.start_configuration.beta = phi, beta + 1e-4   # not a remembered answer
-    response = client.call(moved)
-    assert response.success and response.error_code == CODES.OK, response.message
-    assert tuple(response.trajectory.points[0].positions) == (phi, beta + 1e-4)
+    moved = moved_start(first, 2e-4)        # not a remembered answer: planned (on the executor's thread)
+    assert_planned_from(moved, client.call(moved))
     assert not waiting.done(), "the plan-only request was answered only after the execution ended"
     assert not building.done(), "the plan-only request was answered only after the new part's graph was built"
     built = client.wait(building, "the new part's plan")
@@ -343,19 +357,35 @@ def test_new_plan_only_requests_are_planned_during_an_execution_and_while_a_grap
 
 def test_a_planner_computing_new_crossings_holds_up_neither_the_executor_nor_the_requests_for_it(client):
     first = assert_good_plan_is_served(client)
+    assert_planned_from(moved := moved_start(first, 3e-4), client.call(moved))   # this kind now plans quickly
     friction = reorient_request()
     friction.mu_max = 0.3      # the crossings for a new friction bound: a second or more, holding the planner
     computing = client.reorient.call_async(friction)
     time.sleep(0.2)        # the crossings are being computed
-    moved = reorient_request()
-    phi, beta = first.trajectory.points[0].positions
-    moved.start_configuration.phi, moved.start_configuration.beta = phi, beta + 2e-4
-    queued = client.reorient.call_async(moved)    # the same planner: it waits on a worker, not on the executor
+    moved = moved_start(first, 4e-4)
+    queued = client.reorient.call_async(moved)    # a quick kind, but the planner is busy: it waits on a worker
     assert_good_plan_is_served(client)            # a remembered answer
     assert not computing.done(), "a request was answered only after another had computed its crossings"
-    for future, what in ((computing, "the plan with friction"), (queued, "the plan from a moved start")):
-        response = client.wait(future, what)
-        assert response.success and response.error_code == CODES.OK, response.message
+    response = client.wait(computing, "the plan with friction")
+    assert response.success and response.error_code == CODES.OK, response.message
+    assert_planned_from(moved, client.wait(queued, "the plan from a moved start"))
+
+
+def test_cached_planner_plans_quickly_only_kinds_it_planned_quickly_and_only_when_free(monkeypatch):
+    part = PARTS["example"]
+    request = PlanRequest(start=mechanics.state_id(part, 0, Palm.LEFT), goal=mechanics.state_id(part, 1, Palm.LEFT))
+    cached = CachedPlanner(Planner(part, SETTINGS))
+    monkeypatch.setattr(planner_node, "QUICK_PLAN_TIME", math.inf)
+    assert cached.plan_if_quick(request) is None        # a kind never planned
+    start = tuple(cached.plan(request).trajectory.positions[0])
+    moved = replace(request, start_configuration=(start[0], start[1] + 1e-4))
+    plan = cached.plan_if_quick(moved)
+    assert plan is not None and plan.request == moved
+    assert np.array_equal(plan.trajectory.positions, Planner(part, SETTINGS).plan(moved).trajectory.positions)
+    with cached._lock:                                  # another request plans
+        assert cached.plan_if_quick(moved) is None
+    monkeypatch.setattr(planner_node, "QUICK_PLAN_TIME", 0.0)
+    assert cached.plan_if_quick(moved) is None          # the kind's latest plan took longer
 
 
 def test_action_without_driver_times_out(client):

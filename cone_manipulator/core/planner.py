@@ -737,14 +737,6 @@ class Planner:
                              flat_start_problem))
         return _Attempt(start_points, steps, waypoints, holds, tuple(warnings), tuple(problems))
 
-    def is_prepared(self, request: PlanRequest) -> bool:
-        """Whether :meth:`plan` for ``request`` takes milliseconds: its crossings are computed, no simulation check.
-
-        The crossings for a friction bound take up to seconds on their first use; everything else a plan
-        needs is cheap or memoised along the way.
-        """
-        return self.settings.simulation_trials == 0 and round(float(request.mu_max), 6) in self._crossings
-
     def crossings(self, mu_max: float = 0.0) -> list[Crossing]:
         """The best crossing of every arc of the graph for a friction bound (cached per mu_max)."""
         key = round(float(mu_max), 6)

@@ -40,21 +40,21 @@ contention with its threads), whose thread answers the plan-only requests that
 take milliseconds and runs the subscriptions and the estimate timer (these feed
 a :class:`threading.Condition` on which an execution waits: no callback spins).
 Quick are: a remembered answer, an invalid request, and a plan by a cached
-planner prepared for the request (:meth:`Planner.is_prepared`: its crossings
-for the request's friction bound computed, no simulation check) that no other
-request holds (its lock is taken without blocking). Planned there, such a
-request costs no hand-off to a thread and back (two executor wake-ups) and no
-contention for the GIL between planning threads. Everything that takes long (a
-graph or crossings to compute, simulation checks, transition graphs,
-executions) runs on a pool of :data:`WORKER_THREADS` threads, awaited by
-coroutine callbacks (services and the action server in a reentrant callback
-group), so that the executor serves on meanwhile: plan-only requests are served
-while an execution runs or a graph is built. One execution at a time (a lock
-taken without blocking: BUSY otherwise). Planners (each with its transition
-graph) are cached by part geometry and settings (LRU, ``graph_cache_size``)
-under a lock; each cached planner has its own lock around ``plan`` and
-remembers its latest plan-only answers (a repeated request is answered without
-planning).
+planner whose latest plan of the same kind (the request but for its start
+configuration) took at most :data:`QUICK_PLAN_TIME` of CPU time, with no
+simulation check, if no other request holds the planner (its lock is taken
+without blocking). Planned there, such a request costs no hand-off to a thread
+and back (two executor wake-ups) and no contention for the GIL between planning
+threads. Everything that takes long (a graph, crossings or a new kind of plan
+to compute, simulation checks, transition graphs, executions) runs on a pool of
+:data:`WORKER_THREADS` threads, awaited by coroutine callbacks (services and
+the action server in a reentrant callback group), so that the executor serves
+on meanwhile: plan-only requests are served while an execution runs or a graph
+is built. One execution at a time (a lock taken without blocking: BUSY
+otherwise). Planners (each with its transition graph) are cached by part
+geometry and settings (LRU, ``graph_cache_size``) under a lock; each cached
+planner has its own lock around ``plan`` and remembers its latest plan-only
+answers (a repeated request is answered without planning).
 """
 
 from __future__ import annotations
@@ -122,6 +122,12 @@ WORKER_THREADS = 8
 GOAL_THETA_TOLERANCE = 0.05
 #: Plan-only answers remembered per planner (repeated requests are answered without planning again).
 ANSWER_CACHE_SIZE = 64
+#: A plan-only request is planned on the executor's thread if the latest plan of its kind (the same request but
+#: for the start configuration) took at most this much CPU time, s: moved starts plan about as fast (library
+#: parts: the same medians, about 1 ms), while a first plan of a kind can take up to a second (crossings, memos).
+QUICK_PLAN_TIME = 0.01
+#: Kinds of plan-only request whose latest planning time each planner remembers.
+PLAN_TIMES_SIZE = 1024
 #: Queue depth of the services (requests waiting, answers not yet acknowledged).
 SERVICE_QUEUE_DEPTH = 100
 #: Executing, the joints planned from are measured at most this long (node clock) before the request, s
@@ -260,7 +266,8 @@ class CachedPlanner:
     """A planner shared between requests, with a lock around planning, and its latest plan-only answers.
 
     The planner is deterministic, so a plan-only request equal to an earlier one (same core request
-    and joint names) gets the earlier answer: the same, never modified, response message.
+    and joint names) gets the earlier answer: the same, never modified, response message. It also
+    remembers how long the latest plan of each kind of request took (:meth:`plan_if_quick`).
     """
 
     def __init__(self, planner: Planner) -> None:
@@ -269,23 +276,44 @@ class CachedPlanner:
         self._lock = threading.Lock()
         self._answers: OrderedDict[tuple, Reorient.Response] = OrderedDict()
         self._answers_lock = threading.Lock()
+        self._plan_times: OrderedDict[PlanRequest, float] = OrderedDict()     # under the lock
 
     def plan(self, request: PlanRequest) -> Plan:
         """:meth:`Planner.plan`, one request at a time."""
         with self._lock:
-            return self.planner.plan(request)
+            return self._plan(request)
 
-    def plan_if_prepared(self, request: PlanRequest) -> Plan | None:
-        """:meth:`Planner.plan` if it takes milliseconds (:meth:`Planner.is_prepared`) and no one else plans; else None.
+    def plan_if_quick(self, request: PlanRequest) -> Plan | None:
+        """:meth:`plan` if it takes milliseconds, else None; never waits.
 
-        Never waits: the planner's lock is taken without blocking (another request may hold it for seconds).
+        Quick: no simulation check, the latest plan of the request's kind (the request but for its start
+        configuration) took at most :data:`QUICK_PLAN_TIME` of CPU time, and no other request holds the planner (its
+        lock is taken without blocking: another request may hold it for seconds).
         """
         if not self._lock.acquire(blocking=False):
             return None
         try:
-            return self.planner.plan(request) if self.planner.is_prepared(request) else None
+            took = self._plan_times.get(_kind(request))
+            if self.planner.settings.simulation_trials or took is None or took > QUICK_PLAN_TIME:
+                return None
+            return self._plan(request)
         finally:
             self._lock.release()
+
+    def _plan(self, request: PlanRequest) -> Plan:
+        """Plan (the lock held) and remember how long it took.
+
+        The thread's CPU time, which waits for the GIL or the CPU (other planning threads, a loaded
+        machine) do not lengthen.
+        """
+        began = time.thread_time()
+        plan = self.planner.plan(request)
+        kind = _kind(request)
+        self._plan_times[kind] = time.thread_time() - began
+        self._plan_times.move_to_end(kind)
+        while len(self._plan_times) > PLAN_TIMES_SIZE:
+            self._plan_times.popitem(last=False)
+        return plan
 
     def answer(self, key: tuple) -> Reorient.Response | None:
         """The answer remembered for ``key`` (a request and the joint names), or None."""
@@ -302,6 +330,11 @@ class CachedPlanner:
             while len(self._answers) > ANSWER_CACHE_SIZE:
                 self._answers.popitem(last=False)
         return answer
+
+
+def _kind(request: PlanRequest) -> PlanRequest:
+    """The request without its start configuration: requests of one kind plan about as fast."""
+    return replace(request, start_configuration=None)
 
 
 class PlannerCache:
@@ -610,7 +643,7 @@ class ConePlannerNode(Node):
         """Answer a Reorient request or ReorientPart goal; never raises.
 
         With ``quick_only`` (plan-only, on the executor's thread): None where the answer would take long
-        (no cached planner, one not prepared for the request, or one busy planning).
+        (no cached planner, a plan not known to be quick, or the planner busy).
         """
         try:
             config = self.config
@@ -624,7 +657,7 @@ class ConePlannerNode(Node):
                 answer = planner.answer(key)
                 if answer is not None:
                     return answer
-                plan = planner.plan_if_prepared(plan_request) if quick_only else planner.plan(plan_request)
+                plan = planner.plan_if_quick(plan_request) if quick_only else planner.plan(plan_request)
                 if plan is None:
                     return None
                 fill_plan_response(response, plan, config.joint_names)
