@@ -279,26 +279,30 @@ def _near_regular_part(vertices: int):
     return bench_graph.near_regular_part(vertices, seed=vertices)
 
 
-@pytest.mark.parametrize("source", [(12, "left"), (1, "left")])
-def test_margin_extremes_bound_the_margin_along_the_arc(source):
-    """Every fall's margin along an arc lies within [margin_min, margin_max] (dense samples, to 1e-9).
+def test_margin_extremes_bound_the_margin_along_the_arc():
+    """Every fall's margin along every arc lies within [margin_min, margin_max] (dense samples, to 1e-9).
 
-    On the 16-vertex bench part these states' arcs have interior margin extremes that a
-    search stopping short of convergence missed by up to 5e-4 (relative).
+    On the 16-vertex bench part, e12/left's and e1/left's arcs have interior margin extremes that a
+    search stopping short of convergence missed by up to 5e-4 (relative); e11/right's arcs into
+    e4/left have their largest margin inside the smooth piece before an event, whose samples are all
+    below the best sample after it: a search from that best sample alone missed it by 1.6e-3 (relative).
     """
     part = _near_regular_part(16)
-    state, limits = mechanics.state_id(part, *source), DeviceLimits()
-    index = mechanics.state_index(part, state)
-    arcs = [a for a in transition_arcs({state: compute_shadow(part, state, limits.palm_length)}, limits)
-            if a.outcome is ArcOutcome.FALL]
-    assert len(arcs) > 10
-    for arc in arcs:
-        u = np.linspace(*arc.u_range, 400)
-        phi, beta = arc.path.release_points(u, arc.overshoot)
-        margin = mechanics.releases_from_states(part, index, phi, beta, limits.palm_length).margin
-        slack = 1e-9 * max(abs(arc.margin_min), abs(arc.margin_max))
-        assert np.nanmax(margin) <= arc.margin_max + slack and np.nanmin(margin) >= arc.margin_min - slack, \
-            arc.describe()
+    graph = build_transition_graph(part)
+    arcs = [arc for arc in graph.all_arcs if arc.outcome is ArcOutcome.FALL]
+    assert len(arcs) > 1000
+    samples = 100
+    phi, beta = np.concatenate([arc.path.release_points(np.linspace(*arc.u_range, samples), arc.overshoot)
+                                for arc in arcs], axis=1)
+    source = np.repeat([mechanics.state_index(part, arc.source) for arc in arcs], samples)
+    target = np.repeat([mechanics.state_index(part, arc.target) for arc in arcs], samples)
+    falls = mechanics.releases_from_states(part, source, phi, beta, graph.limits.palm_length)
+    assert (falls.target == target).all()
+    margin = falls.margin.reshape(len(arcs), samples)
+    low, high = np.array([arc.margin_min for arc in arcs]), np.array([arc.margin_max for arc in arcs])
+    slack = 1e-9 * np.maximum(np.abs(low), np.abs(high))
+    outside = np.flatnonzero((margin.max(axis=1) > high + slack) | (margin.min(axis=1) < low - slack))
+    assert outside.size == 0, [arcs[k].describe() for k in outside]
 
 
 def test_a_target_next_to_a_kink_swap_is_found():

@@ -16,7 +16,8 @@ only at events known in closed form (see :class:`_ArcFinder`): the piece is samp
 grid, the events are tested on either side, a change no event explains is k-sectioned to
 :data:`SPLIT_TOLERANCE`. The energy margin's smallest and largest values along an arc
 are found from those samples, both sides of every event (the margin can jump there) and
-a short refinement of interior extremes.
+a short refinement about the best sample of every smooth piece between events (the best
+sample of the whole arc can lie in another piece than the extreme).
 
 Performance: all boundary paths of a part (80 to 250 for a library part) are processed
 together (a larger part's in batches of :data:`ARC_BATCH_PATHS`: 64 hull vertices have
@@ -364,8 +365,8 @@ class TransitionArc:
         boundary_value: the moving joint's value at the boundary at the middle of ``interval``.
         outcome: FALL, DROP or UNSUPPORTED.
         target: the state fallen into (for UNSUPPORTED, the off-palm target of a fall, if any).
-        margin_min, margin_max: smallest and largest energy margin of the fall at the samples
-            of the interval (including its ends), m; None when there is no fall.
+        margin_min, margin_max: smallest and largest energy margin of the fall along the
+            interval (including its ends), m; None when there is no fall.
         crosses_hinge: the fall slides the part over the hinge from one palm to the other.
         removed_reason: why device limits remove the arc ('' when they do not).
         overshoot: how far past the boundary the arc was evaluated, rad.
@@ -1255,9 +1256,10 @@ def _margin_ranges(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, firs
 
     The margin is smooth between events and can jump at them (a kink beyond the target
     becomes a minimum: a new local maximum appears before the old one). So each run's
-    samples are completed with both sides of every event inside it, and an extreme at a
-    sample between two others with no event in between is refined by
-    :func:`_refine_margins`.
+    samples are completed with both sides of every event inside it, and the best sample of
+    every smooth piece (the samples between two events) is refined by :func:`_refine_margins`:
+    the extreme of the run is the best of its pieces' (a piece whose samples are all below
+    another piece's best sample can still hold the extreme between them).
     """
     paths, samples = finder.paths, finder.samples
     runs = len(run_path)
@@ -1312,28 +1314,36 @@ def _margin_ranges(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, firs
                                            np.concatenate([margin, middle_margin]))
         counts = np.bincount(run_of, minlength=runs)
         starts = np.cumsum(counts) - counts
-    ends = starts + counts - 1
-    # Which neighbouring samples have an event root between them (the margin may jump there).
+    # Which neighbouring samples have an event root between them (the margin may jump there), and the runs'
+    # smooth pieces: from a run's start or a jump to the next jump or the run's end.
     between = _locate(run_of, u, root_run, root) - 1
     jump = np.zeros(len(u), dtype=bool)
     jump[between[between >= 0]] = True
+    run_start = _mask(len(u), starts)
+    opens = run_start.copy()
+    opens[1:] |= jump[:-1]
+    piece_start = np.flatnonzero(opens)
+    piece_end = np.append(piece_start[1:], len(u)) - 1
+    piece_of = np.cumsum(opens) - 1
     starts_of = []
     for sign in (-1.0, 1.0):
+        # Every piece's best sample is refined: an extreme inside one piece can beat a better sample of another.
         values = np.where(np.isnan(margin), -np.inf, sign * margin)
-        best_value = np.maximum.reduceat(values, starts)
-        best = np.minimum.reduceat(np.where(values == best_value[run_of], np.arange(len(u)), len(u)), starts)
-        smooth_left = (best > starts) & ~jump[np.maximum(best - 1, 0)]
-        smooth_right = (best < ends) & ~jump[best]
+        best_value = np.maximum.reduceat(values, piece_start)
+        best = np.minimum.reduceat(np.where(values == best_value[piece_of], np.arange(len(u)), len(u)), piece_start)
+        smooth_left, smooth_right = best > piece_start, best < piece_end
         # Parabolic: (a, x, b) = (left, best, right); one-sided: a the best, b its smooth neighbour.
         one_sided = smooth_left != smooth_right
         before = np.where(smooth_left & ~one_sided, best - 1, best)
-        after = np.where(one_sided, np.where(smooth_left, best - 1, best + 1), np.minimum(best + 1, ends))
+        after = np.where(one_sided, np.where(smooth_left, best - 1, best + 1), np.minimum(best + 1, piece_end))
         mode = np.where(smooth_left & smooth_right, _PARABOLIC, np.where(one_sided, _PROBE, _DONE))
         mode[(mode == _PROBE) & (np.abs(u[after] - u[before]) < 2.0 * MARGIN_TOLERANCE)] = _DONE
-        starts_of.append((np.full(runs, sign), u[before], values[before], u[best], values[best], u[after],
-                          values[after], mode))
+        starts_of.append((np.full(len(piece_start), sign), u[before], values[before], u[best], values[best],
+                          u[after], values[after], mode))
     problems = [np.concatenate(column) for column in zip(*starts_of)]
-    best = _refine_margins(finder, np.tile(run_path, 2), np.tile(run_key, 2), *problems)
+    piece_run = np.tile(run_of[piece_start], 2)
+    refined = _refine_margins(finder, run_path[piece_run], run_key[piece_run], *problems)
+    best = np.maximum.reduceat(refined, np.flatnonzero(np.tile(run_start[piece_start], 2)))
     return -best[:runs], best[runs:]
 
 
