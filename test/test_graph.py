@@ -305,6 +305,29 @@ def test_margin_extremes_bound_the_margin_along_the_arc():
     assert outside.size == 0, [arcs[k].describe() for k in outside]
 
 
+@pytest.mark.parametrize("source", [(11, "left"), (16, "left")])
+def test_margin_extremes_are_those_of_dense_samples(source):
+    """On the 32-vertex bench part no margin of 20,001 samples along an arc is beyond its extremes (by 1e-8 m).
+
+    e11/left's TILT_UP arc into e10/left for phi in [1.2589, 1.4173] has its smallest margin 3e-4 rad
+    before an event, where a parabola through the bracket had its vertex next to a point 0.7e-3 rad
+    away (3.5e-6 m above it); e16/left's OPEN arc into e22/right has two coinciding events, whose
+    probes 7e-11 rad apart made the search's first bracket degenerate (4.8e-8 m). The slack is an
+    extreme at an event: probed EVENT_PROBE away from it, where the margin's slope is below 1 m/rad.
+    """
+    part = _near_regular_part(32)
+    state, limits = mechanics.state_id(part, *source), DeviceLimits()
+    index = mechanics.state_index(part, state)
+    arcs = [a for a in transition_arcs({state: compute_shadow(part, state, limits.palm_length)}, limits)
+            if a.outcome is ArcOutcome.FALL]
+    assert len(arcs) > 10
+    for arc in arcs:
+        phi, beta = arc.path.release_points(np.linspace(*arc.u_range, 20001), arc.overshoot)
+        falls = mechanics.releases_from_states(part, index, phi, beta, limits.palm_length)
+        margin = falls.margin[falls.target == mechanics.state_index(part, arc.target)]
+        assert margin.min() >= arc.margin_min - 1e-8 and margin.max() <= arc.margin_max + 1e-8, arc.describe()
+
+
 def test_a_target_next_to_a_kink_swap_is_found():
     """On the 64-vertex bench part's e9/left LEFT_SLOPE piece e33/right is the target on a 7e-4 wide stretch.
 

@@ -25,7 +25,8 @@ about 16,000), stage by stage: the grids of all paths,
 the events of all paths on one fine grid, all event roots in one vectorised root search
 (guarded secant steps), the falls of a stage in one :func:`mechanics.falls` call over
 every release point, every margin search advanced one step per round (Brent's parabolic
-steps, done when the vertex is within :data:`MARGIN_TOLERANCE`). Nothing is evaluated twice:
+steps, done when the vertex and the bracket's ends are within :data:`MARGIN_TOLERANCE` and twice that
+of the best point). Nothing is evaluated twice:
 the arcs' end points are their samples' release points, the middles of runs of two samples are
 evaluated in the fall call of the event probes, a later event pass searches only the brackets it
 has not searched before, a pass that added no samples updates no reach. A library part's graph
@@ -1331,13 +1332,16 @@ def _margin_ranges(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, firs
         values = np.where(np.isnan(margin), -np.inf, sign * margin)
         best_value = np.maximum.reduceat(values, piece_start)
         best = np.minimum.reduceat(np.where(values == best_value[piece_of], np.arange(len(u)), len(u)), piece_start)
-        smooth_left, smooth_right = best > piece_start, best < piece_end
-        # Parabolic: (a, x, b) = (left, best, right); one-sided: a the best, b its smooth neighbour.
-        one_sided = smooth_left != smooth_right
-        before = np.where(smooth_left & ~one_sided, best - 1, best)
-        after = np.where(one_sided, np.where(smooth_left, best - 1, best + 1), np.minimum(best + 1, piece_end))
-        mode = np.where(smooth_left & smooth_right, _PARABOLIC, np.where(one_sided, _PROBE, _DONE))
-        mode[(mode == _PROBE) & (np.abs(u[after] - u[before]) < 2.0 * MARGIN_TOLERANCE)] = _DONE
+        # The search starts from the best sample and its nearest samples of the piece at least 2 MARGIN_TOLERANCE
+        # away on either side (nearer ones, e.g. the probes of coinciding events, make a degenerate parabola or
+        # leave no room for a step). Both: parabolic (a, x, b); one: one-sided (a the best, b that one); none: done.
+        left = _locate(piece_of, u, piece_of[best], u[best] - 2.0 * MARGIN_TOLERANCE) - 1
+        right = _locate(piece_of, u, piece_of[best], u[best] + 2.0 * MARGIN_TOLERANCE)
+        has_left, has_right = left >= piece_start, right <= piece_end
+        one_sided = has_left != has_right
+        before = np.where(has_left & ~one_sided, left, best)
+        after = np.where(has_right, right, np.where(has_left, left, best))
+        mode = np.where(has_left & has_right, _PARABOLIC, np.where(one_sided, _PROBE, _DONE))
         starts_of.append((np.full(len(piece_start), sign), u[before], values[before], u[best], values[best],
                           u[after], values[after], mode))
     problems = [np.concatenate(column) for column in zip(*starts_of)]
@@ -1363,8 +1367,10 @@ def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sig
     Search ``mode`` _PARABOLIC (both sides smooth, a < x < b): safeguarded successive
     parabolic interpolation as in Brent's method (the vertex of the parabola through the
     three best points x, w, v when it lies inside the bracket, a golden-section step into
-    the larger side otherwise), until the vertex is within :data:`MARGIN_TOLERANCE` of x,
-    the bracket is narrower than that, or the margin is flat (:data:`MARGIN_FLAT`).
+    the larger side otherwise), until the vertex is within :data:`MARGIN_TOLERANCE` of x and
+    both ends of the bracket within twice that (a vertex next to x with a wider bracket: the
+    point a MARGIN_TOLERANCE from x towards the farther end is evaluated next), the bracket is
+    narrower than MARGIN_TOLERANCE, or the margin is flat (:data:`MARGIN_FLAT`).
     _PROBE (an event, a jump, on one side; a = x is the best sample, b its smooth
     neighbour): a step of :data:`MARGIN_TOLERANCE` from a towards b; if the margin falls
     there, a is the extreme, otherwise the step brackets a maximum with a and b (a beats
@@ -1384,15 +1390,21 @@ def _refine_margins(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, sig
                               / denominator, np.nan)
         inside = (a < vertex) & (vertex < b)
         flat = (steps >= 2) & (np.maximum(np.abs(fw - fx), np.abs(fv - fx)) <= MARGIN_FLAT * np.abs(fx))
-        finished = parabolic & ((b - a < MARGIN_TOLERANCE) | (steps >= MARGIN_REFINEMENT_STEPS)
-                                | (inside & (np.abs(vertex - x) < MARGIN_TOLERANCE)) | flat)
+        # A vertex next to x ends the search only once the bracket confirms x (both ends within 2 MARGIN_TOLERANCE):
+        # a parabola far from the extreme can have its vertex next to x too. Otherwise x's neighbour a
+        # MARGIN_TOLERANCE towards the bracket's farther end is evaluated next.
+        near = inside & (np.abs(vertex - x) < MARGIN_TOLERANCE)
+        confirmed = near & (x - a <= 2.0 * MARGIN_TOLERANCE) & (b - x <= 2.0 * MARGIN_TOLERANCE)
+        finished = parabolic & ((b - a < MARGIN_TOLERANCE) | (steps >= MARGIN_REFINEMENT_STEPS) | confirmed | flat)
         result[finished], mode[finished] = fx[finished], _DONE
         live = np.flatnonzero(mode != _DONE)
         if live.size == 0:
             return result
         la, lfa, lx, lfx, lb, lfb, lmode = a[live], fa[live], x[live], fx[live], b[live], fb[live], mode[live]
         lw, lfw, lv, lfv = w[live], fw[live], v[live], fv[live]
-        vertex = np.where(inside[live], vertex[live], lx + _GOLDEN * np.where(lb - lx > lx - la, lb - lx, la - lx))
+        farther = np.where(lb - lx > lx - la, lb - lx, la - lx)
+        vertex = np.where(near[live], lx + np.copysign(MARGIN_TOLERANCE, farther),
+                          np.where(inside[live], vertex[live], lx + _GOLDEN * farther))
         query = np.where(lmode == _PARABOLIC, vertex, la + np.copysign(MARGIN_TOLERANCE, lb - la))
         falls = paths.falls(run_path[live], query)
         same = falls.key == run_key[live]
