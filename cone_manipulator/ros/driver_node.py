@@ -63,7 +63,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -80,6 +80,7 @@ from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import JOINT_NAMES, Palm, StateId, flat_palm_beta
 from cone_manipulator.core.part import InvalidPartError, Part, load_parts_library
 from cone_manipulator.core.sim import DEFAULT_DT, ConeRig
+from cone_manipulator.ros import process
 from cone_manipulator.ros.parameters import ParameterSpec
 from cone_manipulator.ros.conversions import (MessageError, observation_to_object_state, part_from_msg,
                                               require_finite, rig_markers, state_from_msg, trajectory_from_msg,
@@ -861,28 +862,22 @@ class ConeDriverNode(Node):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the driver until Ctrl-C or SIGTERM; return the exit status."""
-    rclpy.init(args=list(argv) if argv is not None else None)
+    """Run the driver until Ctrl-C or SIGTERM; return the exit status.
+
+    A signal ends the spin loop (:mod:`cone_manipulator.ros.process`); then the backend stops and the
+    executor, node and context go.
+    """
+    stop = process.init(argv)
     try:
         node = ConeDriverNode()
     except (ValueError, ParameterException) as exc:
         print(f"{NODE_NAME}: cannot start: {exc}", file=sys.stderr, flush=True)
         rclpy.try_shutdown()
         return 1
-    except KeyboardInterrupt:   # Ctrl-C while starting up: a clean stop (the physics thread is a daemon)
-        rclpy.try_shutdown()
-        return 0
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        # rclpy's SIGINT/SIGTERM handler shuts the context down; if that happens while the executor builds
-        # its wait set, rclpy raises RCLError ("the given context is not valid"): that is a clean stop too.
-        if node.context.ok():
-            raise
+        process.spin_until(executor, stop)
     finally:
         node.shutdown()
         executor.shutdown()

@@ -60,7 +60,6 @@ answers (a repeated request is answered without planning).
 from __future__ import annotations
 
 import math
-import signal
 import sys
 import threading
 import time
@@ -78,7 +77,6 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.task import Future
@@ -96,6 +94,7 @@ from cone_manipulator.core.planner import (MIN_FLAT_START_TILT, Objective, Plan,
                                           PlanningError, PlanRequest)
 from cone_manipulator.core.tracker import ModelTracker
 from cone_manipulator.core.trajectory import JointTrajectory
+from cone_manipulator.ros import process
 from cone_manipulator.ros.parameters import ParameterSpec
 from cone_manipulator.ros.conversions import (MessageError, RequestError, fill_plan_response, limits_from_msg,
                                               nonfinite_fields, object_state_from_msg, object_state_msg,
@@ -879,14 +878,10 @@ class ConePlannerNode(Node):
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the planner node until Ctrl-C or SIGTERM; return the exit status.
 
-    The node handles the signals itself (not rclpy's handler, which shuts the context down under
-    running callbacks): a signal ends the spin loop, then every wait ends, the requests being
-    served get their answers, and only then the executor, node and context go.
+    A signal ends the spin loop (:mod:`cone_manipulator.ros.process`), then every wait ends, the
+    requests being served get their answers, and only then the executor, node and context go.
     """
-    rclpy.init(args=list(argv) if argv is not None else None, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
+    stop = process.init(argv)
     try:
         node = ConePlannerNode()
     except (ValueError, ParameterException) as exc:
@@ -896,8 +891,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=POLL_PERIOD)
+        process.spin_until(executor, stop)
     finally:
         node.stop()
         while node.serving() and rclpy.ok():     # the workers' answers are sent from the executor's thread

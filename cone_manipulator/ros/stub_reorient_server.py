@@ -76,12 +76,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parse_args(sys.argv[1:] if argv is None else argv)
 
     import rclpy
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.executors import SingleThreadedExecutor
 
     from cone_manipulator_msgs.msg import ObjectState
     from cone_manipulator_msgs.srv import Reorient
 
-    rclpy.init()
+    from cone_manipulator.ros import process
+
+    stop = process.init()
     node = rclpy.create_node(args.node_name)
     try:
         def handle(request, response):
@@ -97,14 +99,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             node.create_timer(1.0 / args.rate, publish)
         print("READY", flush=True)
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        # The signal shut the context down while the executor built its wait set (RCLError "the given
-        # context is not valid"): a clean stop, as in the driver node; anything else is an error.
-        if node.context.ok():
-            raise
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        process.spin_until(executor, stop)
+        executor.shutdown()
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
