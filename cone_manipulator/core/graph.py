@@ -67,7 +67,6 @@ from __future__ import annotations
 
 import enum
 import math
-import weakref
 from dataclasses import dataclass, field, fields
 from typing import Any, Callable, Iterable, Iterator, Mapping, NamedTuple
 
@@ -79,8 +78,8 @@ from . import mechanics
 from .conventions import Palm, StateId, catch_limit, flush_psi, flush_psis
 from .part import Part
 from .regions import (BETA_DOMAIN, CURVE_KIND_CODES, PHI_DOMAIN, ROOT_TOLERANCE, BoundaryCurve, BoundaryKind,
-                      PhiBoundary, Shadow, Side, compute_shadows_in_boxes, curve_betas, solve_brackets,
-                      states_palm_limit_openings, support_switch_openings)
+                      PhiBoundary, Shadow, Side, compute_shadows_in_boxes, concatenated_grids, curve_betas,
+                      solve_brackets, states_palm_limit_openings, support_switch_openings)
 
 #: How far past a boundary (rad of the moving joint) an arc is evaluated. Small enough that
 #: the outcome is the one at the boundary itself (except within this of a split point), far
@@ -251,26 +250,10 @@ def corner_arcs(part: Part, phi: ArrayLike,
     part's interior angle at the vertex. With ``vertices`` (hull vertex indices), of those alone.
     """
     phi = np.asarray(phi, dtype=float)[..., None]
-    alpha, exterior, _ = _vertex_turns(part)
+    alpha, exterior = part.edge_normal_angles, part.vertex_turns
     if vertices is not None:
         alpha, exterior = alpha[vertices], exterior[vertices]
     return flush_psi(alpha, Palm.RIGHT, phi), exterior - (math.pi - phi)
-
-
-_TURNS_CACHE: "weakref.WeakKeyDictionary[Part, tuple[NDArray, NDArray, int]]" = weakref.WeakKeyDictionary()
-
-
-def _vertex_turns(part: Part) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
-    """(edge normal angles, turn at each hull vertex, the sharpest vertex) of ``part``, cached per Part object.
-
-    The sharpest vertex has the longest corner arc at every opening (:func:`corner_arcs`).
-    """
-    turns = _TURNS_CACHE.get(part)
-    if turns is None:
-        alpha = np.asarray(part.edge_normal_angles, dtype=float)
-        exterior = np.mod(alpha - np.roll(alpha, 1), 2.0 * math.pi)      # turn at vertex i
-        turns = _TURNS_CACHE[part] = alpha, exterior, int(np.argmax(exterior - math.pi))
-    return turns
 
 
 def falls_cross_hinge(part: Part, phi: ArrayLike, psi_start: ArrayLike, psi_target: ArrayLike,
@@ -284,7 +267,8 @@ def falls_cross_hinge(part: Part, phi: ArrayLike, psi_start: ArrayLike, psi_targ
     crosses = np.zeros(phi.shape, dtype=bool)
     # Only where the cone is wider than the sharpest corner is there a corner arc, and only at the vertices
     # sharper than the widest of those openings (a corner arc's length grows with phi).
-    _, exterior, sharpest = _vertex_turns(part)
+    exterior = part.vertex_turns
+    sharpest = int(np.argmax(exterior))
     rows = exterior[sharpest] - (math.pi - phi) > 0.0
     if not rows.any():
         return crosses
@@ -562,7 +546,7 @@ def _monotone_pieces(curves: list[BoundaryCurve]) -> list[list[tuple[float, floa
         return ahead - behind
 
     counts = np.maximum(9, np.ceil((end - start) / EXTREMUM_SAMPLE_SPACING).astype(int) + 1)
-    index, phi = _grids(np.arange(len(curves)), start, end, counts)
+    index, phi = concatenated_grids(np.arange(len(curves)), start, end, counts)
     slopes = slope(phi, index)
     rising = slopes > 0.0
     turns = np.flatnonzero((index[:-1] == index[1:]) & (rising[:-1] != rising[1:]))
@@ -668,6 +652,12 @@ class _Falls(NamedTuple):
     theta: NDArray
     margin: NDArray
     direction: NDArray[np.intp]
+
+    @classmethod
+    def empty(cls) -> "_Falls":
+        """No falls."""
+        return cls(*(np.zeros(0, dtype=dtype) for dtype in (float, float, np.int64, np.intp, np.intp, float, float,
+                                                             np.intp)))
 
 
 class _Paths:
@@ -777,8 +767,7 @@ class _Samples:
         self.paths = paths
         self.path = np.zeros(0, dtype=np.intp)
         self.u = np.zeros(0)
-        self.falls = _Falls(*(np.zeros(0, dtype=dtype) for dtype in (float, float, np.int64, np.intp, np.intp, float,
-                                                                      float, np.intp)))
+        self.falls = _Falls.empty()
         self.reached = np.zeros(0, dtype=bool)      # the sample's targets and kinks are in the reach tables
 
     def add(self, path: NDArray, u: NDArray) -> None:
@@ -858,8 +847,7 @@ class _ArcFinder:
         self.paths = paths
         part, limits = paths.part, paths.limits
         count = len(paths.states)
-        alpha = part.edge_normal_angles
-        corners = np.mod(math.pi - np.mod(alpha - np.roll(alpha, 1), 2 * math.pi), 2 * math.pi)
+        corners = np.mod(math.pi - part.vertex_turns, 2 * math.pi)
         per_state = [np.concatenate([limit, support_switch_openings(part, state)]) for state, limit in
                      zip(paths.states, states_palm_limit_openings(part, paths.states, limits.palm_length))]
         self.phi_events = np.concatenate([[limits.phi_min, limits.phi_max], corners, *per_state])
@@ -875,7 +863,7 @@ class _ArcFinder:
         paths, samples = self.paths, self.samples
         every = np.arange(len(paths.paths))
         counts = np.maximum(ARC_MIN_SAMPLES, np.ceil((paths.high - paths.low) / ARC_SAMPLE_SPACING).astype(int) + 1)
-        samples.add(*_grids(every, paths.low, paths.high, counts))
+        samples.add(*concatenated_grids(every, paths.low, paths.high, counts))
         for number in range(EVENT_PASSES):
             active = self._update_reach(first=number == 0)
             if active.size == 0:
@@ -940,7 +928,7 @@ class _ArcFinder:
         # and where a kink in reach becomes or stops being a minimum of U.
         counts = np.maximum(17, np.ceil((paths.high[active] - paths.low[active]) / EVENT_SAMPLE_SPACING)
                             .astype(int) + 1)
-        path, u = _grids(active, paths.low[active], paths.high[active], counts)
+        path, u = concatenated_grids(active, paths.low[active], paths.high[active], counts)
         # The kink slopes jump at the phi events (kinks swap order there): the grid is cut at each, EVENT_PROBE
         # either side, so that a slope crossing zero next to a jump is bracketed on its own side of it (a
         # cell holding both would show no sign change); the cell across the jump is not searched.
@@ -1112,16 +1100,6 @@ def _mask(count: int, rows: NDArray[np.intp]) -> NDArray[np.bool_]:
 def _concatenated_ranges(start: NDArray[np.intp], count: NDArray[np.intp]) -> NDArray[np.intp]:
     """``np.arange(start[k], start[k] + count[k])`` for every k, concatenated (one vectorised expression)."""
     return np.repeat(start - np.cumsum(count) + count, count) + np.arange(count.sum())
-
-
-def _grids(path: NDArray[np.intp], low: NDArray, high: NDArray, counts: NDArray) -> tuple[NDArray, NDArray]:
-    """``np.linspace(low[k], high[k], counts[k])`` for every k, concatenated, with the path of each point."""
-    rows = np.repeat(np.arange(len(path)), counts)
-    step = np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)
-    u = low[rows] + step * ((high - low) / (counts - 1))[rows]
-    last = np.cumsum(counts) - 1
-    u[last] = high
-    return path[rows], u
 
 
 #: Kinks beyond a fall's target whose U is computed at first (twice as many where U still rises there, and so on).

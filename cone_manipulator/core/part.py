@@ -83,6 +83,12 @@ class Part:
         """Outward normal angles of the hull edges, part frame, in (-pi, pi]."""
         return np.array([e.normal_angle for e in self.edges])
 
+    @cached_property
+    def vertex_turns(self) -> NDArray[np.float64]:
+        """Exterior angle at each hull vertex i (from edge i-1's normal to edge i's), rad in (0, pi); computed once."""
+        alpha = self.edge_normal_angles
+        return np.mod(alpha - np.roll(alpha, 1), 2.0 * math.pi)
+
     @property
     def vertex_count(self) -> int:
         """Number of hull vertices (= number of hull edges)."""

@@ -679,6 +679,19 @@ class _Segment:
     end_kinds: tuple[BoundaryKind | None, BoundaryKind | None]
 
 
+def concatenated_grids(owner: NDArray[np.intp], low: NDArray, high: NDArray,
+                       counts: NDArray[np.intp]) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+    """``np.linspace(low[k], high[k], counts[k])`` for every k, concatenated, with the owner of each point.
+
+    One vectorised expression for many grids (the shadows' corner search, the graph's boundary paths).
+    """
+    rows = np.repeat(np.arange(len(owner)), counts)
+    step = np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)
+    values = low[rows] + step * ((high - low) / (counts - 1))[rows]
+    values[np.cumsum(counts) - 1] = high
+    return owner[rows], values
+
+
 _GAP, _LOWER_SWITCH, _UPPER_SWITCH = 0, 1, 2
 
 
@@ -695,10 +708,7 @@ def _find_corners(envelope: _Envelope, segments: list[_Segment]) -> list[tuple[l
     counts = np.maximum(MIN_SAMPLES, np.ceil((end - start) / SAMPLE_SPACING).astype(int) + 1)
     inset = np.minimum(SPAN_INSET, 0.25 * (end - start))
     low, high = start + inset, end - inset
-    where = np.repeat(np.arange(len(segments)), counts)
-    steps = np.arange(len(where)) - np.repeat(np.cumsum(counts) - counts, counts)
-    phi = steps * ((high - low) / (counts - 1))[where] + low[where]
-    phi[np.cumsum(counts) - 1] = high
+    where, phi = concatenated_grids(np.arange(len(segments)), low, high, counts)
     owner_of_segment = np.array([seg.owner for seg in segments])
     lower, upper = envelope.candidates(phi, owner_of_segment[where])
     gap = upper.min(0) - lower.max(0)
