@@ -388,6 +388,32 @@ def test_cached_planner_plans_quickly_only_kinds_it_planned_quickly_and_only_whe
     assert cached.plan_if_quick(moved) is None          # the kind's latest plan took longer
 
 
+def test_only_plan_only_requests_of_a_quick_kind_are_answered_on_the_executors_thread():
+    """The node's dispatch (a node of this process, not spun): ``_serve(quick_only=True)`` is what the executor's
+    thread answers itself; None hands the request to a worker."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = planner_node.ConePlannerNode(f"planner_dispatch_test_{os.getpid()}", context=context)
+    try:
+        def quick(request: Reorient.Request) -> Reorient.Response | None:
+            return node._serve(request, Reorient.Response(), False, quick_only=True)
+
+        request = reorient_request()
+        assert quick(request) is None                       # no planner for the part yet: a graph to build
+        first = node._serve(request, Reorient.Response(), False)     # as a worker plans it
+        assert first.success, first.message
+        assert quick(request) is first                      # the remembered answer
+        # The kind's first plans (crossings, memos) take longer than QUICK_PLAN_TIME; from a moved start it plans in
+        # milliseconds, and from then on its new requests are planned on the executor's thread.
+        assert_planned_from(moved := moved_start(first, 1e-4), node._serve(moved, Reorient.Response(), False))
+        moved = moved_start(first, 2e-4)
+        assert_planned_from(moved, quick(moved))
+        assert quick(reorient_request(goal=2)) is None      # a kind not planned yet
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
 def test_action_without_driver_times_out(client):
     assert client.action.wait_for_server(timeout_sec=START_TIMEOUT)
     goal = ReorientPart.Goal()

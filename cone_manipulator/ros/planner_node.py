@@ -292,22 +292,23 @@ class CachedPlanner:
         if not self._lock.acquire(blocking=False):
             return None
         try:
-            took = self._plan_times.get(_kind(request))
+            kind = _kind(request)
+            took = self._plan_times.get(kind)
             if self.planner.settings.simulation_trials or took is None or took > QUICK_PLAN_TIME:
                 return None
-            return self._plan(request)
+            return self._plan(request, kind)
         finally:
             self._lock.release()
 
-    def _plan(self, request: PlanRequest) -> Plan:
-        """Plan (the lock held) and remember how long it took.
+    def _plan(self, request: PlanRequest, kind: PlanRequest | None = None) -> Plan:
+        """Plan (the lock held) and remember how long it took, for the request's ``kind`` (:func:`_kind`).
 
         The thread's CPU time, which waits for the GIL or the CPU (other planning threads, a loaded
         machine) do not lengthen.
         """
         began = time.thread_time()
         plan = self.planner.plan(request)
-        kind = _kind(request)
+        kind = _kind(request) if kind is None else kind
         self._plan_times[kind] = time.thread_time() - began
         self._plan_times.move_to_end(kind)
         while len(self._plan_times) > PLAN_TIMES_SIZE:

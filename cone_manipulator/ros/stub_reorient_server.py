@@ -98,11 +98,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 publisher.publish(example_object_state(node.get_clock().now().to_msg()))
 
             node.create_timer(1.0 / args.rate, publish)
-        print("READY", flush=True)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        process.spin_until(executor, stop)
-        executor.shutdown()
+        print("READY", flush=True)
+        try:
+            process.spin_until(executor, stop)
+        finally:
+            executor.shutdown()
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
