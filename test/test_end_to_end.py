@@ -29,6 +29,7 @@ from cone_manipulator_msgs.msg import ObjectState
 from cone_manipulator_msgs.srv import Reorient, ResetSimulation
 from rcl_interfaces.srv import SetParameters
 from rclpy.action import ActionClient
+from rclpy.action.client import ClientGoalHandle
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -57,6 +58,11 @@ THETA_TOLERANCE = 0.01
 REST_TIME = 0.5
 #: The part is where ~/reset placed it when its theta is this close to the flush theta, rad.
 PLACED_TOLERANCE = 0.02
+#: The palms move when a joint speed exceeds this, rad/s.
+MOVING_SPEED = 1e-3
+#: Joint states this long (by their stamps) without motion: the palms are held, not pausing in the plan (its holds
+#: last the planner's settle time, 0.8 s), s.
+HELD_TIME = 2.0
 
 
 @dataclass(frozen=True)
@@ -84,6 +90,18 @@ CASES = {
 }
 def stamp_seconds(msg) -> float:
     return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+def _describe_estimates(model: list[ObjectState]) -> str:
+    """The estimates as runs of one state: "state from-to (count)", for the assertions' messages."""
+    runs: list[list] = []
+    for msg in model:
+        state = str(object_state_from_msg(msg)) if msg.has_rest_state else f"none (lost={msg.lost})"
+        if runs and runs[-1][0] == state:
+            runs[-1][2:] = [stamp_seconds(msg), runs[-1][3] + 1]
+        else:
+            runs.append([state, stamp_seconds(msg), stamp_seconds(msg), 1])
+    return "; ".join(f"{state} {first:.2f}-{last:.2f} s ({count})" for state, first, last, count in runs)
 
 
 class Client:
@@ -128,13 +146,44 @@ class Client:
         rclpy.try_shutdown(context=self.context)
 
     @staticmethod
-    def wait(future, what: str, timeout: float = ANSWER_TIMEOUT):
+    def wait_until(condition, what: str, timeout: float = ANSWER_TIMEOUT):
+        """Poll ``condition()`` until it is truthy (returned), failing the test after ``timeout`` s."""
         deadline = time.monotonic() + timeout
-        while not future.done():
+        while not (value := condition()):
             if time.monotonic() > deadline:
                 pytest.fail(f"no {what} within {timeout} s")
             time.sleep(0.01)
+        return value
+
+    def wait(self, future, what: str, timeout: float = ANSWER_TIMEOUT):
+        self.wait_until(future.done, what, timeout)
         return future.result()
+
+    def on_spin_thread(self, function, *args):
+        """``function(*args)`` run by the spinning thread: the action client's requests must be sent there.
+
+        rclpy's ActionClient registers a request only after sending it: an answer the spinning thread takes
+        meanwhile is dropped ("Ignoring unexpected goal response"), its future never done (ros2/rclpy#1123).
+        """
+        return self.wait(self.executor.create_task(function, *args), f"call of {function.__name__}")
+
+    def send_goal(self, goal: ReorientPart.Goal, feedback: list) -> ClientGoalHandle:
+        future = self.on_spin_thread(self.action.send_goal_async, goal, lambda f: feedback.append(f.feedback))
+        return self.wait(future, "goal acceptance")
+
+    def result(self, handle) -> ReorientPart.Result:
+        return self.wait(self.on_spin_thread(handle.get_result_async), "action result").result
+
+    def held_joints(self) -> tuple[float, ...] | None:
+        """The latest joint positions if the joint states of the last HELD_TIME (by stamps) all have them."""
+        with self.lock:
+            latest = self.joint_states[-1] if self.joint_states else None
+            for msg in reversed(self.joint_states):
+                if np.abs(np.subtract(msg.position, latest.position)).max() > 1e-6:
+                    return None
+                if stamp_seconds(latest) - stamp_seconds(msg) >= HELD_TIME:
+                    return tuple(latest.position)
+        return None
 
     def call(self, client, request, timeout: float = ANSWER_TIMEOUT):
         return self.wait(client.call_async(request), f"answer of {client.srv_name}", timeout)
@@ -143,10 +192,6 @@ class Client:
         request = SetParameters.Request(parameters=[Parameter("real_time_factor", value=float(value))
                                                     .to_parameter_msg()])
         assert self.call(self.driver_parameters, request).results[0].successful
-
-    def latest_simulation(self) -> ObjectState | None:
-        with self.lock:
-            return self.simulation[-1] if self.simulation else None
 
     def place(self, case: Case, friction: float = FRICTION) -> None:
         """Reset the simulated part into the case's start (with ``friction``) and wait until it rests there."""
@@ -159,15 +204,19 @@ class Client:
         response = self.call(self.reset, request)
         assert response.success, response.message
         theta = float(flush_theta(start.edge_normal_angle, start.palm, phi, beta))
-        deadline = time.monotonic() + 20.0
-        while time.monotonic() < deadline:
-            msg = self.latest_simulation()
+
+        def placed() -> bool:
+            # The joint states too: each topic of this process lags on its own (on a loaded machine, seconds at
+            # real_time_factor 0), the tests read the palms' latest joint state.
+            with self.lock:
+                msg = self.simulation[-1] if self.simulation else None
+                joints = self.joint_states[-1] if self.joint_states else None
             state = object_state_from_msg(msg) if msg is not None and msg.at_rest else None
-            if state is not None and start.matches(state.edge_normal_angle, state.palm) and \
-                    abs(angle_difference(msg.theta, theta)) < PLACED_TOLERANCE:
-                return
-            time.sleep(0.02)
-        pytest.fail(f"the part did not come to rest in {start} after the reset; last: {self.latest_simulation()}")
+            return state is not None and start.matches(state.edge_normal_angle, state.palm) and \
+                abs(angle_difference(msg.theta, theta)) < PLACED_TOLERANCE and joints is not None and \
+                stamp_seconds(joints) >= stamp_seconds(msg)
+
+        self.wait_until(placed, f"rest in {start} after the reset", 20.0)
 
     def request(self, case: Case, execute: bool) -> Reorient.Request:
         return plan_request_to_msg(case.request(), part_to_msg(PARTS[case.part]), execute=execute)
@@ -219,7 +268,7 @@ def test_execute_reorients_the_simulated_part_to_the_goal(client, name):
 
 def test_both_object_state_topics_publish_and_model_and_simulation_agree_at_rest(client):
     case = CASES["pentagon"]
-    _, goal = case.states()
+    start, goal = case.states()
     # Frictionless, as the model: with friction the part may rest for a while past a frictionless boundary
     # before it falls, and there the two rightly differ.
     client.place(case, friction=0.0)
@@ -227,57 +276,78 @@ def test_both_object_state_topics_publish_and_model_and_simulation_agree_at_rest
         begin = len(client.simulation), len(client.model), len(client.joint_states)
     response = client.call(client.reorient, client.request(case, execute=True))
     assert response.success, response.message
-    # A few more states at rest after the end: both topics past it by twice the rest time (on a loaded machine the
-    # driver's faster stream can arrive seconds late).
-    after = stamp_seconds(response.observed_final_state) + 2.0 * REST_TIME
-    deadline = time.monotonic() + 20.0
+    end = response.observed_final_state
 
-    def past_the_end() -> bool:
+    def received() -> tuple:
+        """The execution's simulated states and estimates received so far, where the palms began to move."""
         with client.lock:
-            return all(topic and stamp_seconds(topic[-1]) >= after for topic in (client.simulation, client.model))
+            simulation, model = client.simulation[begin[0]:], client.model[begin[1]:]
+            joints = client.joint_states[begin[2]:]
+        positions = np.array([m.position for m in joints]).reshape(-1, 2)
+        moving = np.flatnonzero(np.abs(positions - positions[0]).max(axis=1) > 1e-4) if joints else []
+        # This process may miss joint states (the driver's publisher keeps the last 10; at real_time_factor 0 on a
+        # loaded machine it outruns this process): the palms moved after the last joint state received at rest.
+        motion_start = stamp_seconds(joints[moving[0] - 1]) if len(moving) else None
+        return simulation, model, motion_start
 
-    while not past_the_end():
-        assert time.monotonic() < deadline, "no object states after the end"
+    def paired(simulation: list, model: list, motion_start: float) -> list:
+        """Pairs (simulated, estimate) at the same stamp where the part is at rest and the model held its state."""
+        # The simulation calls the part at rest after REST_TIME without motion and still does at the instant the
+        # palms cross a boundary (the fall starts from rest): the model too must have held its state that long.
+        by_stamp = {stamp_seconds(m): m for m in simulation
+                    if m.at_rest and object_state_from_msg(m) is not None and stamp_seconds(m) >= motion_start}
+        settled, since, previous = [], -math.inf, None
+        for m in model:
+            state = object_state_from_msg(m) if m.has_rest_state else None
+            since = stamp_seconds(m) if state != previous else since
+            previous = state
+            if state is not None and stamp_seconds(m) - since >= REST_TIME:
+                settled.append(m)
+        return [(by_stamp[stamp_seconds(m)], m) for m in settled if stamp_seconds(m) in by_stamp]
+
+    def this_execution(model: list, motion_start: float) -> list:
+        """The estimates from the first in the start state once the palms move (before, the estimate may still be
+        the last execution's: the model knows nothing of resets)."""
+        first = next((k for k, m in enumerate(model) if stamp_seconds(m) >= motion_start and m.has_rest_state
+                      and start.matches(object_state_from_msg(m).edge_normal_angle, start.palm)), len(model))
+        return model[first:]
+
+    def pair_after_the_end() -> bool:
+        # Both streams miss states on a loaded machine (see received): wait for a pair of states at rest after
+        # the end, at rest the streams go on.
+        simulation, model, motion_start = received()
+        return motion_start is not None and any(
+            stamp_seconds(sim) >= stamp_seconds(end)
+            for sim, _ in paired(simulation, this_execution(model, motion_start), motion_start))
+
+    deadline = time.monotonic() + 20.0
+    while not pair_after_the_end() and time.monotonic() < deadline:
         time.sleep(0.1)
-    with client.lock:
-        simulation, model = client.simulation[begin[0]:], client.model[begin[1]:]
-        joints = client.joint_states[begin[2]:]
+    simulation, model, motion_start = received()
     assert simulation and all(m.source == ObjectState.SOURCE_SIMULATION for m in simulation)
     assert model and all(m.source == ObjectState.SOURCE_MODEL for m in model)
     assert all(m.header.frame_id == "world" for m in simulation + model)
+    assert motion_start is not None, "the palms never moved"
+    history = _describe_estimates(model)
+    model = this_execution(model, motion_start)
+    assert model, f"the estimate never showed the start state {start} after {motion_start}: {history}"
     # The estimate is stamped with the joint states it follows, the driver's states with the same stamps:
-    # pair them, wherever the simulated part is at rest in a rest state, during the execution and after it
-    # (before the palms move the estimate may still be the last execution's: the model knows nothing of resets).
-    positions = np.array([m.position for m in joints])
-    moving = np.flatnonzero(np.abs(positions - positions[0]).max(axis=1) > 1e-4)
-    assert moving.size, "the palms never moved"
-    motion_start = stamp_seconds(joints[moving[0]])
-    # The simulation calls the part at rest after REST_TIME without motion and still does at the instant the
-    # palms cross a boundary (the fall starts from rest): the model too must have held its state that long.
-    by_stamp = {stamp_seconds(m): m for m in simulation
-                if m.at_rest and object_state_from_msg(m) is not None and stamp_seconds(m) >= motion_start}
-    settled, since, previous = [], -math.inf, None
-    for m in model:
-        state = object_state_from_msg(m) if m.has_rest_state else None
-        since = stamp_seconds(m) if state != previous else since
-        previous = state
-        if state is not None and stamp_seconds(m) - since >= REST_TIME:
-            settled.append(m)
-    pairs = [(by_stamp[stamp_seconds(m)], m) for m in settled if stamp_seconds(m) in by_stamp]
-    end = response.observed_final_state
-    assert any(stamp_seconds(sim) >= stamp_seconds(end) for sim, _ in pairs), "no pair at rest after the end"
+    # pair them, wherever the simulated part is at rest in a rest state, during the execution and after it.
+    pairs = paired(simulation, model, motion_start)
+    assert any(stamp_seconds(sim) >= stamp_seconds(end) for sim, _ in pairs), f"no pair at rest after the end: " \
+        f"{history}"
     for sim, estimate in pairs:
         simulated, modelled = object_state_from_msg(sim), object_state_from_msg(estimate)
-        assert modelled.matches(simulated.edge_normal_angle, simulated.palm), (sim, estimate)
+        assert modelled.matches(simulated.edge_normal_angle, simulated.palm), (sim, estimate, history)
         assert abs(angle_difference(sim.theta, estimate.theta)) < THETA_TOLERANCE, (sim.theta, estimate.theta)
     assert goal.matches(object_state_from_msg(pairs[-1][1]).edge_normal_angle, goal.palm)
     # While the palms move, the estimate goes through the plan's states, in order.
-    tracked = [object_state_from_msg(m) for m in model if m.has_rest_state and stamp_seconds(m) >= motion_start]
+    tracked = [object_state_from_msg(m) for m in model if m.has_rest_state]
     visited = [state for k, state in enumerate(tracked) if k == 0 or state != tracked[k - 1]]
     planned = [response.steps[0].from_state] + [s.to_state for s in response.steps]
     planned = [(p.edge_index, p.palm) for k, p in enumerate(planned)
                if k == 0 or (p.edge_index, p.palm) != (planned[k - 1].edge_index, planned[k - 1].palm)]
-    assert [(v.edge_index, int(v.palm)) for v in visited] == planned
+    assert [(v.edge_index, int(v.palm)) for v in visited] == planned, history
 
 
 def test_action_reports_feedback_for_every_step_and_its_cancel_holds_the_palms(client):
@@ -288,11 +358,12 @@ def test_action_reports_feedback_for_every_step_and_its_cancel_holds_the_palms(c
 
     client.place(case)
     feedback: list[ReorientPart.Feedback] = []
-    handle = client.wait(client.action.send_goal_async(goal, feedback_callback=lambda f: feedback.append(f.feedback)),
-                         "goal acceptance")
+    handle = client.send_goal(goal, feedback)
     assert handle.accepted
-    result = client.wait(handle.get_result_async(), "action result").result
+    result = client.result(handle)
     assert result.success, result.message
+    # The feedback has a topic of its own: the last of it may come after the result.
+    client.wait_until(lambda: len(feedback) >= len(result.steps), "feedback of every step")
     assert [f.step_index for f in feedback] == list(range(len(result.steps)))
     assert all(f.step_count == len(result.steps) for f in feedback)
     assert feedback[-1].predicted_state.edge_index == result.predicted_final_state.edge_index
@@ -301,27 +372,22 @@ def test_action_reports_feedback_for_every_step_and_its_cancel_holds_the_palms(c
     try:
         client.place(case)
         feedback.clear()
-        handle = client.wait(client.action.send_goal_async(
-            goal, feedback_callback=lambda f: feedback.append(f.feedback)), "goal acceptance")
-        deadline = time.monotonic() + 30.0
-        while not feedback or feedback[-1].step_index < 1:    # the second step has begun: the palms move
-            assert time.monotonic() < deadline, "no feedback of the second step"
-            time.sleep(0.01)
-        with client.lock:
-            before = np.array(client.joint_states[-1].position)
-        time.sleep(0.2)
-        with client.lock:
-            assert np.abs(np.array(client.joint_states[-1].position) - before).max() > 1e-3, "palms not moving"
-        client.wait(handle.cancel_goal_async(), "cancel answer")
-        result = client.wait(handle.get_result_async(), "action result").result
+        handle = client.send_goal(goal, feedback)
+
+        def moving_in_second_step() -> bool:   # a step may start with the palms held (a settle time)
+            with client.lock:
+                speed = np.abs(client.joint_states[-1].velocity).max()
+            return bool(feedback) and feedback[-1].step_index >= 1 and speed > MOVING_SPEED
+
+        client.wait_until(moving_in_second_step, "motion of the palms in the second step", 30.0)
+        client.wait(client.on_spin_thread(handle.cancel_goal_async), "cancel answer")
+        result = client.result(handle)
         assert (result.success, result.error_code) == (False, ReorientPart.Result.CANCELED), result.message
-        time.sleep(0.6)
+        # Held: joint states longer than any hold of the plan without motion, short of the trajectory's end.
+        held = client.wait_until(client.held_joints, "palms held (they still move)", 30.0)
         with client.lock:
-            held = np.array(client.joint_states[-1].position)
-        time.sleep(0.6)
-        with client.lock:
-            assert np.allclose(client.joint_states[-1].position, held, atol=1e-6), "the palms still move"
-        assert np.abs(held - np.array(result.trajectory.points[-1].positions)).max() > 0.05  # stopped on the way
+            latest = f"latest joint state {client.joint_states[-1]}, object state {client.simulation[-1]}"
+        assert np.abs(np.array(held) - np.array(result.trajectory.points[-1].positions)).max() > 0.05, latest
     finally:
         client.set_real_time_factor(0.0)
 
