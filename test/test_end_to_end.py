@@ -268,7 +268,7 @@ def test_execute_reorients_the_simulated_part_to_the_goal(client, name):
 
 def test_both_object_state_topics_publish_and_model_and_simulation_agree_at_rest(client):
     case = CASES["pentagon"]
-    start, goal = case.states()
+    _, goal = case.states()
     # Frictionless, as the model: with friction the part may rest for a while past a frictionless boundary
     # before it falls, and there the two rightly differ.
     client.place(case, friction=0.0)
@@ -278,19 +278,20 @@ def test_both_object_state_topics_publish_and_model_and_simulation_agree_at_rest
     assert response.success, response.message
     end = response.observed_final_state
 
-    def received() -> tuple:
-        """The execution's simulated states and estimates received so far, where the palms began to move."""
-        with client.lock:
-            simulation, model = client.simulation[begin[0]:], client.model[begin[1]:]
-            joints = client.joint_states[begin[2]:]
-        positions = np.array([m.position for m in joints]).reshape(-1, 2)
-        moving = np.flatnonzero(np.abs(positions - positions[0]).max(axis=1) > 1e-4) if joints else []
-        # This process may miss joint states (the driver's publisher keeps the last 10; at real_time_factor 0 on a
-        # loaded machine it outruns this process): the palms moved after the last joint state received at rest.
-        motion_start = stamp_seconds(joints[moving[0] - 1]) if len(moving) else None
-        return simulation, model, motion_start
+    # The trajectory reached the driver at least its duration before the end: estimates stamped from then on follow
+    # the joints that came after this execution's start, i.e. this execution's model (before, the estimate may still
+    # be the last execution's: the model knows nothing of resets). Not the joint states of this process: on a loaded
+    # machine its streams miss states (the driver's publishers keep the last 10; at real_time_factor 0 the driver
+    # outruns this process) and lag by seconds.
+    duration = response.trajectory.points[-1].time_from_start
+    motion_start = stamp_seconds(end) - duration.sec - 1e-9 * duration.nanosec
 
-    def paired(simulation: list, model: list, motion_start: float) -> list:
+    def received() -> tuple:
+        """The execution's simulated states and estimates received so far."""
+        with client.lock:
+            return client.simulation[begin[0]:], client.model[begin[1]:]
+
+    def paired(simulation: list, model: list) -> list:
         """Pairs (simulated, estimate) at the same stamp where the part is at rest and the model held its state."""
         # The simulation calls the part at rest after REST_TIME without motion and still does at the instant the
         # palms cross a boundary (the fall starts from rest): the model too must have held its state that long.
@@ -305,35 +306,27 @@ def test_both_object_state_topics_publish_and_model_and_simulation_agree_at_rest
                 settled.append(m)
         return [(by_stamp[stamp_seconds(m)], m) for m in settled if stamp_seconds(m) in by_stamp]
 
-    def this_execution(model: list, motion_start: float) -> list:
-        """The estimates from the first in the start state once the palms move (before, the estimate may still be
-        the last execution's: the model knows nothing of resets)."""
-        first = next((k for k, m in enumerate(model) if stamp_seconds(m) >= motion_start and m.has_rest_state
-                      and start.matches(object_state_from_msg(m).edge_normal_angle, start.palm)), len(model))
-        return model[first:]
+    def this_execution(model: list) -> list:
+        return [m for m in model if stamp_seconds(m) >= motion_start]
 
     def pair_after_the_end() -> bool:
         # Both streams miss states on a loaded machine (see received): wait for a pair of states at rest after
         # the end, at rest the streams go on.
-        simulation, model, motion_start = received()
-        return motion_start is not None and any(
-            stamp_seconds(sim) >= stamp_seconds(end)
-            for sim, _ in paired(simulation, this_execution(model, motion_start), motion_start))
+        simulation, model = received()
+        return any(stamp_seconds(sim) >= stamp_seconds(end) for sim, _ in paired(simulation, this_execution(model)))
 
     deadline = time.monotonic() + 20.0
     while not pair_after_the_end() and time.monotonic() < deadline:
         time.sleep(0.1)
-    simulation, model, motion_start = received()
+    simulation, model = received()
     assert simulation and all(m.source == ObjectState.SOURCE_SIMULATION for m in simulation)
     assert model and all(m.source == ObjectState.SOURCE_MODEL for m in model)
     assert all(m.header.frame_id == "world" for m in simulation + model)
-    assert motion_start is not None, "the palms never moved"
     history = _describe_estimates(model)
-    model = this_execution(model, motion_start)
-    assert model, f"the estimate never showed the start state {start} after {motion_start}: {history}"
+    model = this_execution(model)
     # The estimate is stamped with the joint states it follows, the driver's states with the same stamps:
     # pair them, wherever the simulated part is at rest in a rest state, during the execution and after it.
-    pairs = paired(simulation, model, motion_start)
+    pairs = paired(simulation, model)
     assert any(stamp_seconds(sim) >= stamp_seconds(end) for sim, _ in pairs), f"no pair at rest after the end: " \
         f"{history}"
     for sim, estimate in pairs:
