@@ -273,7 +273,7 @@ def test_both_object_state_topics_publish_and_model_and_simulation_agree_at_rest
     # before it falls, and there the two rightly differ.
     client.place(case, friction=0.0)
     with client.lock:
-        begin = len(client.simulation), len(client.model), len(client.joint_states)
+        begin = len(client.simulation), len(client.model)
     response = client.call(client.reorient, client.request(case, execute=True))
     assert response.success, response.message
     end = response.observed_final_state
