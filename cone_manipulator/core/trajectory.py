@@ -226,23 +226,25 @@ class _Profile:
     least :data:`MIN_TIME_STEP`.
     """
 
-    start: NDArray[np.float64]
-    direction: NDArray[np.float64]
+    start: tuple[float, float]
+    direction: tuple[float, float]     # unit
     length: float
     peak_speed: float
     acceleration: float
     cruise_time: float
 
     @classmethod
-    def fastest(cls, start: NDArray[np.float64], end: NDArray[np.float64],
-                max_velocity: NDArray[np.float64], max_acceleration: NDArray[np.float64]) -> "_Profile":
-        """The minimum-time straight profile from ``start`` to ``end`` within per-joint limits."""
-        displacement = end - start
-        length = float(np.linalg.norm(displacement))
-        direction = displacement / length
-        with np.errstate(divide="ignore", over="ignore"):
-            speed_limit = float(np.min(max_velocity / np.abs(direction)))
-            acceleration = float(np.min(max_acceleration / np.abs(direction)))
+    def fastest(cls, start: tuple[float, float], end: tuple[float, float],
+                max_velocity: Sequence[float], max_acceleration: Sequence[float]) -> "_Profile":
+        """The minimum-time straight profile from ``start`` to ``end`` within per-joint limits.
+
+        Scalar arithmetic (two joints): numpy's per-call overhead would dominate a plan's timing.
+        """
+        dx, dy = end[0] - start[0], end[1] - start[1]
+        length = math.sqrt(dx * dx + dy * dy)
+        direction = (dx / length, dy / length)
+        speed_limit = min(limit / abs(u) if u else math.inf for limit, u in zip(max_velocity, direction))
+        acceleration = min(limit / abs(u) if u else math.inf for limit, u in zip(max_acceleration, direction))
         peak_speed = min(speed_limit, math.sqrt(acceleration * length))
         cruise_time = (length - peak_speed * peak_speed / acceleration) / peak_speed
         if cruise_time < MIN_TIME_STEP:
@@ -250,6 +252,14 @@ class _Profile:
             # at the peak speed, at most the same acceleration and at most MIN_TIME_STEP slower.
             acceleration, cruise_time = min(acceleration, peak_speed * peak_speed / length), 0.0
         return cls(start, direction, length, peak_speed, acceleration, cruise_time)
+
+    def point_at(self, distance: float) -> tuple[float, float]:
+        """The joints where the path parameter is ``distance``."""
+        return self.start[0] + self.direction[0] * distance, self.start[1] + self.direction[1] * distance
+
+    def along(self, value: float) -> tuple[float, float]:
+        """``value`` (a speed or acceleration along the path) per joint."""
+        return self.direction[0] * value, self.direction[1] * value
 
     @property
     def ramp_time(self) -> float:
@@ -303,7 +313,7 @@ def _holds_per_waypoint(holds: Sequence[float] | Mapping[int, float] | None, cou
     return per_waypoint
 
 
-def _stop_indices(waypoints: NDArray[np.float64], holds: NDArray[np.float64], merge_collinear: bool,
+def _stop_indices(waypoints: Sequence[tuple[float, float]], holds: Sequence[float], merge_collinear: bool,
                   slow_ends: set[int]) -> list[int]:
     """Indices of the waypoints at which the trajectory comes to rest (always the first and the last).
 
@@ -312,18 +322,21 @@ def _stop_indices(waypoints: NDArray[np.float64], holds: NDArray[np.float64], me
     count = len(waypoints)
     if not merge_collinear:
         return list(range(count))
-    displacements = np.diff(waypoints, axis=0)
-    lengths = np.linalg.norm(displacements, axis=1)
-    moving = np.flatnonzero(lengths > ZERO_LENGTH_TOLERANCE)
-    directions = displacements[moving] / lengths[moving, None]
+    # The unit direction of segment k (waypoint k to k + 1), None for a zero-length one.
+    directions: list[tuple[float, float] | None] = []
+    for (x0, y0), (x1, y1) in zip(waypoints[:-1], waypoints[1:]):
+        length = math.sqrt((x1 - x0) ** 2 + (y1 - y0) ** 2)
+        directions.append(((x1 - x0) / length, (y1 - y0) / length) if length > ZERO_LENGTH_TOLERANCE else None)
     stops = [0]
+    incoming = None      # the direction of the last moving segment before waypoint k
     for k in range(1, count - 1):
-        incoming, outgoing = np.searchsorted(moving, k) - 1, np.searchsorted(moving, k)
-        if holds[k] > 0.0 or k in slow_ends or k + 1 in slow_ends or incoming < 0 or outgoing >= len(moving):
+        incoming = directions[k - 1] or incoming
+        outgoing = next((d for d in directions[k:] if d is not None), None)
+        if holds[k] > 0.0 or k in slow_ends or k + 1 in slow_ends or incoming is None or outgoing is None:
             stops.append(k)
             continue
-        u, w = directions[incoming], directions[outgoing]
-        if abs(u[0] * w[1] - u[1] * w[0]) > COLLINEAR_TOLERANCE or np.dot(u, w) <= 0.0:
+        (ux, uy), (wx, wy) = incoming, outgoing
+        if abs(ux * wy - uy * wx) > COLLINEAR_TOLERANCE or ux * wx + uy * wy <= 0.0:
             stops.append(k)
     return stops + [count - 1] if count > 1 else stops
 
@@ -364,56 +377,68 @@ def time_parameterise(
         if not (math.isfinite(speed) and speed > 0.0):
             raise ValueError(f"the speed of slow segment {index} must be positive and finite, got {speed!r}")
 
+    # Scalar arithmetic on (phi, beta) tuples: numpy's per-call overhead would dominate (a plan has ~10 segments).
+    path = [tuple(point) for point in points.tolist()]
+    holds_list, v_list, a_list = hold_times.tolist(), v_max.tolist(), a_max.tolist()
     knot_times: list[float] = []
-    knot_states: list[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]] = []
-    waypoint_times = np.zeros(len(points))
-    rest = np.zeros(_JOINT_COUNT)
-    clock, here = 0.0, points[0]
+    knot_states: list[tuple[tuple[float, float], tuple[float, float], tuple[float, float]]] = []
+    waypoint_times = [0.0] * len(path)
+    rest = (0.0, 0.0)
+    clock, here = 0.0, path[0]
 
     def hold(index: int) -> None:
         nonlocal clock
-        if hold_times[index] >= MIN_TIME_STEP:
+        if holds_list[index] >= MIN_TIME_STEP:
             knot_times.append(clock)
             knot_states.append((here, rest, rest))
-            clock += float(hold_times[index])
+            clock += holds_list[index]
 
-    stops = _stop_indices(points, hold_times, merge_collinear, set(slow))
+    stops = _stop_indices(path, holds_list, merge_collinear, set(slow))
     hold(stops[0])
     for first, last in zip(stops[:-1], stops[1:]):
-        if np.linalg.norm(points[last] - here) > ZERO_LENGTH_TOLERANCE:
-            speed_limit = np.minimum(v_max, slow[last]) if last in slow else v_max
-            profile = _Profile.fastest(here, points[last], speed_limit, a_max)
+        if math.dist(path[last], here) > ZERO_LENGTH_TOLERANCE:
+            speed_limit = [min(v, slow[last]) for v in v_list] if last in slow else v_list
+            profile = _Profile.fastest(here, path[last], speed_limit, a_list)
             for start_time, distance, speed, acceleration in profile.phases():
                 knot_times.append(clock + start_time)
-                knot_states.append((profile.start + profile.direction * distance, profile.direction * speed,
-                                    profile.direction * acceleration))
+                knot_states.append((profile.point_at(distance), profile.along(speed), profile.along(acceleration)))
+            (sx, sy), (ux, uy) = profile.start, profile.direction
             for k in range(first + 1, last):
-                distance = float(np.clip(np.dot(points[k] - profile.start, profile.direction), 0.0, profile.length))
+                distance = min(max((path[k][0] - sx) * ux + (path[k][1] - sy) * uy, 0.0), profile.length)
                 waypoint_times[k] = clock + profile.time_at(distance)
-            clock, here = clock + profile.duration, points[last]
+            clock, here = clock + profile.duration, path[last]
         else:
-            waypoint_times[first + 1:last] = clock
+            waypoint_times[first + 1:last] = [clock] * (last - first - 1)
         waypoint_times[last] = clock
         hold(last)
     knot_times.append(clock)
     knot_states.append((here, rest, rest))
-    return _sampled_trajectory(np.array(knot_times), knot_states, waypoint_times, sample_period)
+    return _sampled_trajectory(np.array(knot_times), knot_states, np.array(waypoint_times), sample_period)
 
 
 def _sampled_trajectory(
     knot_times: NDArray[np.float64],
-    knot_states: list[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]],
+    knot_states: list[tuple[tuple[float, float], tuple[float, float], tuple[float, float]]],
     waypoint_times: NDArray[np.float64],
     sample_period: float,
 ) -> JointTrajectory:
-    """Sample the knot profile at every knot, every waypoint time and at most ``sample_period`` apart."""
-    positions, velocities, accelerations = (np.array(column) for column in zip(*knot_states))
+    """Sample the knot profile at every knot, every waypoint time and at most ``sample_period`` apart.
+
+    Every sample lies in a gap between two anchors (knots and waypoint times), so the knot in effect at a
+    sample is the one at its gap's start: looked up once per gap, not per sample (:func:`_evaluate_piecewise`).
+    """
+    positions, velocities, accelerations = (np.array(column, dtype=float) for column in zip(*knot_states))
     extra = waypoint_times[np.min(np.abs(waypoint_times[:, None] - knot_times[None, :]), axis=1) > MIN_TIME_STEP]
     anchors = np.unique(np.concatenate([knot_times, extra]))
     gaps = np.diff(anchors)
     steps = np.maximum(1, np.ceil(gaps / sample_period - 1e-9)).astype(int)
     step_in_gap = np.arange(steps.sum()) - np.repeat(np.cumsum(steps) - steps, steps)
     times = np.append(np.repeat(anchors[:-1], steps) + step_in_gap * np.repeat(gaps / steps, steps), anchors[-1])
-    pos, vel, acc = _evaluate_piecewise(knot_times, positions, velocities, accelerations, times)
-    return JointTrajectory(times=times, positions=pos, velocities=vel, accelerations=acc,
+    gap_knots = np.searchsorted(knot_times, anchors[:-1], side="right") - 1
+    index = np.append(np.repeat(gap_knots, steps), len(knot_times) - 1)
+    tau = (times - knot_times[index])[:, None]
+    acc = accelerations[index]
+    vel = velocities[index]
+    pos = positions[index] + vel * tau + 0.5 * acc * tau**2
+    return JointTrajectory(times=times, positions=pos, velocities=vel + acc * tau, accelerations=acc,
                            waypoint_times=waypoint_times)
