@@ -29,8 +29,8 @@ setup(
     entry_points={
         "console_scripts": [
             "cone-manipulator = cone_manipulator.cli:main",
-            "cone_planner = cone_manipulator.ros.planner_node:main",
-            "cone_driver = cone_manipulator.ros.driver_node:main",
+            "cone_planner = cone_manipulator.ros.process:planner",
+            "cone_driver = cone_manipulator.ros.process:driver",
         ],
     },
 )

@@ -109,6 +109,18 @@ def test_sigterm_stops_both_cleanly(bringup):
     assert not any(running(pid) for pid in pids.values())
 
 
+def test_ctrl_c_while_the_nodes_start_stops_both_cleanly(bringup):
+    # The nodes are still importing rclpy, numpy and the core: the signal must not raise in those imports.
+    pids = started_pids(bringup)
+    time.sleep(0.3)
+    bringup.send_signal(signal.SIGINT)
+    status = wait_exit(bringup)
+    output = process_output(bringup)
+    assert status == 0, output
+    assert "bringup: both nodes stopped" in output and "Traceback" not in output
+    assert not any(running(pid) for pid in pids.values()), output
+
+
 def test_bad_options_are_refused_before_anything_starts():
     result = subprocess.run([sys.executable, "-m", "cone_manipulator.cli", "bringup", "--real-time-factor", "0"],
                             capture_output=True, text=True, timeout=60)

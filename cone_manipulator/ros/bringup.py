@@ -1,8 +1,8 @@
 """``cone-manipulator bringup``: start the planner and the driver together, watch them, stop them together.
 
 What ``ros2 launch`` would do, without launch (not on PyPI): each node runs as
-a subprocess (``python -m cone_manipulator.ros.planner_node`` and
-``... driver_node``) with ``--ros-args --params-file FILE`` and the overrides
+a subprocess (``python -m cone_manipulator.ros.process cone_planner`` and
+``... cone_driver``, which catch Ctrl-C before their imports) with ``--ros-args --params-file FILE`` and the overrides
 of the command line. Their output is copied, line by line and prefixed with
 the node's name, to this terminal and to ``<log dir>/<node>.log``; ROS's own
 log files go to the same folder (``ROS_LOG_DIR``).
@@ -35,10 +35,8 @@ from pathlib import Path
 from typing import IO, Sequence
 
 from cone_manipulator.plan_command import default_params_file
+from cone_manipulator.ros import process
 
-#: The nodes bringup starts: (name, module).
-NODES: tuple[tuple[str, str], ...] = (("cone_planner", "cone_manipulator.ros.planner_node"),
-                                      ("cone_driver", "cone_manipulator.ros.driver_node"))
 #: Values of ``--backend`` (the driver's ``backend`` parameter).
 BACKENDS = ("sim", "ros2_control")
 #: Seconds between two checks of the nodes.
@@ -120,7 +118,8 @@ def node_commands(params: Path, backend: str, sim_time: bool, real_time_factor: 
     if real_time_factor is not None:
         driver += ["-p", f"real_time_factor:={float(real_time_factor)!r}"]
     extra = {"cone_planner": [], "cone_driver": driver}
-    return {name: [sys.executable, "-m", module, *common, *extra[name]] for name, module in NODES}
+    return {name: [sys.executable, "-m", "cone_manipulator.ros.process", name, *common, *extra[name]]
+            for name in process.NODE_MODULES}
 
 
 @dataclass
@@ -224,7 +223,8 @@ class Supervisor:
         for node in self.nodes:
             node.close()
             status = node.process.returncode
-            if status not in (0, None):
+            # Ended by the SIGINT sent: it came before the interpreter could catch it (nothing had started).
+            if status not in (0, None, -signal.SIGINT):
                 problems.append(f"{node.name} exited with status {_describe_status(status)}")
         return problems
 

@@ -1,36 +1,83 @@
-"""A node process's start and stop: rclpy without its signal handlers; SIGINT and SIGTERM end the spin loop.
+"""A node process's start and stop: stop signals caught first, rclpy without its signal handlers.
 
 rclpy's own handlers shut the context down at once, under the executor's running takes and callbacks: a
 subscription's take then fails (seen in the driver as bringup stopped it: pybind11's "Unable to convert call
 argument '0' to Python object" from ``take_message``), or the wait set is built on a context no longer valid.
 So a node process initialises rclpy with :func:`init`, spins with :func:`spin_until` until a signal sets the
 stop event, then ends its own work, destroys its node and shuts rclpy down, in that order.
+
+A node's imports (rclpy, numpy, the core) take a second or more on a loaded machine; a Ctrl-C in that time
+would raise KeyboardInterrupt inside them (a traceback, exit status 1). :func:`run_node` (the console scripts
+``cone_planner`` and ``cone_driver``, and ``python -m cone_manipulator.ros.process NODE``, which bringup runs)
+catches the stop signals before it imports the node's module, and ends with status 0 when one came meanwhile.
+This module imports rclpy only when a node initialises it, so that catching comes first.
 """
 
 from __future__ import annotations
 
+import importlib
 import signal
+import sys
 import threading
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
-import rclpy
-from rclpy.executors import Executor
-from rclpy.signals import SignalHandlerOptions
+if TYPE_CHECKING:
+    from rclpy.executors import Executor
 
 #: How often :func:`spin_until` checks the stop event while nothing arrives, s.
 STOP_POLL_PERIOD = 0.05
+#: The node executables: name -> module with a ``main(argv) -> int``.
+NODE_MODULES: dict[str, str] = {"cone_planner": "cone_manipulator.ros.planner_node",
+                                "cone_driver": "cone_manipulator.ros.driver_node"}
+
+_stop = threading.Event()
+
+
+def catch_stop_signals() -> threading.Event:
+    """Make SIGINT and SIGTERM set this process's stop event (instead of raising or ending it); return the event."""
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: _stop.set())
+    return _stop
 
 
 def init(argv: Sequence[str] | None = None) -> threading.Event:
     """``rclpy.init(argv)`` without rclpy's signal handlers; returns the event that SIGINT and SIGTERM set."""
+    stop = catch_stop_signals()
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
     rclpy.init(args=list(argv) if argv is not None else None, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
     return stop
 
 
 def spin_until(executor: Executor, stop: threading.Event, poll_period: float = STOP_POLL_PERIOD) -> None:
     """Spin ``executor`` until ``stop`` is set or the context is shut down (checked every ``poll_period`` s)."""
+    import rclpy
     while not stop.is_set() and rclpy.ok():
         executor.spin_once(timeout_sec=poll_period)
+
+
+def run_node(name: str, argv: Sequence[str]) -> int:
+    """Run node ``name`` (of :data:`NODE_MODULES`) with command line ``argv``; its exit status.
+
+    The stop signals are caught before the node's module is imported: one that comes meanwhile ends the process
+    with status 0 before the node starts.
+    """
+    stop = catch_stop_signals()
+    main = importlib.import_module(NODE_MODULES[name]).main
+    return 0 if stop.is_set() else main(argv)
+
+
+def planner() -> int:
+    """Console script ``cone_planner``."""
+    return run_node("cone_planner", sys.argv)
+
+
+def driver() -> int:
+    """Console script ``cone_driver``."""
+    return run_node("cone_driver", sys.argv)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) < 2 or sys.argv[1] not in NODE_MODULES:
+        sys.exit(f"usage: python -m cone_manipulator.ros.process {{{','.join(NODE_MODULES)}}} [--ros-args ...]")
+    sys.exit(run_node(sys.argv[1], [sys.argv[0], *sys.argv[2:]]))
