@@ -22,13 +22,17 @@ from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rcl_interfaces.srv import SetParameters
+from rclpy.time import Time
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 
 from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import Palm
 from cone_manipulator.core.graph import build_transition_graph
 from cone_manipulator.core.part import load_parts_library
 from cone_manipulator.core.planner import Planner, PlannerSettings, PlanRequest
+from cone_manipulator.core.trajectory import JointTrajectory
 from cone_manipulator.core.tracker import replay
 from cone_manipulator.ros import planner_node
 from cone_manipulator.ros.conversions import joint_trajectory_from_msg
@@ -475,3 +479,115 @@ def test_end_to_end_cancel_holds_the_palms_with_the_sim_driver(client, driver):
     final = np.array(result.trajectory.points[-1].positions)
     assert np.max(np.abs(held - final)) > 0.05  # stopped on the way, not at the plan's end
 
+
+
+# ---------------------------------------------------------------- the model estimate when joint states are dropped
+
+#: The stand-in driver's joint states during the motion: one every GAP_TIME of its (simulated) time, as a depth-10
+#: queue keeps them for a node whose thread takes one every 100 published at 50 Hz (a loaded machine, a simulation
+#: faster than real time).
+GAP_TIME = 2.0
+#: The stand-in's simulated time step (its joint states at rest come every step) and the wall time per step, s.
+SIM_STEP, WALL_STEP = 0.02, 0.004
+
+
+class StandInDriver:
+    """A node of this process standing in for the driver: /clock, joint states (sparse while the palms move).
+
+    It plays the trajectories it gets exactly (the core's :meth:`JointTrajectory.sample`) on a simulated clock that
+    runs 5 times faster than real time, and rests at ``rest`` before the first one.
+    """
+
+    def __init__(self, context, prefix: str) -> None:
+        self.node = rclpy.create_node(f"stand_in_driver_{os.getpid()}", context=context)
+        self.clock = self.node.create_publisher(Clock, "/clock", 10)
+        self.joint_states = self.node.create_publisher(JointState, f"{prefix}/joint_states", 10)
+        self.node.create_subscription(JointTrajectoryMsg, f"{prefix}/joint_trajectory", self._on_trajectory, 10)
+        self.lock = threading.Lock()
+        self.rest: tuple[float, float] | None = None
+        self.trajectory: tuple[JointTrajectory, float] | None = None     # and the sim time it came at
+        self.sim_time = 100.0
+        self.stopping = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="stand-in driver", daemon=True)
+        self.thread.start()
+
+    def _on_trajectory(self, msg: JointTrajectoryMsg) -> None:
+        with self.lock:
+            self.trajectory = (joint_trajectory_from_msg(msg), self.sim_time)
+
+    def _run(self) -> None:
+        next_kept = 0.0
+        while not self.stopping.is_set():
+            with self.lock:
+                now, rest, playing = self.sim_time, self.rest, self.trajectory
+            stamp = Time(nanoseconds=round(now * 1e9)).to_msg()
+            self.clock.publish(Clock(clock=stamp))
+            position, velocity, publish = rest, (0.0, 0.0), rest is not None
+            if playing is not None:
+                trajectory, start = playing
+                elapsed = now - start
+                position, velocity = (tuple(map(float, v)) for v in trajectory.sample(elapsed)[:2])
+                publish = elapsed > trajectory.duration or elapsed >= next_kept
+                if elapsed >= next_kept:
+                    next_kept += GAP_TIME
+            if publish:
+                msg = JointState(name=["hinge", "tilt"], position=list(position), velocity=list(velocity))
+                msg.header.stamp = stamp
+                self.joint_states.publish(msg)
+            with self.lock:
+                self.sim_time += SIM_STEP
+            time.sleep(WALL_STEP)
+
+    def close(self) -> None:
+        self.stopping.set()
+        self.thread.join(timeout=5.0)
+
+
+def test_execution_without_a_part_sensor_judges_by_the_plan_also_when_joint_states_are_dropped():
+    """The node (in this process, on sim time) executes a plan while the stand-in driver's joint states reach it
+    GAP_TIME apart during the motion: the model follows the plan's path between them, not a chord, so its estimate
+    (the observation, without a driver object state) reaches the goal."""
+    prefix = "/sparse_joints_test"
+    overrides = [Parameter("use_sim_time", value=True), Parameter("joint_states_topic", value=f"{prefix}/joint_states"),
+                 Parameter("driver_trajectory_topic", value=f"{prefix}/joint_trajectory"),
+                 Parameter("driver_object_state_topic", value=f"{prefix}/object_state")]
+    planner_context, client_context = rclpy.Context(), rclpy.Context()
+    rclpy.init(context=planner_context)
+    rclpy.init(context=client_context)
+    name = f"planner_sparse_test_{os.getpid()}"
+    node = planner_node.ConePlannerNode(name, context=planner_context, parameter_overrides=overrides)
+    client = rclpy.create_node(f"sparse_test_client_{os.getpid()}", context=client_context)
+    driver = StandInDriver(client_context, prefix)
+    executors = [SingleThreadedExecutor(context=planner_context), SingleThreadedExecutor(context=client_context)]
+    executors[0].add_node(node)
+    executors[1].add_node(client)
+    executors[1].add_node(driver.node)
+    threads = [threading.Thread(target=executor.spin, daemon=True) for executor in executors]
+    try:
+        for thread in threads:
+            thread.start()
+        reorient = client.create_client(Reorient, f"/{name}/reorient")
+        assert reorient.wait_for_service(timeout_sec=START_TIMEOUT)
+        # rectangle_2to1 from e1/right to e2/left: a chord between joint states 2 s apart ends elsewhere.
+        request = reorient_request("rectangle_2to1", 1, 2, palm=RestState.RIGHT)
+        request.goal.palm = RestState.LEFT
+        planned = Client.wait(reorient.call_async(request), "the plan")
+        assert planned.success, planned.message
+        with driver.lock:
+            driver.rest = tuple(planned.trajectory.points[0].positions)
+        request.execute = True
+        response = Client.wait(reorient.call_async(request), "the execution's answer", timeout=60.0)
+        assert response.success and response.error_code == CODES.OK, response.message
+        observed = response.observed_final_state
+        assert observed.source == ObjectState.SOURCE_MODEL and (observed.rest_state.edge_index,
+                                                                 observed.rest_state.palm) == (2, RestState.LEFT)
+    finally:
+        driver.close()
+        for executor in executors:
+            executor.shutdown()
+        for thread in threads:
+            thread.join(timeout=5.0)
+        node.destroy_node()
+        client.destroy_node()
+        rclpy.try_shutdown(context=planner_context)
+        rclpy.try_shutdown(context=client_context)

@@ -3,7 +3,23 @@
 One place for "what does the model say the part does when the cone moves":
 the planner replays every plan through :func:`replay` before returning it, and
 the planner node's object-state estimate follows the measured joint angles
-with a :class:`ModelTracker`.
+with a :class:`ModelTracker` (:meth:`ModelTracker.measure`).
+
+Between two measured samples the tracker needs the joint path in between; the
+samples may be seconds apart (a subscriber that falls behind a simulation
+faster than real time keeps only the latest few), and a straight move between
+them (a chord) can cut a corner of the path, miss a crossing or make one the
+palms never made. So while a trajectory is executed (:meth:`ModelTracker.expect`)
+the tracker follows the trajectory's own path, sampled at most
+:data:`TRACK_STEP` apart, up to the point where the sample is on it: one within
+:data:`PATH_TOLERANCE` of the sample, among the points of the trajectory times
+the samples' stamps allow (the palms follow the trajectory in time: between two
+samples its time advances as much as their stamps, within :data:`TIME_SLACK`;
+this tells apart the passes of a path that comes back to a point). Samples off
+the path (a hold after a cancel, another trajectory, a tracking error beyond the
+tolerance) end that: from then on the tracker moves straight from sample to
+sample, in steps of :data:`TRACK_STEP`. No queue depth makes a chord safe; this
+does not depend on how many samples arrive.
 
 Rule (docs/cone-model.md): while the current state is stable the part stays in
 it (theta follows the flush orientation); when it stops being stable the part
@@ -23,6 +39,15 @@ from .conventions import StateId, flush_theta
 from .mechanics import (OUTCOME_FALL, OUTCOME_REST, OUTCOME_UNSUPPORTED, FallResult, release_from_state,
                         stable_along)
 from .part import Part
+from .trajectory import JointTrajectory
+
+#: The tracker moves in steps of at most this between the points it checks, rad (the planner's replay step).
+TRACK_STEP = 0.002
+#: A measured sample is on the expected path where a point of the path is this close to it in each joint, rad
+#: (the driver's tolerance at a trajectory's start).
+PATH_TOLERANCE = 1e-2
+#: Between two samples the trajectory's time advances as much as their stamps, within this, s.
+TIME_SLACK = 0.1
 
 
 @dataclass(frozen=True)
@@ -56,6 +81,7 @@ class ModelTracker:
     phi: float = float("nan")
     beta: float = float("nan")
     _samples: int = 0
+    _path: _ExpectedPath | None = field(default=None, repr=False)
 
     @property
     def lost(self) -> bool:
@@ -118,6 +144,89 @@ class ModelTracker:
             found.append(self._release(self._move(*positions[end])))     # known unstable: no second check
             start = end + 1
         return found
+
+    def expect(self, trajectory: JointTrajectory | None, stamp: float = math.nan) -> None:
+        """Follow ``trajectory``'s path between the samples :meth:`measure` gets from now on (None: straight moves).
+
+        ``stamp`` is the time (s, the samples' clock) of the latest sample measured before the trajectory was sent:
+        the joints leave its first point no earlier.
+        """
+        self._path = None if trajectory is None else _ExpectedPath.of(trajectory, stamp)
+
+    @property
+    def on_path(self) -> bool:
+        """Whether the tracker follows an expected trajectory's path (:meth:`expect`) that the samples are on."""
+        return self._path is not None
+
+    def measure(self, positions: ArrayLike, stamp: float) -> list[Transition]:
+        """Move to the measured joint positions (phi, beta) stamped ``stamp`` (s); the transitions on the way.
+
+        Along the expected path (:meth:`expect`) up to the sample's point on it, the path's first point left out
+        (the tracker starts there: :meth:`update`, or not at all for a flat start on the catch boundary); off it,
+        straight from the last configuration (see the module docstring).
+        """
+        target = np.asarray(positions, dtype=float).reshape(2)
+        path = self._path
+        if path is not None:
+            index = path.locate(target, float(stamp))
+            if index is not None:
+                found = self.follow(path.positions[path.followed + 1:index + 1])
+                path.followed = max(path.followed, index)
+                return found
+            self._path = None
+        previous = np.array([self.phi, self.beta])
+        if not np.all(np.isfinite(previous)):
+            return self.follow(target[None])
+        count = max(1, int(math.ceil(np.abs(target - previous).max() / TRACK_STEP)))
+        return self.follow(previous + (target - previous) * (np.arange(1, count + 1) / count)[:, None])
+
+
+@dataclass
+class _ExpectedPath:
+    """The path of a trajectory being executed, and where on it the samples so far put the joints.
+
+    ``times`` are the trajectory's times at which ``positions`` are taken, at most :data:`TRACK_STEP` apart in
+    each joint. ``earliest`` and ``latest`` bound the trajectory time of the latest sample (stamped ``stamp``):
+    before the trajectory starts the joints are at its first point (``earliest`` -inf), after its end at its
+    last. ``followed`` is the index of the last point the model went through.
+    """
+
+    times: np.ndarray
+    positions: np.ndarray
+    stamp: float
+    earliest: float = -math.inf
+    latest: float = 0.0
+    followed: int = 0
+
+    @classmethod
+    def of(cls, trajectory: JointTrajectory, stamp: float) -> _ExpectedPath:
+        """The path of ``trajectory``, whose first point the joints were at (or short of) at ``stamp``."""
+        speed = float(np.abs(trajectory.velocities).max()) if len(trajectory.times) > 1 else 0.0
+        count = max(2, int(math.ceil(trajectory.duration * speed / TRACK_STEP)) + 1)
+        times = np.linspace(0.0, trajectory.duration, count)
+        return cls(times, trajectory.sample(times)[0], stamp)
+
+    def locate(self, positions: np.ndarray, stamp: float) -> int | None:
+        """The index of the sample's point on the path (None: off it), not before ``followed``; updates the bounds.
+
+        Candidates are the points whose times the stamps allow; of those within :data:`PATH_TOLERANCE`, the
+        nearest of the first run of consecutive ones (the latest of equally near ones: a hold ends there).
+        """
+        elapsed = max(stamp - self.stamp, 0.0) if math.isfinite(self.stamp) else math.inf
+        low, high = self.earliest + elapsed - TIME_SLACK, self.latest + elapsed + TIME_SLACK
+        end = len(self.times) - 1
+        first = max(self.followed, int(np.searchsorted(self.times, min(low, self.times[end]), side="left")))
+        last = int(np.searchsorted(self.times, high, side="right"))
+        distance = np.abs(self.positions[first:last] - positions).max(axis=1)
+        near = np.flatnonzero(distance <= PATH_TOLERANCE)
+        if near.size == 0:
+            return None
+        self.stamp = stamp
+        self.earliest = -math.inf if first + near[0] == 0 else float(self.times[first + near[0] - 1])
+        self.latest = high if first + near[-1] == end else float(self.times[first + near[-1] + 1])
+        run = near[:int(np.argmax(np.diff(near) > 1)) + 1] if np.any(np.diff(near) > 1) else near
+        closest = run[::-1][int(np.argmin(distance[run][::-1]))]
+        return first + int(closest)
 
 
 @dataclass(frozen=True)

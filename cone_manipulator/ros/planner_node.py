@@ -22,7 +22,9 @@ Interface (names relative to the node, node name ``cone_planner``):
 - publishes ``~/object_state_estimate`` (``ObjectState``, source MODEL) at
   ``estimate_rate``: the state the model predicts from the measured joint
   angles and the plan last executed (``has_rest_state`` false when nothing is
-  known).
+  known). Between two joint states the model follows the plan's joint path
+  (:meth:`ModelTracker.measure`), so joint states the node drops when it falls
+  behind (a simulation faster than real time, a loaded machine) change nothing.
 - parameters: :data:`PARAMETERS` (``cone_planner`` section of
   ``config/cone_manipulator.yaml``), validated as a whole whenever one changes;
   a change of limits, speeds or margins empties the planner cache.
@@ -129,12 +131,13 @@ QUICK_PLAN_TIME = 0.01
 PLAN_TIMES_SIZE = 1024
 #: Queue depth of the services (requests waiting, answers not yet acknowledged).
 SERVICE_QUEUE_DEPTH = 100
+#: Queue depth of the joint states. The latest one is what counts (the execution's end, the estimate's pose); the
+#: model does not need them all (between two it follows the plan's path), and a deeper queue only adds to the lag
+#: of a node that falls behind: it would take every old joint state before the latest.
+JOINT_STATES_DEPTH = 10
 #: Executing, the joints planned from are measured at most this long (node clock) before the request, s
 #: (more than a lagging real-time driver's stamps and the transport take).
 JOINT_FRESHNESS = 0.5
-#: The model tracker follows the straight joint path between two joint states in steps of at most this, rad:
-#: joint states may come sparse (some dropped) when a simulation runs faster than real time.
-TRACK_STEP = 0.002
 
 _CODES = Reorient.Response
 _LIMIT_NAMES = ("phi_min", "phi_max", "beta_min", "beta_max", "palm_length", "forbid_hinge_crossing")
@@ -390,13 +393,15 @@ class PlannerCache:
 class JointSample:
     """Latest measured joints (in ``joint_names`` order), when they came (monotonic) and whether they moved.
 
-    ``stamp`` is the joint state's header stamp: the time of the measurement.
+    ``stamp`` is the joint state's header stamp: the time of the measurement; ``measured`` the same in seconds, or
+    the node's clock when the joint state came unstamped.
     """
 
     positions: tuple[float, float]
     moving: bool
     received: float
     stamp: Any
+    measured: float
 
 
 @dataclass(frozen=True)
@@ -415,16 +420,6 @@ class Outcome:
     code: int
     message: str
     observed: ObjectState | None = None
-
-
-def _joint_path(tracker: ModelTracker, positions: Sequence[float]) -> np.ndarray:
-    """Points of the straight joint move from the tracker's last configuration to ``positions`` (that one last)."""
-    target = np.asarray(positions, dtype=float)
-    previous = np.array([tracker.phi, tracker.beta])
-    if not np.all(np.isfinite(previous)):
-        return target[None]
-    count = max(1, int(math.ceil(np.abs(target - previous).max() / TRACK_STEP)))
-    return previous + (target - previous) * (np.arange(1, count + 1) / count)[:, None]
 
 
 def _describe_observed(msg: ObjectState) -> str:
@@ -470,7 +465,7 @@ class ConePlannerNode(Node):
         self.joint_states_topic = self.resolve_topic_name(value("joint_states_topic"))
         self._trajectory_publisher = self.create_publisher(JointTrajectoryMsg, self.trajectory_topic, 10)
         self._estimate_publisher = self.create_publisher(ObjectState, "~/object_state_estimate", 10)
-        self.create_subscription(JointState, self.joint_states_topic, self._on_joint_states, 10)
+        self.create_subscription(JointState, self.joint_states_topic, self._on_joint_states, JOINT_STATES_DEPTH)
         self.create_subscription(ObjectState, value("driver_object_state_topic"), self._on_driver_state, 10)
         self._estimate_timer = self.create_timer(1.0 / self.config.estimate_rate, self.publish_estimate)
         # The services' default queue (10, reliable, volatile) drops requests, and answers, when more
@@ -533,13 +528,16 @@ class ConePlannerNode(Node):
             else:
                 moving = self._joints is not None and max(
                     abs(a - b) for a, b in zip(positions, self._joints.positions)) > 1e-6
-            self._joints = JointSample(positions, moving, time.monotonic(), msg.header.stamp)
+            stamp = msg.header.stamp
+            measured = stamp.sec + 1e-9 * stamp.nanosec if stamp.sec or stamp.nanosec else \
+                self.get_clock().now().nanoseconds * 1e-9
+            self._joints = JointSample(positions, moving, time.monotonic(), stamp, measured)
             if self._flat_start is not None and np.abs(np.subtract(positions, self._flat_start)).max() > \
                     START_TOLERANCE:
                 self._flat_start = None   # the palms have left the flat start: the part is in the start state
             if self._tracker is not None and self._flat_start is None:
                 try:
-                    self._tracker.follow(_joint_path(self._tracker, positions))
+                    self._tracker.measure(positions, measured)
                 except Exception:  # e.g. joints outside the model's domain: forget the estimate, keep serving
                     self.get_logger().error(f"model tracking failed at phi={positions[0]:.4f}, "
                                             f"beta={positions[1]:.4f}; estimate reset:\n{traceback.format_exc()}")
@@ -786,6 +784,8 @@ class ConePlannerNode(Node):
             self._flat_start = start if request.flat_start else None
             if self._flat_start is None:
                 self._tracker.update(*self._joints.positions)
+            # Between the joint states (some may be dropped) the model follows the plan's path, not a chord.
+            self._tracker.expect(plan.trajectory, self._joints.measured)
             driver_count = self._driver_state.count if self._driver_state is not None else 0
         self._trajectory_publisher.publish(trajectory_to_msg(plan.trajectory, config.joint_names))
         self.get_logger().info(f"executing: {self._plan_summary(plan)}")
@@ -859,9 +859,12 @@ class ConePlannerNode(Node):
         return Outcome(_CODES.OK, f"executed: reached {goal}, observed {_describe_observed(observed)}", observed)
 
     def _hold(self, positions: Sequence[float], joint_names: Sequence[str]) -> None:
-        """Stop the palms: a one-point trajectory at ``positions``."""
+        """Stop the palms: a one-point trajectory at ``positions`` (the driver moves there straight)."""
         hold = JointTrajectory(times=np.array([HOLD_TIME]), positions=np.array([positions], dtype=float),
                                velocities=np.zeros((1, 2)), accelerations=np.zeros((1, 2)))
+        with self._inputs:
+            if self._tracker is not None:
+                self._tracker.expect(None)
         self._trajectory_publisher.publish(trajectory_to_msg(hold, joint_names))
 
     def stop(self) -> None:
