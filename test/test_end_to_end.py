@@ -119,10 +119,15 @@ class Client:
         self.simulation: list[ObjectState] = []
         self.model: list[ObjectState] = []
         self.joint_states: list[JointState] = []
+        # The action's feedback as published: rclpy's ActionClient drops a goal's feedback that comes after its
+        # result (ros2/rclpy#927), and feedback and result take separate channels (ros2/rclcpp#2612).
+        self.feedback: list = []
         self.starts: dict[Case, tuple[float, float]] = {}   # where each case's plan starts (see the fixture)
         for topic, kind, store in (("/cone_driver/object_state", ObjectState, self.simulation),
                                    ("/cone_planner/object_state_estimate", ObjectState, self.model),
-                                   ("/joint_states", JointState, self.joint_states)):
+                                   ("/joint_states", JointState, self.joint_states),
+                                   ("/cone_planner/reorient_part/_action/feedback", ReorientPart.Impl.FeedbackMessage,
+                                    self.feedback)):
             self.node.create_subscription(kind, topic, lambda msg, store=store: self._store(store, msg), 2000)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -167,9 +172,14 @@ class Client:
         """
         return self.wait(self.executor.create_task(function, *args), f"call of {function.__name__}")
 
-    def send_goal(self, goal: ReorientPart.Goal, feedback: list) -> ClientGoalHandle:
-        future = self.on_spin_thread(self.action.send_goal_async, goal, lambda f: feedback.append(f.feedback))
-        return self.wait(future, "goal acceptance")
+    def send_goal(self, goal: ReorientPart.Goal) -> ClientGoalHandle:
+        return self.wait(self.on_spin_thread(self.action.send_goal_async, goal), "goal acceptance")
+
+    def feedback_of(self, handle: ClientGoalHandle) -> list[ReorientPart.Feedback]:
+        """The feedback of ``handle``'s goal received so far."""
+        goal_id = bytes(handle.goal_id.uuid)
+        with self.lock:
+            return [m.feedback for m in self.feedback if bytes(m.goal_id.uuid) == goal_id]
 
     def result(self, handle) -> ReorientPart.Result:
         return self.wait(self.on_spin_thread(handle.get_result_async), "action result").result
@@ -350,13 +360,16 @@ def test_action_reports_feedback_for_every_step_and_its_cancel_holds_the_palms(c
     plan_request_to_msg(case.request(), part_to_msg(PARTS[case.part]), msg=goal)
 
     client.place(case)
-    feedback: list[ReorientPart.Feedback] = []
-    handle = client.send_goal(goal, feedback)
+    handle = client.send_goal(goal)
     assert handle.accepted
     result = client.result(handle)
     assert result.success, result.message
-    # The feedback has a topic of its own: the last of it may come after the result.
-    client.wait_until(lambda: len(feedback) >= len(result.steps), "feedback of every step")
+
+    def every_step() -> list | None:   # the feedback has a topic of its own: the last of it may come after the result
+        feedback = client.feedback_of(handle)
+        return feedback if len(feedback) >= len(result.steps) else None
+
+    feedback = client.wait_until(every_step, "feedback of every step")
     assert [f.step_index for f in feedback] == list(range(len(result.steps)))
     assert all(f.step_count == len(result.steps) for f in feedback)
     assert feedback[-1].predicted_state.edge_index == result.predicted_final_state.edge_index
@@ -364,12 +377,12 @@ def test_action_reports_feedback_for_every_step_and_its_cancel_holds_the_palms(c
     client.set_real_time_factor(1.0)   # slow enough to cancel while the palms move
     try:
         client.place(case)
-        feedback.clear()
-        handle = client.send_goal(goal, feedback)
+        handle = client.send_goal(goal)
 
         def moving_in_second_step() -> bool:   # a step may start with the palms held (a settle time)
             with client.lock:
                 speed = np.abs(client.joint_states[-1].velocity).max()
+            feedback = client.feedback_of(handle)
             return bool(feedback) and feedback[-1].step_index >= 1 and speed > MOVING_SPEED
 
         client.wait_until(moving_in_second_step, "motion of the palms in the second step", 30.0)
