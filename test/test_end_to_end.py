@@ -32,6 +32,7 @@ from rclpy.action import ActionClient
 from rclpy.action.client import ClientGoalHandle
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from cone_manipulator.core import mechanics
@@ -122,6 +123,7 @@ class Client:
         # The action's feedback as published: rclpy's ActionClient drops a goal's feedback that comes after its
         # result (ros2/rclpy#927), and feedback and result take separate channels (ros2/rclcpp#2612).
         self.feedback: list = []
+        self.clock, self.clocks = -math.inf, 0    # the latest /clock (s) and how many came
         self.starts: dict[Case, tuple[float, float]] = {}   # where each case's plan starts (see the fixture)
         for topic, kind, store in (("/cone_driver/object_state", ObjectState, self.simulation),
                                    ("/cone_planner/object_state_estimate", ObjectState, self.model),
@@ -129,6 +131,7 @@ class Client:
                                    ("/cone_planner/reorient_part/_action/feedback", ReorientPart.Impl.FeedbackMessage,
                                     self.feedback)):
             self.node.create_subscription(kind, topic, lambda msg, store=store: self._store(store, msg), 2000)
+        self.node.create_subscription(Clock, "/clock", self._on_clock, 1)     # the latest only: never behind
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.stopping = threading.Event()
@@ -142,6 +145,23 @@ class Client:
     def _store(self, store: list, msg) -> None:
         with self.lock:
             store.append(msg)
+
+    def _on_clock(self, msg: Clock) -> None:
+        with self.lock:
+            self.clock, self.clocks = msg.clock.sec + 1e-9 * msg.clock.nanosec, self.clocks + 1
+
+    def sim_now(self) -> float:
+        """The driver's simulated time now, s: a /clock that came after the call.
+
+        The recorded topics lag on a loaded machine (seconds at real_time_factor 0: the driver outruns this
+        process, whose queues keep 2000 messages), so a test reads them from this time on: older states may be
+        the last execution's, alike to this one's (the same start, the same plan).
+        """
+        with self.lock:
+            count = self.clocks
+        self.wait_until(lambda: self.clocks >= count + 2, "/clock")   # the one the queue held may be older
+        with self.lock:
+            return self.clock
 
     def close(self) -> None:
         self.stopping.set()
@@ -184,12 +204,13 @@ class Client:
     def result(self, handle) -> ReorientPart.Result:
         return self.wait(self.on_spin_thread(handle.get_result_async), "action result").result
 
-    def held_joints(self) -> tuple[float, ...] | None:
-        """The latest joint positions if the joint states of the last HELD_TIME (by stamps) all have them."""
+    def held_joints(self, since: float) -> tuple[float, ...] | None:
+        """The latest joint positions if the joint states of the last HELD_TIME (by stamps), all stamped at
+        ``since`` or later, have them."""
         with self.lock:
             latest = self.joint_states[-1] if self.joint_states else None
             for msg in reversed(self.joint_states):
-                if np.abs(np.subtract(msg.position, latest.position)).max() > 1e-6:
+                if stamp_seconds(msg) < since or np.abs(np.subtract(msg.position, latest.position)).max() > 1e-6:
                     return None
                 if stamp_seconds(latest) - stamp_seconds(msg) >= HELD_TIME:
                     return tuple(latest.position)
@@ -213,6 +234,7 @@ class Client:
         request.configuration.phi, request.configuration.beta = float(phi), float(beta)
         response = self.call(self.reset, request)
         assert response.success, response.message
+        since = self.sim_now()      # the reset is done: states from then on are of the new placement
         theta = float(flush_theta(start.edge_normal_angle, start.palm, phi, beta))
 
         def placed() -> bool:
@@ -222,7 +244,8 @@ class Client:
                 msg = self.simulation[-1] if self.simulation else None
                 joints = self.joint_states[-1] if self.joint_states else None
             state = object_state_from_msg(msg) if msg is not None and msg.at_rest else None
-            return state is not None and start.matches(state.edge_normal_angle, state.palm) and \
+            return state is not None and stamp_seconds(msg) >= since and \
+                start.matches(state.edge_normal_angle, state.palm) and \
                 abs(angle_difference(msg.theta, theta)) < PLACED_TOLERANCE and joints is not None and \
                 stamp_seconds(joints) >= stamp_seconds(msg)
 
@@ -378,19 +401,22 @@ def test_action_reports_feedback_for_every_step_and_its_cancel_holds_the_palms(c
     try:
         client.place(case)
         handle = client.send_goal(goal)
+        since = client.sim_now()
 
         def moving_in_second_step() -> bool:   # a step may start with the palms held (a settle time)
             with client.lock:
-                speed = np.abs(client.joint_states[-1].velocity).max()
+                latest = client.joint_states[-1]
             feedback = client.feedback_of(handle)
-            return bool(feedback) and feedback[-1].step_index >= 1 and speed > MOVING_SPEED
+            return bool(feedback) and feedback[-1].step_index >= 1 and stamp_seconds(latest) >= since and \
+                np.abs(latest.velocity).max() > MOVING_SPEED
 
         client.wait_until(moving_in_second_step, "motion of the palms in the second step", 30.0)
         client.wait(client.on_spin_thread(handle.cancel_goal_async), "cancel answer")
         result = client.result(handle)
         assert (result.success, result.error_code) == (False, ReorientPart.Result.CANCELED), result.message
         # Held: joint states longer than any hold of the plan without motion, short of the trajectory's end.
-        held = client.wait_until(client.held_joints, "palms held (they still move)", 30.0)
+        since = client.sim_now()     # the hold was sent
+        held = client.wait_until(lambda: client.held_joints(since), "palms held (they still move)", 30.0)
         with client.lock:
             latest = f"latest joint state {client.joint_states[-1]}, object state {client.simulation[-1]}"
         assert np.abs(np.array(held) - np.array(result.trajectory.points[-1].positions)).max() > 0.05, latest
