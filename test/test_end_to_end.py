@@ -301,23 +301,16 @@ def test_execute_reorients_the_simulated_part_to_the_goal(client, name):
 
 def test_both_object_state_topics_publish_and_model_and_simulation_agree_at_rest(client):
     case = CASES["pentagon"]
-    _, goal = case.states()
+    start, goal = case.states()
     # Frictionless, as the model: with friction the part may rest for a while past a frictionless boundary
     # before it falls, and there the two rightly differ.
     client.place(case, friction=0.0)
     with client.lock:
         begin = len(client.simulation), len(client.model)
+    requested = client.sim_now()    # the request goes after it: this execution's states are stamped later
     response = client.call(client.reorient, client.request(case, execute=True))
     assert response.success, response.message
     end = response.observed_final_state
-
-    # The trajectory reached the driver at least its duration before the end: estimates stamped from then on follow
-    # the joints that came after this execution's start, i.e. this execution's model (before, the estimate may still
-    # be the last execution's: the model knows nothing of resets). Not the joint states of this process: on a loaded
-    # machine its streams miss states (the driver's publishers keep the last 10; at real_time_factor 0 the driver
-    # outruns this process) and lag by seconds.
-    duration = response.trajectory.points[-1].time_from_start
-    motion_start = stamp_seconds(end) - duration.sec - 1e-9 * duration.nanosec
 
     def received() -> tuple:
         """The execution's simulated states and estimates received so far."""
@@ -329,7 +322,7 @@ def test_both_object_state_topics_publish_and_model_and_simulation_agree_at_rest
         # The simulation calls the part at rest after REST_TIME without motion and still does at the instant the
         # palms cross a boundary (the fall starts from rest): the model too must have held its state that long.
         by_stamp = {stamp_seconds(m): m for m in simulation
-                    if m.at_rest and object_state_from_msg(m) is not None and stamp_seconds(m) >= motion_start}
+                    if m.at_rest and object_state_from_msg(m) is not None and stamp_seconds(m) >= requested}
         settled, since, previous = [], -math.inf, None
         for m in model:
             state = object_state_from_msg(m) if m.has_rest_state else None
@@ -340,7 +333,17 @@ def test_both_object_state_topics_publish_and_model_and_simulation_agree_at_rest
         return [(by_stamp[stamp_seconds(m)], m) for m in settled if stamp_seconds(m) in by_stamp]
 
     def this_execution(model: list) -> list:
-        return [m for m in model if stamp_seconds(m) >= motion_start]
+        """This execution's estimates: from the first one in the start state stamped after the request went.
+
+        Until the node starts this execution's model, it estimates the last execution's state (the model knows
+        nothing of resets) at the joints after the reset. Not dated by this process's joint states: on a loaded
+        machine its streams miss states (the driver's publishers keep the last 10; at real_time_factor 0 the
+        driver outruns this process), nor by the end's stamp (the node may see the end seconds late).
+        """
+        states = [object_state_from_msg(m) if m.has_rest_state else None for m in model]
+        first = next((k for k, (m, state) in enumerate(zip(model, states)) if stamp_seconds(m) >= requested and
+                      state is not None and start.matches(state.edge_normal_angle, state.palm)), len(model))
+        return model[first:]
 
     def pair_after_the_end() -> bool:
         # Both streams miss states on a loaded machine (see received): wait for a pair of states at rest after
