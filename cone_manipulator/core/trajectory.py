@@ -76,13 +76,24 @@ def _evaluate_piecewise(
     if not np.all(np.isfinite(t)):
         raise ValueError("sample times must be finite")
     index = np.clip(np.searchsorted(knot_times, t, side="right") - 1, 0, len(knot_times) - 1)
+    inside = (t >= knot_times[0]) & (t <= knot_times[-1])
+    pos, vel, acc = _from_knots(knot_times, positions, velocities, accelerations, index,
+                                np.where(inside, t, knot_times[index]))
+    return pos, np.where(inside[..., None], vel, 0.0), np.where(inside[..., None], acc, 0.0)
+
+
+def _from_knots(
+    knot_times: NDArray[np.float64],
+    positions: NDArray[np.float64],
+    velocities: NDArray[np.float64],
+    accelerations: NDArray[np.float64],
+    index: NDArray[np.intp],
+    t: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The profile at times ``t`` from the knots ``index`` in effect there (constant acceleration since each)."""
     tau = (t - knot_times[index])[..., None]
-    inside = ((t >= knot_times[0]) & (t <= knot_times[-1]))[..., None]
-    tau = np.where(inside, tau, 0.0)
-    acc = np.where(inside, accelerations[index], 0.0)
-    vel = np.where(inside, velocities[index] + acc * tau, 0.0)
-    pos = positions[index] + velocities[index] * tau + 0.5 * acc * tau**2
-    return pos, vel, acc
+    acc = accelerations[index]
+    return positions[index] + velocities[index] * tau + 0.5 * acc * tau**2, velocities[index] + acc * tau, acc
 
 
 @dataclass(frozen=True, eq=False)
@@ -327,11 +338,15 @@ def _stop_indices(waypoints: Sequence[tuple[float, float]], holds: Sequence[floa
     for (x0, y0), (x1, y1) in zip(waypoints[:-1], waypoints[1:]):
         length = math.sqrt((x1 - x0) ** 2 + (y1 - y0) ** 2)
         directions.append(((x1 - x0) / length, (y1 - y0) / length) if length > ZERO_LENGTH_TOLERANCE else None)
+    # The direction of the first moving segment from waypoint k on.
+    outgoing_from: list[tuple[float, float] | None] = [None] * len(directions)
+    for k in range(len(directions) - 1, -1, -1):
+        outgoing_from[k] = directions[k] or (outgoing_from[k + 1] if k + 1 < len(directions) else None)
     stops = [0]
     incoming = None      # the direction of the last moving segment before waypoint k
     for k in range(1, count - 1):
         incoming = directions[k - 1] or incoming
-        outgoing = next((d for d in directions[k:] if d is not None), None)
+        outgoing = outgoing_from[k]
         if holds[k] > 0.0 or k in slow_ends or k + 1 in slow_ends or incoming is None or outgoing is None:
             stops.append(k)
             continue
@@ -425,7 +440,7 @@ def _sampled_trajectory(
     """Sample the knot profile at every knot, every waypoint time and at most ``sample_period`` apart.
 
     Every sample lies in a gap between two anchors (knots and waypoint times), so the knot in effect at a
-    sample is the one at its gap's start: looked up once per gap, not per sample (:func:`_evaluate_piecewise`).
+    sample is the one at its gap's start: looked up once per gap, not per sample as :func:`_evaluate_piecewise` does.
     """
     positions, velocities, accelerations = (np.array(column, dtype=float) for column in zip(*knot_states))
     extra = waypoint_times[np.min(np.abs(waypoint_times[:, None] - knot_times[None, :]), axis=1) > MIN_TIME_STEP]
@@ -436,9 +451,6 @@ def _sampled_trajectory(
     times = np.append(np.repeat(anchors[:-1], steps) + step_in_gap * np.repeat(gaps / steps, steps), anchors[-1])
     gap_knots = np.searchsorted(knot_times, anchors[:-1], side="right") - 1
     index = np.append(np.repeat(gap_knots, steps), len(knot_times) - 1)
-    tau = (times - knot_times[index])[:, None]
-    acc = accelerations[index]
-    vel = velocities[index]
-    pos = positions[index] + vel * tau + 0.5 * acc * tau**2
-    return JointTrajectory(times=times, positions=pos, velocities=vel + acc * tau, accelerations=acc,
+    pos, vel, acc = _from_knots(knot_times, positions, velocities, accelerations, index, times)
+    return JointTrajectory(times=times, positions=pos, velocities=vel, accelerations=acc,
                            waypoint_times=waypoint_times)
