@@ -110,9 +110,9 @@ def test_sigterm_stops_both_cleanly(bringup):
 
 
 def test_ctrl_c_while_the_nodes_start_stops_both_cleanly(bringup):
-    # The nodes are still importing rclpy, numpy and the core: the signal must not raise in those imports.
+    # Sent as soon as bringup has started them: the nodes are starting their interpreters or importing rclpy,
+    # numpy and the core, and the signal must neither end them nor raise in those imports.
     pids = started_pids(bringup)
-    time.sleep(0.3)
     bringup.send_signal(signal.SIGINT)
     status = wait_exit(bringup)
     output = process_output(bringup)

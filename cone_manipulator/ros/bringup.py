@@ -93,8 +93,12 @@ def use_local_ros_environment() -> str:
     return f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}{note}, discovery on localhost only"
 
 
-def _die_with_parent() -> None:
-    """In the child before exec: get SIGTERM when bringup dies (Linux), so no node outlives it."""
+def _prepare_node_process() -> None:
+    """In the child before exec: the stop signals blocked until the node catches them; SIGTERM when bringup dies.
+
+    The SIGTERM on bringup's death (Linux) makes sure no node outlives it.
+    """
+    process.block_stop_signals()
     try:
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
     except (OSError, AttributeError):  # not Linux: the signal forwarding still stops the nodes
@@ -188,7 +192,7 @@ class Supervisor:
             log = open(self.log_dir / f"{name}.log", "w", encoding="utf-8")
             process = subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                        stderr=subprocess.STDOUT, text=True, start_new_session=True,
-                                       preexec_fn=_die_with_parent)
+                                       preexec_fn=_prepare_node_process)
             self.nodes.append(NodeProcess(name, process, log, self.echo))
             if self.echo:
                 print(f"bringup: started {name} (pid {process.pid})", flush=True)
@@ -223,8 +227,7 @@ class Supervisor:
         for node in self.nodes:
             node.close()
             status = node.process.returncode
-            # Ended by the SIGINT sent: it came before the interpreter could catch it (nothing had started).
-            if status not in (0, None, -signal.SIGINT):
+            if status not in (0, None):
                 problems.append(f"{node.name} exited with status {_describe_status(status)}")
         return problems
 

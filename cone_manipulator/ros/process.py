@@ -10,7 +10,9 @@ A node's imports (rclpy, numpy, the core) take a second or more on a loaded mach
 would raise KeyboardInterrupt inside them (a traceback, exit status 1). :func:`run_node` (the console scripts
 ``cone_planner`` and ``cone_driver``, and ``python -m cone_manipulator.ros.process NODE``, which bringup runs)
 catches the stop signals before it imports the node's module, and ends with status 0 when one came meanwhile.
-This module imports rclpy only when a node initialises it, so that catching comes first.
+This module imports rclpy only when a node initialises it, so that catching comes first. Bringup starts the
+nodes with the stop signals blocked, so that even one sent before the interpreter runs this waits for it.
+(``python -m cone_manipulator.ros.planner_node`` runs a node too, but catches them only after its imports.)
 """
 
 from __future__ import annotations
@@ -30,14 +32,27 @@ STOP_POLL_PERIOD = 0.05
 NODE_MODULES: dict[str, str] = {"cone_planner": "cone_manipulator.ros.planner_node",
                                 "cone_driver": "cone_manipulator.ros.driver_node"}
 
+#: The signals that stop a node.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
 _stop = threading.Event()
 
 
 def catch_stop_signals() -> threading.Event:
-    """Make SIGINT and SIGTERM set this process's stop event (instead of raising or ending it); return the event."""
-    for signum in (signal.SIGINT, signal.SIGTERM):
+    """Make SIGINT and SIGTERM set this process's stop event (instead of raising or ending it); return the event.
+
+    Then unblocks them: bringup starts the nodes with both blocked (:func:`block_stop_signals`), so that one sent
+    before this point waits, and comes now.
+    """
+    for signum in STOP_SIGNALS:
         signal.signal(signum, lambda *_: _stop.set())
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
     return _stop
+
+
+def block_stop_signals() -> None:
+    """Block SIGINT and SIGTERM (in a child before exec: the mask survives it) until :func:`catch_stop_signals`."""
+    signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
 
 
 def init(argv: Sequence[str] | None = None) -> threading.Event:
@@ -80,4 +95,6 @@ def driver() -> int:
 if __name__ == "__main__":
     if len(sys.argv) < 2 or sys.argv[1] not in NODE_MODULES:
         sys.exit(f"usage: python -m cone_manipulator.ros.process {{{','.join(NODE_MODULES)}}} [--ros-args ...]")
-    sys.exit(run_node(sys.argv[1], [sys.argv[0], *sys.argv[2:]]))
+    # The nodes import this module by its name: run that module's copy, which they share, not __main__'s.
+    entry = importlib.import_module("cone_manipulator.ros.process")
+    sys.exit(entry.run_node(sys.argv[1], [sys.argv[0], *sys.argv[2:]]))
