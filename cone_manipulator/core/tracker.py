@@ -12,14 +12,29 @@ them (a chord) can cut a corner of the path, miss a crossing or make one the
 palms never made. So while a trajectory is executed (:meth:`ModelTracker.expect`)
 the tracker follows the trajectory's own path, sampled at most
 :data:`TRACK_STEP` apart, up to the point where the sample is on it: one within
-:data:`PATH_TOLERANCE` of the sample, among the points of the trajectory times
-the samples' stamps allow (the palms follow the trajectory in time: between two
-samples its time advances as much as their stamps, within :data:`TIME_SLACK`;
-this tells apart the passes of a path that comes back to a point). Samples off
-the path (a hold after a cancel, another trajectory, a tracking error beyond the
-tolerance) end that: from then on the tracker moves straight from sample to
-sample, in steps of :data:`TRACK_STEP`. No queue depth makes a chord safe; this
-does not depend on how many samples arrive.
+:data:`PATH_TOLERANCE` of the sample (and, for a sample with velocities, whose
+velocity is within :data:`VELOCITY_TOLERANCE` of them), among the points of the
+trajectory times the samples' stamps allow (the palms follow the trajectory in
+time: between two samples its time advances as much as their stamps, within
+:data:`TIME_SLACK`; a non-finite stamp sets no bound). Of several passes through
+the sample's point, the first is taken: a wrong choice only makes the model
+late (the next sample's time window keeps every pass, and the model follows
+the path from the pass it took), where a later one would skip the loop between.
+
+What remains ambiguous: the start of the trajectory is not bounded in time (the
+driver may start it late: a loaded node, sim time far faster than real time),
+so until a sample puts the joints past its first point every pass the stamps
+allow so far is a candidate. Velocities tell apart passes in opposite
+directions and the joints before the start (at rest) from a pass in motion, not
+two passes at rest (a waypoint the path stops at twice, or its start where it
+comes back to it), nor samples without velocities: then the model stays on the
+first pass until a sample on the path beyond it. The model never goes back on
+the path: joints that do (a hold after a cancel) are soon off it.
+
+Samples off the path (a hold after a cancel, another trajectory, a tracking
+error beyond the tolerances) end path following: from then on the tracker
+moves straight from sample to sample, in steps of :data:`TRACK_STEP`, which can
+cut a corner of the path between sparse samples.
 
 Rule (docs/cone-model.md): while the current state is stable the part stays in
 it (theta follows the flush orientation); when it stops being stable the part
@@ -44,10 +59,17 @@ from .trajectory import JointTrajectory
 #: The tracker moves in steps of at most this between the points it checks, rad (the planner's replay step).
 TRACK_STEP = 0.002
 #: A measured sample is on the expected path where a point of the path is this close to it in each joint, rad
-#: (the driver's tolerance at a trajectory's start).
+#: (the driver's tolerance at a trajectory's start). Noise in the measured positions must stay below a third of it:
+#: on a noisy sample the model may go a point ahead, and a sample as far the other way is still to be on the path.
 PATH_TOLERANCE = 1e-2
 #: Between two samples the trajectory's time advances as much as their stamps, within this, s.
 TIME_SLACK = 0.1
+#: A measured sample with velocities is on the expected path where a point of the path moves this close to them in
+#: each joint, rad/s (a fifth of the planner's default speed; room for a controller's tracking lag and noise).
+VELOCITY_TOLERANCE = 0.1
+#: The expected path's points are at most this far apart in time too, s (the velocities of neighbouring points
+#: then differ by at most the acceleration limit times this: 0.02 rad/s at the planner's default).
+PATH_TIME_STEP = 0.01
 
 
 @dataclass(frozen=True)
@@ -81,7 +103,7 @@ class ModelTracker:
     phi: float = float("nan")
     beta: float = float("nan")
     _samples: int = 0
-    _path: _ExpectedPath | None = field(default=None, repr=False)
+    _path: _ExpectedPath | None = field(default=None, repr=False, compare=False)
 
     @property
     def lost(self) -> bool:
@@ -149,7 +171,7 @@ class ModelTracker:
         """Follow ``trajectory``'s path between the samples :meth:`measure` gets from now on (None: straight moves).
 
         ``stamp`` is the time (s, the samples' clock) of the latest sample measured before the trajectory was sent:
-        the joints leave its first point no earlier.
+        the joints leave its first point no earlier (non-finite: unknown, the first sample's time is not bounded).
         """
         self._path = None if trajectory is None else _ExpectedPath.of(trajectory, stamp)
 
@@ -158,17 +180,20 @@ class ModelTracker:
         """Whether the tracker follows an expected trajectory's path (:meth:`expect`) that the samples are on."""
         return self._path is not None
 
-    def measure(self, positions: ArrayLike, stamp: float) -> list[Transition]:
+    def measure(self, positions: ArrayLike, stamp: float, velocities: ArrayLike | None = None) -> list[Transition]:
         """Move to the measured joint positions (phi, beta) stamped ``stamp`` (s); the transitions on the way.
 
         Along the expected path (:meth:`expect`) up to the sample's point on it, the path's first point left out
         (the tracker starts there: :meth:`update`, or not at all for a flat start on the catch boundary); off it,
-        straight from the last configuration (see the module docstring).
+        straight from the last configuration (see the module docstring). A non-finite ``stamp`` sets no time
+        bound; ``velocities`` (rad/s, None or non-finite: unknown) tell apart passes through the same point.
         """
         target = np.asarray(positions, dtype=float).reshape(2)
         path = self._path
         if path is not None:
-            index = path.locate(target, float(stamp))
+            speed = None if velocities is None else np.asarray(velocities, dtype=float).reshape(2)
+            index = path.locate(target, float(stamp), speed if speed is not None and np.all(np.isfinite(speed))
+                                else None)
             if index is not None:
                 found = self.follow(path.positions[path.followed + 1:index + 1])
                 path.followed = max(path.followed, index)
@@ -185,14 +210,16 @@ class ModelTracker:
 class _ExpectedPath:
     """The path of a trajectory being executed, and where on it the samples so far put the joints.
 
-    ``times`` are the trajectory's times at which ``positions`` are taken, at most :data:`TRACK_STEP` apart in
-    each joint. ``earliest`` and ``latest`` bound the trajectory time of the latest sample (stamped ``stamp``):
-    before the trajectory starts the joints are at its first point (``earliest`` -inf), after its end at its
-    last. ``followed`` is the index of the last point the model went through.
+    ``times`` are the trajectory's times at which ``positions`` and ``velocities`` are taken, at most
+    :data:`TRACK_STEP` apart in each joint and :data:`PATH_TIME_STEP` in time. ``earliest`` and ``latest`` bound
+    the trajectory time of the latest sample (stamped ``stamp``, NaN: unknown): before the trajectory starts the
+    joints are at its first point (``earliest`` -inf), after its end at its last. ``followed`` is the index of the
+    last point the model went through.
     """
 
     times: np.ndarray
     positions: np.ndarray
+    velocities: np.ndarray
     stamp: float
     earliest: float = -math.inf
     latest: float = 0.0
@@ -201,30 +228,46 @@ class _ExpectedPath:
     @classmethod
     def of(cls, trajectory: JointTrajectory, stamp: float) -> _ExpectedPath:
         """The path of ``trajectory``, whose first point the joints were at (or short of) at ``stamp``."""
-        speed = float(np.abs(trajectory.velocities).max()) if len(trajectory.times) > 1 else 0.0
-        count = max(2, int(math.ceil(trajectory.duration * speed / TRACK_STEP)) + 1)
-        times = np.linspace(0.0, trajectory.duration, count)
-        return cls(times, trajectory.sample(times)[0], stamp)
+        base = np.linspace(0.0, trajectory.duration, int(math.ceil(trajectory.duration / PATH_TIME_STEP)) + 1)
+        steps = np.abs(np.diff(trajectory.sample(base)[0], axis=0)).max(axis=1)
+        counts = np.maximum(1, np.ceil(steps / TRACK_STEP).astype(int))
+        within = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+        times = np.append(np.repeat(base[:-1], counts) + np.repeat(np.diff(base) / counts, counts) * within, base[-1])
+        positions, velocities, _ = trajectory.sample(times)
+        return cls(times, positions, velocities, stamp)
 
-    def locate(self, positions: np.ndarray, stamp: float) -> int | None:
+    def locate(self, positions: np.ndarray, stamp: float, velocities: np.ndarray | None) -> int | None:
         """The index of the sample's point on the path (None: off it), not before ``followed``; updates the bounds.
 
-        Candidates are the points whose times the stamps allow; of those within :data:`PATH_TOLERANCE`, the
-        nearest of the first run of consecutive ones (the latest of equally near ones: a hold ends there).
+        Candidates are the points whose times the stamps allow (all, a stamp not finite) that are within
+        :data:`PATH_TOLERANCE` of the sample (and :data:`VELOCITY_TOLERANCE` of its ``velocities``, if known); the
+        bounds keep all of them, also those before ``followed`` (the model may be a few points ahead of the joints,
+        within the tolerance). The point is the nearest of the first run of consecutive candidates from
+        ``followed`` on (the latest of equally near ones: a hold ends there), or ``followed`` itself where the
+        candidates end just before it (the model went a point or two ahead of the joints on a noisy sample).
         """
-        elapsed = max(stamp - self.stamp, 0.0) if math.isfinite(self.stamp) else math.inf
-        low, high = self.earliest + elapsed - TIME_SLACK, self.latest + elapsed + TIME_SLACK
         end = len(self.times) - 1
-        first = max(self.followed, int(np.searchsorted(self.times, min(low, self.times[end]), side="left")))
-        last = int(np.searchsorted(self.times, high, side="right"))
+        first, last, high = 0, end + 1, math.inf
+        if math.isfinite(stamp) and math.isfinite(self.stamp):
+            elapsed = max(stamp - self.stamp, 0.0)
+            low, high = self.earliest + elapsed - TIME_SLACK, self.latest + elapsed + TIME_SLACK
+            first = int(np.searchsorted(self.times, min(low, self.times[end]), side="left"))
+            last = int(np.searchsorted(self.times, high, side="right"))
         distance = np.abs(self.positions[first:last] - positions).max(axis=1)
-        near = np.flatnonzero(distance <= PATH_TOLERANCE)
-        if near.size == 0:
+        near = distance <= PATH_TOLERANCE
+        if velocities is not None:
+            near &= np.abs(self.velocities[first:last] - velocities).max(axis=1) <= VELOCITY_TOLERANCE
+        near = np.flatnonzero(near)
+        ahead = near[near >= self.followed - first]
+        if ahead.size == 0 and not (near.size and near[-1] == self.followed - first - 1):
             return None
         self.stamp = stamp
         self.earliest = -math.inf if first + near[0] == 0 else float(self.times[first + near[0] - 1])
         self.latest = high if first + near[-1] == end else float(self.times[first + near[-1] + 1])
-        run = near[:int(np.argmax(np.diff(near) > 1)) + 1] if np.any(np.diff(near) > 1) else near
+        if ahead.size == 0:
+            return self.followed
+        gaps = np.flatnonzero(np.diff(ahead) > 1)
+        run = ahead[:gaps[0] + 1] if gaps.size else ahead
         closest = run[::-1][int(np.argmin(distance[run][::-1]))]
         return first + int(closest)
 
