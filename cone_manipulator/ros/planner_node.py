@@ -22,9 +22,15 @@ Interface (names relative to the node, node name ``cone_planner``):
 - publishes ``~/object_state_estimate`` (``ObjectState``, source MODEL) at
   ``estimate_rate``: the state the model predicts from the measured joint
   angles and the plan last executed (``has_rest_state`` false when nothing is
-  known). Between two joint states the model follows the plan's joint path
-  (:meth:`ModelTracker.measure`), so joint states the node drops when it falls
-  behind (a simulation faster than real time, a loaded machine) change nothing.
+  known). While the joint states are on the executed plan's joint path, the
+  model follows that path between them (:meth:`ModelTracker.measure`), so
+  joint states the node drops when it falls behind (a simulation faster than
+  real time, a loaded machine) miss no transition of the plan. Once one is off
+  the path (a hold, a tracking error beyond the tolerances; warned once) it
+  moves straight between them, which can cut a corner of the path between
+  sparse joint states. Joint states without a stamp bound no times (see
+  :mod:`cone_manipulator.core.tracker`: passes through the same point are then
+  told apart by velocities and order only).
 - parameters: :data:`PARAMETERS` (``cone_planner`` section of
   ``config/cone_manipulator.yaml``), validated as a whole whenever one changes;
   a change of limits, speeds or margins empties the planner cache.
@@ -393,8 +399,9 @@ class PlannerCache:
 class JointSample:
     """Latest measured joints (in ``joint_names`` order), when they came (monotonic) and whether they moved.
 
-    ``stamp`` is the joint state's header stamp: the time of the measurement; ``measured`` the same in seconds, or
-    the node's clock when the joint state came unstamped.
+    ``stamp`` is the joint state's header stamp: the time of the measurement (zero: unstamped); ``measured`` the
+    same in seconds, NaN when unstamped (for the model tracker: no time bound; the receive time would bunch up
+    when the node lags).
     """
 
     positions: tuple[float, float]
@@ -402,6 +409,16 @@ class JointSample:
     received: float
     stamp: Any
     measured: float
+
+    @property
+    def stamped(self) -> bool:
+        """Whether the joint state came with a stamp."""
+        return math.isfinite(self.measured)
+
+    @property
+    def stamp_ns(self) -> int:
+        """The stamp in nanoseconds (0: unstamped)."""
+        return self.stamp.sec * 1_000_000_000 + self.stamp.nanosec
 
 
 @dataclass(frozen=True)
@@ -522,22 +539,29 @@ class ConePlannerNode(Node):
         if not all(map(math.isfinite, positions)):
             self.get_logger().warn("ignoring joint states with NaN or infinite positions", throttle_duration_sec=5.0)
             return
+        velocities = (float(msg.velocity[index[0]]), float(msg.velocity[index[1]])) \
+            if len(msg.velocity) == len(names) else None
         with self._inputs:
-            if len(msg.velocity) == len(names):
-                moving = max(abs(msg.velocity[i]) for i in index) > REST_SPEED
+            if velocities is not None:
+                moving = max(map(abs, velocities)) > REST_SPEED
             else:
                 moving = self._joints is not None and max(
                     abs(a - b) for a, b in zip(positions, self._joints.positions)) > 1e-6
             stamp = msg.header.stamp
-            measured = stamp.sec + 1e-9 * stamp.nanosec if stamp.sec or stamp.nanosec else \
-                self.get_clock().now().nanoseconds * 1e-9
+            measured = stamp.sec + 1e-9 * stamp.nanosec if stamp.sec or stamp.nanosec else math.nan
             self._joints = JointSample(positions, moving, time.monotonic(), stamp, measured)
             if self._flat_start is not None and np.abs(np.subtract(positions, self._flat_start)).max() > \
                     START_TOLERANCE:
                 self._flat_start = None   # the palms have left the flat start: the part is in the start state
             if self._tracker is not None and self._flat_start is None:
                 try:
-                    self._tracker.measure(positions, measured)
+                    on_path = self._tracker.on_path
+                    self._tracker.measure(positions, measured, velocities)
+                    if on_path and not self._tracker.on_path:
+                        self.get_logger().warn(
+                            f"joint states left the executed trajectory's path at phi={positions[0]:.4f}, "
+                            f"beta={positions[1]:.4f} (stamp {measured:.3f} s): the model estimate moves straight "
+                            f"between joint states from here on (a hold, another trajectory or a tracking error)")
                 except Exception:  # e.g. joints outside the model's domain: forget the estimate, keep serving
                     self.get_logger().error(f"model tracking failed at phi={positions[0]:.4f}, "
                                             f"beta={positions[1]:.4f}; estimate reset:\n{traceback.format_exc()}")
@@ -569,7 +593,7 @@ class ConePlannerNode(Node):
             lost = tracker is not None and tracker.state is None
             return object_state_msg(ObjectState.SOURCE_MODEL, stamp, WORLD_FRAME, 0.0, 0.0, 0.0, (False, False),
                                     False, None, lost)
-        if joints.stamp.sec or joints.stamp.nanosec:   # an unstamped joint state: the node's clock
+        if joints.stamped:   # else the node's clock
             stamp = joints.stamp
         return object_state_msg(ObjectState.SOURCE_MODEL, stamp, WORLD_FRAME, *pose.cg_world, pose.theta,
                                 (True, True), not joints.moving, tracker.state, False)
@@ -740,14 +764,11 @@ class ConePlannerNode(Node):
         # the inputs lag (a simulation far faster than real time), the last sample taken may predate e.g. a reset.
         since = self.get_clock().now().nanoseconds - round(JOINT_FRESHNESS * 1e9)
 
-        def stamp_ns(joints: JointSample) -> int:
-            return joints.stamp.sec * 1_000_000_000 + joints.stamp.nanosec
-
         def fresh() -> bool:
             joints = self._joints
             if joints is None or time.monotonic() - joints.received > timeout:
                 return False
-            return stamp_ns(joints) == 0 or stamp_ns(joints) >= since
+            return not joints.stamped or joints.stamp_ns >= since
 
         if not self._wait(fresh, timeout, cancelled):
             if cancelled():
@@ -755,7 +776,7 @@ class ConePlannerNode(Node):
             joints = self._joints
             if joints is not None and time.monotonic() - joints.received <= timeout:
                 raise RequestError(_CODES.TIMEOUT, f"the joint states on {self.joint_states_topic} are stamped "
-                                   f"{(since - stamp_ns(joints)) * 1e-9 + JOINT_FRESHNESS:.2f} s before the request "
+                                   f"{(since - joints.stamp_ns) * 1e-9 + JOINT_FRESHNESS:.2f} s before the request "
                                    f"came (node clock): is the driver's clock (use_sim_time) the node's?")
             raise RequestError(_CODES.TIMEOUT, f"no joint states on {self.joint_states_topic} within {timeout:g} s: "
                                                f"is the driver running?")
@@ -862,9 +883,6 @@ class ConePlannerNode(Node):
         """Stop the palms: a one-point trajectory at ``positions`` (the driver moves there straight)."""
         hold = JointTrajectory(times=np.array([HOLD_TIME]), positions=np.array([positions], dtype=float),
                                velocities=np.zeros((1, 2)), accelerations=np.zeros((1, 2)))
-        with self._inputs:
-            if self._tracker is not None:
-                self._tracker.expect(None)
         self._trajectory_publisher.publish(trajectory_to_msg(hold, joint_names))
 
     def stop(self) -> None:
