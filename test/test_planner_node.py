@@ -33,7 +33,7 @@ from cone_manipulator.core.graph import build_transition_graph
 from cone_manipulator.core.part import load_parts_library
 from cone_manipulator.core.planner import Planner, PlannerSettings, PlanRequest
 from cone_manipulator.core.trajectory import JointTrajectory
-from cone_manipulator.core.tracker import replay
+from cone_manipulator.core.tracker import PATH_TOLERANCE, VELOCITY_TOLERANCE, replay
 from cone_manipulator.ros import planner_node
 from cone_manipulator.ros.conversions import joint_trajectory_from_msg
 from cone_manipulator.ros.planner_node import CachedPlanner
@@ -444,7 +444,12 @@ def driver(client, ros_process):
     return process
 
 
-def test_end_to_end_execute_reaches_the_goal_with_the_sim_driver(client, driver):
+#: What the planner logs when the joint states leave the executed trajectory's path.
+OFF_PATH = "joint states left the executed trajectory's path"
+
+
+def test_end_to_end_execute_reaches_the_goal_with_the_sim_driver(client, driver, planner):
+    logged = len(planner.output_lines)
     response = client.call(reorient_request(execute=True), timeout=40.0)
     assert response.success and response.error_code == CODES.OK, response.message
     observed = response.observed_final_state
@@ -454,9 +459,13 @@ def test_end_to_end_execute_reaches_the_goal_with_the_sim_driver(client, driver)
     assert observed.theta == pytest.approx(response.predicted_final_state.theta, abs=0.05)
     estimate = client.estimates[-1][1]
     assert estimate.has_rest_state and estimate.rest_state.edge_index == 1
+    assert not any(OFF_PATH in line for line in planner.output_lines[logged:]), process_output(planner)
 
 
-def test_end_to_end_cancel_holds_the_palms_with_the_sim_driver(client, driver):
+def test_end_to_end_cancel_holds_the_palms_with_the_sim_driver(client, driver, planner):
+    """The palms stop on the way; the model's path following ends there, warned once (or not at all: the palms
+    stop near the start of a step, where the path is slow, and may stay on it within the tolerances)."""
+    logged = len(planner.output_lines)
     assert client.action.wait_for_server(timeout_sec=START_TIMEOUT)
     goal = ReorientPart.Goal()
     goal.part.name = "example"
@@ -478,6 +487,7 @@ def test_end_to_end_cancel_holds_the_palms_with_the_sim_driver(client, driver):
     assert np.allclose(client.joint_states[-1].position, held, atol=1e-6)
     final = np.array(result.trajectory.points[-1].positions)
     assert np.max(np.abs(held - final)) > 0.05  # stopped on the way, not at the plan's end
+    assert sum(OFF_PATH in line for line in planner.output_lines[logged:]) <= 1, process_output(planner)
 
 
 
@@ -489,13 +499,17 @@ def test_end_to_end_cancel_holds_the_palms_with_the_sim_driver(client, driver):
 GAP_TIME = 2.0
 #: The stand-in's simulated time step (its joint states at rest come every step) and the wall time per step, s.
 SIM_STEP, WALL_STEP = 0.02, 0.004
+#: The stand-in starts a trajectory this long after it came (simulated time) and its stamps are off by up to this, s.
+START_DELAY, STAMP_JITTER = 0.5, 0.05
 
 
 class StandInDriver:
     """A node of this process standing in for the driver: /clock, joint states (sparse while the palms move).
 
-    It plays the trajectories it gets exactly (the core's :meth:`JointTrajectory.sample`) on a simulated clock that
-    runs 5 times faster than real time, and rests at ``rest`` before the first one.
+    It plays the trajectories it gets (the core's :meth:`JointTrajectory.sample`) START_DELAY late on a simulated
+    clock that runs 5 times faster than real time, and rests at ``rest`` before the first one. Its measurements are
+    noisy: positions by up to a third of the tracker's tolerance while moving (half the node's final tolerance at
+    rest), velocities by a fifth of theirs (half the rest speed at rest), stamps by up to STAMP_JITTER.
     """
 
     def __init__(self, context, prefix: str) -> None:
@@ -517,22 +531,29 @@ class StandInDriver:
 
     def _run(self) -> None:
         next_kept = 0.0
+        rng = np.random.default_rng(11)
         while not self.stopping.is_set():
             with self.lock:
                 now, rest, playing = self.sim_time, self.rest, self.trajectory
-            stamp = Time(nanoseconds=round(now * 1e9)).to_msg()
-            self.clock.publish(Clock(clock=stamp))
-            position, velocity, publish = rest, (0.0, 0.0), rest is not None
+            self.clock.publish(Clock(clock=Time(nanoseconds=round(now * 1e9)).to_msg()))
+            position, velocity, publish, moving = rest, (0.0, 0.0), rest is not None, False
             if playing is not None:
                 trajectory, start = playing
-                elapsed = now - start
-                position, velocity = (tuple(map(float, v)) for v in trajectory.sample(elapsed)[:2])
-                publish = elapsed > trajectory.duration or elapsed >= next_kept
-                if elapsed >= next_kept:
+                elapsed = now - start - START_DELAY
+                position, velocity = trajectory.sample(elapsed)[:2]
+                moving = 0.0 <= elapsed <= trajectory.duration
+                publish = not moving or elapsed >= next_kept
+                if moving and elapsed >= next_kept:
                     next_kept += GAP_TIME
             if publish:
-                msg = JointState(name=["hinge", "tilt"], position=list(position), velocity=list(velocity))
-                msg.header.stamp = stamp
+                noise, speed_noise = (PATH_TOLERANCE / 3, VELOCITY_TOLERANCE / 5) if moving else \
+                    (planner_node.FINAL_TOLERANCE / 2, planner_node.REST_SPEED / 2)
+                position = position + rng.uniform(-noise, noise, 2)
+                velocity = velocity + rng.uniform(-speed_noise, speed_noise, 2)
+                msg = JointState(name=["hinge", "tilt"], position=list(map(float, position)),
+                                 velocity=list(map(float, velocity)))
+                stamp = now + rng.uniform(-STAMP_JITTER, STAMP_JITTER)
+                msg.header.stamp = Time(nanoseconds=round(stamp * 1e9)).to_msg()
                 self.joint_states.publish(msg)
             with self.lock:
                 self.sim_time += SIM_STEP
