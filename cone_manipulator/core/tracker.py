@@ -29,7 +29,10 @@ directions and the joints before the start (at rest) from a pass in motion, not
 two passes at rest (a waypoint the path stops at twice, or its start where it
 comes back to it), nor samples without velocities: then the model stays on the
 first pass until a sample on the path beyond it. The model never goes back on
-the path: joints that do (a hold after a cancel) are soon off it.
+the path: joints that do (a hold after a cancel) are off it once further back
+than the tolerances (with velocities, at once). Joints that stop where the path
+is slow (near a waypoint) stay on it while samples come less than
+:data:`TIME_SLACK` apart, the model at their point: right, though not the plan.
 
 Samples off the path (a hold after a cancel, another trajectory, a tracking
 error beyond the tolerances) end path following: from then on the tracker
