@@ -93,6 +93,22 @@ def test_sparse_noisy_joint_states_follow_the_plan_path_to_the_plans_states(gaps
     the plan's: the driver starts ``delay`` s after the trajectory is sent (samples at rest before, and after the
     end), positions off by up to a third of the tolerance (the model may go a point ahead on one sample, and one
     as far the other way is still on the path), stamps by up to 0.05 s, velocities (if any) by a fifth of theirs."""
+    tracker = _played_with_noise(gaps, delay, velocities, seed)
+    assert tracker.on_path
+    assert [t.to_state for t in tracker.transitions] == _planned(PLAN) and tracker.state == PLAN.final_state
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_every_noisy_joint_state_with_velocities_stays_on_the_plan_path_through_its_stops(seed) -> None:
+    """A node that keeps up gets every joint state: at the plan's stops (at rest, noisy), the nearest point by
+    position alone may move at the velocity tolerance, and the next sample's velocity then puts it off the path."""
+    tracker = _played_with_noise([1] * 2000, 0.5, True, seed)
+    assert tracker.on_path
+    assert [t.to_state for t in tracker.transitions] == _planned(PLAN) and tracker.state == PLAN.final_state
+
+
+def _played_with_noise(gaps: list[int], delay: float, velocities: bool, seed: int) -> ModelTracker:
+    """A tracker of PLAN after the joint states kept ``gaps`` publish periods apart, noisy as said above."""
     rng = np.random.default_rng(seed)
     publish = np.arange(int((delay + PLAN.duration) / PUBLISH_PERIOD) + 100) * PUBLISH_PERIOD
     kept = np.unique(np.clip(np.cumsum(gaps), 0, len(publish) - 1))
@@ -104,8 +120,7 @@ def test_sparse_noisy_joint_states_follow_the_plan_path_to_the_plans_states(gaps
     tracker = _executing(PLAN, 100.0 + rng.uniform(-0.05, 0.05))
     for position, speed, stamp in zip(positions, speeds, stamps):
         tracker.measure(position, stamp, speed if velocities else None)
-    assert tracker.on_path
-    assert [t.to_state for t in tracker.transitions] == _planned(PLAN) and tracker.state == PLAN.final_state
+    return tracker
 
 
 def test_an_expected_path_without_stamps_is_followed_by_the_positions_alone() -> None:
@@ -236,9 +251,9 @@ def test_joint_states_back_along_the_path_end_following_it() -> None:
         position, velocity, _ = PLAN.trajectory.sample(3.0)
         tracker.measure(position, 100.0 + 3.0, velocity if velocities else None)
         assert tracker.on_path
-        back = 3.0 - (0.02 if velocities else 0.5)
+        back = 3.0 - (0.02 if velocities else 0.05)     # within the time window: off by the rule alone
         position, velocity, _ = PLAN.trajectory.sample(back)
-        tracker.measure(position, 100.0 + 3.1, -velocity if velocities else None)
+        tracker.measure(position, 100.0 + 3.02, -velocity if velocities else None)
         assert not tracker.on_path
         assert (tracker.phi, tracker.beta) == pytest.approx(tuple(position))
 

@@ -30,9 +30,10 @@ two passes at rest (a waypoint the path stops at twice, or its start where it
 comes back to it), nor samples without velocities: then the model stays on the
 first pass until a sample on the path beyond it. The model never goes back on
 the path: joints that do (a hold after a cancel) are off it once further back
-than the tolerances (with velocities, at once). Joints that stop where the path
-is slow (near a waypoint) stay on it while samples come less than
-:data:`TIME_SLACK` apart, the model at their point: right, though not the plan.
+than the tolerances (with velocities, at once). Joints that stop on the path
+stay on it while samples come less than :data:`TIME_SLACK` apart (with
+velocities only where the path is slower than :data:`VELOCITY_TOLERANCE`, near
+a waypoint), the model at their point: right, though not the plan.
 
 Samples off the path (a hold after a cancel, another trajectory, a tracking
 error beyond the tolerances) end path following: from then on the tracker
@@ -247,7 +248,8 @@ class _ExpectedPath:
         bounds keep all of them, also those before ``followed`` (the model may be a few points ahead of the joints,
         within the tolerance). The point is the nearest of the first run of consecutive candidates from
         ``followed`` on (the latest of equally near ones: a hold ends there), or ``followed`` itself where the
-        candidates end just before it (the model went a point or two ahead of the joints on a noisy sample).
+        candidates end just before it (the model went a point ahead of the joints on a noisy sample). Near and
+        nearest count positions and velocities alike, each in its tolerance.
         """
         end = len(self.times) - 1
         first, last, high = 0, end + 1, math.inf
@@ -256,11 +258,12 @@ class _ExpectedPath:
             low, high = self.earliest + elapsed - TIME_SLACK, self.latest + elapsed + TIME_SLACK
             first = int(np.searchsorted(self.times, min(low, self.times[end]), side="left"))
             last = int(np.searchsorted(self.times, high, side="right"))
-        distance = np.abs(self.positions[first:last] - positions).max(axis=1)
-        near = distance <= PATH_TOLERANCE
+        # How far each point is from the sample, in tolerances: at most 1 is near; the nearest is taken.
+        # With velocities both count: at rest, positions alone would pick a point moving at the tolerance.
+        score = np.abs(self.positions[first:last] - positions).max(axis=1) / PATH_TOLERANCE
         if velocities is not None:
-            near &= np.abs(self.velocities[first:last] - velocities).max(axis=1) <= VELOCITY_TOLERANCE
-        near = np.flatnonzero(near)
+            score = np.maximum(score, np.abs(self.velocities[first:last] - velocities).max(axis=1) / VELOCITY_TOLERANCE)
+        near = np.flatnonzero(score <= 1.0)
         ahead = near[near >= self.followed - first]
         if ahead.size == 0 and not (near.size and near[-1] == self.followed - first - 1):
             return None
@@ -271,7 +274,7 @@ class _ExpectedPath:
             return self.followed
         gaps = np.flatnonzero(np.diff(ahead) > 1)
         run = ahead[:gaps[0] + 1] if gaps.size else ahead
-        closest = run[::-1][int(np.argmin(distance[run][::-1]))]
+        closest = run[::-1][int(np.argmin(score[run][::-1]))]
         return first + int(closest)
 
 
