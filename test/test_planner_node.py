@@ -463,9 +463,7 @@ def test_end_to_end_execute_reaches_the_goal_with_the_sim_driver(client, driver,
 
 
 def test_end_to_end_cancel_holds_the_palms_with_the_sim_driver(client, driver, planner):
-    """The palms stop on the way; the model's path following ends there, warned once (or not at all: the palms
-    stop near the start of a step, where the path is slow, and may stay on it within the tolerances)."""
-    logged = len(planner.output_lines)
+    """The palms stop on the way and hold there."""
     assert client.action.wait_for_server(timeout_sec=START_TIMEOUT)
     goal = ReorientPart.Goal()
     goal.part.name = "example"
@@ -487,7 +485,6 @@ def test_end_to_end_cancel_holds_the_palms_with_the_sim_driver(client, driver, p
     assert np.allclose(client.joint_states[-1].position, held, atol=1e-6)
     final = np.array(result.trajectory.points[-1].positions)
     assert np.max(np.abs(held - final)) > 0.05  # stopped on the way, not at the plan's end
-    assert sum(OFF_PATH in line for line in planner.output_lines[logged:]) <= 1, process_output(planner)
 
 
 

@@ -541,6 +541,8 @@ class ConePlannerNode(Node):
             return
         velocities = (float(msg.velocity[index[0]]), float(msg.velocity[index[1]])) \
             if len(msg.velocity) == len(names) else None
+        if velocities is not None and not all(map(math.isfinite, velocities)):
+            velocities = None   # e.g. ros2_control's broadcaster for a joint without a velocity interface: unknown
         with self._inputs:
             if velocities is not None:
                 moving = max(map(abs, velocities)) > REST_SPEED
@@ -558,9 +560,10 @@ class ConePlannerNode(Node):
                     on_path = self._tracker.on_path
                     self._tracker.measure(positions, measured, velocities)
                     if on_path and not self._tracker.on_path:
+                        when = f"stamp {measured:.3f} s" if math.isfinite(measured) else "unstamped"
                         self.get_logger().warn(
                             f"joint states left the executed trajectory's path at phi={positions[0]:.4f}, "
-                            f"beta={positions[1]:.4f} (stamp {measured:.3f} s): the model estimate moves straight "
+                            f"beta={positions[1]:.4f} ({when}): the model estimate moves straight "
                             f"between joint states from here on (a hold, another trajectory or a tracking error)")
                 except Exception:  # e.g. joints outside the model's domain: forget the estimate, keep serving
                     self.get_logger().error(f"model tracking failed at phi={positions[0]:.4f}, "

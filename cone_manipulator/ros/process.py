@@ -77,7 +77,9 @@ def run_node(name: str, argv: Sequence[str]) -> int:
     The stop signals are caught before the node's module is imported: one that comes meanwhile ends the process
     with status 0 before the node starts.
     """
-    stop = catch_stop_signals()
+    stop = catch_stop_signals()     # a signal bringup's mask held back comes now
+    if stop.is_set():
+        return 0
     main = importlib.import_module(NODE_MODULES[name]).main
     return 0 if stop.is_set() else main(argv)
 
