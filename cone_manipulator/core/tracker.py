@@ -58,7 +58,7 @@ from .conventions import StateId, flush_theta
 from .mechanics import (OUTCOME_FALL, OUTCOME_REST, OUTCOME_UNSUPPORTED, FallResult, release_from_state,
                         stable_along)
 from .part import Part
-from .trajectory import JointTrajectory
+from .trajectory import JointTrajectory, subdivided
 
 #: The tracker moves in steps of at most this between the points it checks, rad (the planner's replay step).
 TRACK_STEP = 0.002
@@ -234,9 +234,7 @@ class _ExpectedPath:
         """The path of ``trajectory``, whose first point the joints were at (or short of) at ``stamp``."""
         base = np.linspace(0.0, trajectory.duration, int(math.ceil(trajectory.duration / PATH_TIME_STEP)) + 1)
         steps = np.abs(np.diff(trajectory.sample(base)[0], axis=0)).max(axis=1)
-        counts = np.maximum(1, np.ceil(steps / TRACK_STEP).astype(int))
-        within = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-        times = np.append(np.repeat(base[:-1], counts) + np.repeat(np.diff(base) / counts, counts) * within, base[-1])
+        times = subdivided(base, np.maximum(1, np.ceil(steps / TRACK_STEP).astype(int)))
         positions, velocities, _ = trajectory.sample(times)
         return cls(times, positions, velocities, stamp)
 

@@ -431,6 +431,12 @@ def time_parameterise(
     return _sampled_trajectory(np.array(knot_times), knot_states, np.array(waypoint_times), sample_period)
 
 
+def subdivided(points: NDArray[np.float64], steps: NDArray[np.intp]) -> NDArray[np.float64]:
+    """Ascending ``points`` with gap ``k`` divided into ``steps[k]`` equal steps (the points kept; one expression)."""
+    within = np.arange(steps.sum()) - np.repeat(np.cumsum(steps) - steps, steps)
+    return np.append(np.repeat(points[:-1], steps) + within * np.repeat(np.diff(points) / steps, steps), points[-1])
+
+
 def _sampled_trajectory(
     knot_times: NDArray[np.float64],
     knot_states: list[tuple[tuple[float, float], tuple[float, float], tuple[float, float]]],
@@ -445,10 +451,8 @@ def _sampled_trajectory(
     positions, velocities, accelerations = (np.array(column, dtype=float) for column in zip(*knot_states))
     extra = waypoint_times[np.min(np.abs(waypoint_times[:, None] - knot_times[None, :]), axis=1) > MIN_TIME_STEP]
     anchors = np.unique(np.concatenate([knot_times, extra]))
-    gaps = np.diff(anchors)
-    steps = np.maximum(1, np.ceil(gaps / sample_period - 1e-9)).astype(int)
-    step_in_gap = np.arange(steps.sum()) - np.repeat(np.cumsum(steps) - steps, steps)
-    times = np.append(np.repeat(anchors[:-1], steps) + step_in_gap * np.repeat(gaps / steps, steps), anchors[-1])
+    steps = np.maximum(1, np.ceil(np.diff(anchors) / sample_period - 1e-9)).astype(int)
+    times = subdivided(anchors, steps)
     gap_knots = np.searchsorted(knot_times, anchors[:-1], side="right") - 1
     index = np.append(np.repeat(gap_knots, steps), len(knot_times) - 1)
     pos, vel, acc = _from_knots(knot_times, positions, velocities, accelerations, index, times)
