@@ -113,6 +113,9 @@ def test_parse_polygon_and_resolve_part():
     assert parse_polygon("0,0 0.02,0 0,0.02") == [(0.0, 0.0), (0.02, 0.0), (0.0, 0.02)]
     with pytest.raises(InvalidPartError, match="x1,y1"):
         parse_polygon("0,0 0.02;0")
+    for text in ("0,0 0.05,0 0.05", "0,0 0.05,0,1 0,0.05", "", "  "):   # not x,y pairs: said so, not numpy's words
+        with pytest.raises(InvalidPartError, match="x1,y1"):
+            parse_polygon(text)
     library = load_parts_library()
     assert resolve_part("pentagon", library=library) is library["pentagon"]
     assert resolve_part(vertices=SQUARE).vertex_count == 4

@@ -335,11 +335,18 @@ def load_parts_library(path: str | os.PathLike | None = None) -> dict[str, Part]
 
 
 def parse_polygon(text: str) -> list[tuple[float, float]]:
-    """Parse ``'x1,y1 x2,y2 ...'`` (metres) as used on the command line."""
+    """Parse ``'x1,y1 x2,y2 ...'`` (metres) as used on the command line.
+
+    Raises:
+        InvalidPartError: no points, a point that is not two comma-separated numbers.
+    """
     try:
-        return [tuple(float(c) for c in pair.split(",")) for pair in text.split()]  # type: ignore[misc]
+        points = [tuple(float(c) for c in pair.split(",")) for pair in text.split()]
     except ValueError:
-        raise InvalidPartError(f"polygon must be 'x1,y1 x2,y2 ...' in metres, got {text!r}") from None
+        points = []
+    if not points or any(len(point) != 2 for point in points):
+        raise InvalidPartError(f"polygon must be 'x1,y1 x2,y2 ...' in metres, got {text!r}")
+    return points  # type: ignore[return-value]
 
 
 def resolve_part(name: str | None = None, vertices: Sequence | None = None,
