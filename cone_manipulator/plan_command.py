@@ -58,9 +58,9 @@ def add_state_arguments(parser: argparse.ArgumentParser, flat_start_help: str) -
 
 def part_from_arguments(args: argparse.Namespace) -> Part:
     """The part the command line names."""
-    if args.part:
+    if args.part is not None:
         return resolve_part(name=args.part)
-    if args.polygon:
+    if args.polygon is not None:
         return resolve_part(vertices=parse_polygon(args.polygon))
     library = load_parts_library(args.part_file)
     if len(library) != 1:

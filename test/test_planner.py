@@ -295,6 +295,8 @@ def test_plan_command_json(capsys) -> None:
     assert points[0]["t"] == 0.0 and points[-1]["velocities"] == [0.0, 0.0]
     assert cli_main(["--part", "example", "--from", "7/left", "--to", "0/left"]) == 2
     assert "hull edges 0 to 3" in capsys.readouterr().err
+    assert cli_main(["--polygon", "", "--from", "0/left", "--to", "1/left"]) == 2     # empty: not the library file
+    assert "polygon must be" in capsys.readouterr().err
     assert StateId  # the state type the command parses into
 
 
