@@ -22,9 +22,12 @@ def parse_state(text: str, part: Part) -> StateId:
     """A state from ``EDGE/PALM`` (EDGE: index or ``n=<normal angle>``; PALM: left/right)."""
     try:
         edge_text, palm_text = text.split("/")
-        palm = Palm.parse(palm_text)
     except ValueError:
         raise ValueError(f"state must be EDGE/PALM, e.g. 0/left or n=1.5708/right; got {text!r}") from None
+    try:
+        palm = Palm.parse(palm_text)
+    except ValueError as exc:
+        raise ValueError(f"state {text!r}: {exc}") from None
     edge_text = edge_text.strip()
     if edge_text.startswith("n="):
         try:

@@ -297,6 +297,8 @@ def test_plan_command_json(capsys) -> None:
     assert "hull edges 0 to 3" in capsys.readouterr().err
     assert cli_main(["--polygon", "", "--from", "0/left", "--to", "1/left"]) == 2     # empty: not the library file
     assert "polygon must be" in capsys.readouterr().err
+    assert cli_main(["--part", "example", "--from", "0/up", "--to", "1/left"]) == 2
+    assert "palm must be 'left' or 'right', got 'up'" in capsys.readouterr().err
     assert StateId  # the state type the command parses into
 
 
