@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any, Sequence
@@ -42,6 +43,14 @@ def parse_state(text: str, part: Part) -> StateId:
         if not 0 <= index < part.vertex_count:
             raise ValueError(f"state {text!r}: part {part.name!r} has hull edges 0 to {part.vertex_count - 1}")
     return StateId(index, part.edges[index].normal_angle, palm)
+
+
+def friction(text: str) -> float:
+    """An argparse type: a friction coefficient (finite, >= 0), so that a bad one is bad input (exit 2)."""
+    value = float(text)
+    if not (math.isfinite(value) and value >= 0.0):
+        raise argparse.ArgumentTypeError(f"a friction coefficient must be a finite number >= 0, got {text!r}")
+    return value
 
 
 def add_part_arguments(parser: argparse.ArgumentParser) -> None:
@@ -127,7 +136,7 @@ def cli_main(argv: Sequence[str]) -> int:
     parser.add_argument("--palm-length", type=float, help="palm length, m (default from the params file)")
     parser.add_argument("--objective", default="most_robust",
                         choices=[o.name.lower() for o in Objective])
-    parser.add_argument("--mu-max", type=float, default=0.0, help="friction the plan must tolerate")
+    parser.add_argument("--mu-max", type=friction, default=0.0, help="friction the plan must tolerate")
     parser.add_argument("--params", type=Path, default=None, help="params file (default config/cone_manipulator.yaml)")
     parser.add_argument("--json", action="store_true", help="print the plan as JSON")
     parser.add_argument("--figure", type=Path, help="write the plan figure (PNG) here")

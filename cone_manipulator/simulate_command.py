@@ -23,7 +23,7 @@ from typing import Any, Sequence, TextIO
 from cone_manipulator.core import experiments
 from cone_manipulator.core.part import load_parts_library
 from cone_manipulator.core.planner import PlannerSettings
-from cone_manipulator.plan_command import default_params_file
+from cone_manipulator.plan_command import default_params_file, friction
 
 DEFAULT_OUT = Path("out/simulate")
 
@@ -63,19 +63,19 @@ def _parser() -> argparse.ArgumentParser:
     trial = sub.add_parser("trial", parents=[common], help="the paper's 50-trial experiment")
     trial.add_argument("--part", default="example", help="library part (default example)")
     trial.add_argument("--trials", type=int, default=experiments.PAPER_TRIALS)
-    trial.add_argument("--mu", type=float, default=experiments.PAPER_MU, help="friction of the runs")
-    trial.add_argument("--mu-max", type=float, default=experiments.PAPER_MU_MAX, help="friction bound of the plan")
+    trial.add_argument("--mu", type=friction, default=experiments.PAPER_MU, help="friction of the runs")
+    trial.add_argument("--mu-max", type=friction, default=experiments.PAPER_MU_MAX, help="friction bound of the plan")
     sweep = sub.add_parser("sweep", parents=[common], help="all-pairs plans against friction")
     sweep.add_argument("--part", default="example", help="library part, or 'all' (default example)")
     sweep.add_argument("--trials", type=int, default=experiments.SWEEP_TRIALS, help="trials per plan and mu")
-    sweep.add_argument("--mu", type=float, nargs="+", default=list(experiments.SWEEP_MUS),
+    sweep.add_argument("--mu", type=friction, nargs="+", default=list(experiments.SWEEP_MUS),
                        help="friction values (default 0 0.02 0.05 0.1 0.15 0.2 0.25 0.3)")
-    sweep.add_argument("--mu-max", type=float, default=experiments.PAPER_MU_MAX, help="friction bound of the plans")
+    sweep.add_argument("--mu-max", type=friction, default=experiments.PAPER_MU_MAX, help="friction bound of the plans")
     agreement = sub.add_parser("agreement", parents=[common], help="model against physics, by energy margin")
     agreement.add_argument("--part", nargs="+", default=list(experiments.AGREEMENT_PARTS), help="library parts")
     agreement.add_argument("--trials", type=int, default=experiments.AGREEMENT_TRANSITIONS,
                            help="transitions sampled")
-    agreement.add_argument("--mu", type=float, default=0.0, help="friction of the runs (default 0)")
+    agreement.add_argument("--mu", type=friction, default=0.0, help="friction of the runs (default 0)")
     return parser
 
 

@@ -299,6 +299,10 @@ def test_plan_command_json(capsys) -> None:
     assert "polygon must be" in capsys.readouterr().err
     assert cli_main(["--part", "example", "--from", "0/up", "--to", "1/left"]) == 2
     assert "palm must be 'left' or 'right', got 'up'" in capsys.readouterr().err
+    for mu in ("-1", "nan"):      # bad input (exit 2, as documented), not a planner refusal (1)
+        with pytest.raises(SystemExit) as stopped:
+            cli_main(["--part", "example", "--from", "0/left", "--to", "1/left", "--mu-max", mu])
+        assert stopped.value.code == 2 and "friction coefficient" in capsys.readouterr().err
     assert StateId  # the state type the command parses into
 
 

@@ -32,8 +32,8 @@ from rclpy.signals import SignalHandlerOptions
 
 from cone_manipulator.core.part import InvalidPartError, Part
 from cone_manipulator.core.planner import Objective, PlanRequest
-from cone_manipulator.plan_command import (add_part_arguments, add_state_arguments, describe_plan, parse_state,
-                                           part_from_arguments, plan_to_dict)
+from cone_manipulator.plan_command import (add_part_arguments, add_state_arguments, describe_plan, friction,
+                                           parse_state, part_from_arguments, plan_to_dict)
 from cone_manipulator.ros.conversions import object_state_from_msg, part_to_msg, plan_from_response, \
     plan_request_to_msg
 
@@ -61,7 +61,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--goal-theta", type=float, help="exact world orientation at the goal, rad")
     parser.add_argument("--objective", default=None, choices=[o.name.lower() for o in Objective],
                         help="what the plan optimises (default: the node's default_objective)")
-    parser.add_argument("--mu-max", type=float, default=0.0,
+    parser.add_argument("--mu-max", type=friction, default=0.0,
                         help="friction the plan must tolerate (default 0: the node's default_mu_max)")
     parser.add_argument("--timeout", type=float, default=10.0, metavar="S",
                         help="wait this long for the service, and without --execute for the answer (default 10)")
