@@ -130,9 +130,10 @@ def cli_main(argv: Sequence[str]) -> int:
     add_state_arguments(parser, "the paper's start: the start palm horizontal, the part lying on that edge")
     parser.add_argument("--start-config", nargs=2, type=float, metavar=("PHI", "BETA"),
                         help="cone configuration of the start state (default: well inside its shadow)")
-    parser.add_argument("--goal-theta", type=float, help="exact world orientation at the goal, rad")
-    parser.add_argument("--goal-config", nargs=2, type=float, metavar=("PHI", "BETA"),
-                        help="exact cone configuration at the goal")
+    goal = parser.add_mutually_exclusive_group()      # the planner would take the configuration and drop theta
+    goal.add_argument("--goal-theta", type=float, help="exact world orientation at the goal, rad")
+    goal.add_argument("--goal-config", nargs=2, type=float, metavar=("PHI", "BETA"),
+                      help="exact cone configuration at the goal")
     parser.add_argument("--palm-length", type=float, help="palm length, m (default from the params file)")
     parser.add_argument("--objective", default="most_robust",
                         choices=[o.name.lower() for o in Objective])

@@ -303,6 +303,10 @@ def test_plan_command_json(capsys) -> None:
         with pytest.raises(SystemExit) as stopped:
             cli_main(["--part", "example", "--from", "0/left", "--to", "1/left", "--mu-max", mu])
         assert stopped.value.code == 2 and "friction coefficient" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stopped:       # two goals: refused, not one of them silently dropped
+        cli_main(["--part", "example", "--from", "0/left", "--to", "1/left", "--goal-config", "1.5", "0.3",
+                  "--goal-theta", "0.1"])
+    assert stopped.value.code == 2 and "not allowed with" in capsys.readouterr().err
     assert StateId  # the state type the command parses into
 
 
