@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from collections import defaultdict
 from pathlib import Path
 from typing import Sequence
@@ -422,8 +423,8 @@ def cli_main(argv: Sequence[str]) -> int:
         limits = DeviceLimits(palm_length=args.palm_length)
         which = [name.strip() for name in args.only.split(",") if name.strip()]
         written = write_figures(part, args.out, args.phi, args.beta, limits, which)
-    except (InvalidPartError, ValueError) as exc:
-        print(f"cone-manipulator figures: {exc}")
+    except (InvalidPartError, ValueError, OSError) as exc:
+        print(f"cone-manipulator figures: {exc}", file=sys.stderr)
         return 2
     for path in written:
         print(path)

@@ -152,6 +152,8 @@ def cli_main(argv: Sequence[str]) -> int:
                               flat_start=args.flat_start, goal_theta=args.goal_theta,
                               goal_configuration=tuple(args.goal_config) if args.goal_config else None,
                               objective=Objective.parse(args.objective), mu_max=args.mu_max)
+        if args.figure:       # before planning, which can take seconds
+            args.figure.parent.mkdir(parents=True, exist_ok=True)
     except (InvalidPartError, ValueError, OSError) as exc:
         print(f"cone-manipulator plan: {exc}", file=sys.stderr)
         return 2
@@ -168,7 +170,10 @@ def cli_main(argv: Sequence[str]) -> int:
     if args.figure:
         from cone_manipulator.plan_figure import plot_plan
 
-        args.figure.parent.mkdir(parents=True, exist_ok=True)
-        plot_plan(planner, plan, args.figure)
+        try:
+            plot_plan(planner, plan, args.figure)
+        except OSError as exc:
+            print(f"cone-manipulator plan: cannot write the figure: {exc}", file=sys.stderr)
+            return 2
     print(json.dumps(plan_to_dict(plan), indent=1, allow_nan=False) if args.json else describe_plan(plan))
     return 0

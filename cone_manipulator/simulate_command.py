@@ -109,6 +109,11 @@ def cli_main(argv: Sequence[str]) -> int:
     except (OSError, ValueError) as exc:
         print(f"cone-manipulator simulate: cannot read the params file: {exc}", file=sys.stderr)
         return 2
+    try:      # before the experiment, which can take minutes
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"cone-manipulator simulate: cannot create the output directory: {exc}", file=sys.stderr)
+        return 2
     library = load_parts_library()
     names = args.part if isinstance(args.part, list) else (sorted(library) if args.part == "all" else [args.part])
     unknown = [n for n in names if n not in library]

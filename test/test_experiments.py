@@ -163,6 +163,10 @@ def test_the_simulate_command_writes_json_csv_and_png(tmp_path, capsys):
         with pytest.raises(SystemExit) as stopped:        # refused before planning, not a traceback after it
             main(["simulate", *bad, "--trials", "1", "--out", str(tmp_path)])
         assert stopped.value.code == 2
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    assert main(["simulate", "trial", "--trials", "1", "--out", str(blocker / "out")]) == 2   # before the trial
+    assert "a_file" in capsys.readouterr().err
 
 
 def test_the_rig_follows_the_planner_speed_without_lag(paper_plan):

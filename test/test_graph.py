@@ -380,6 +380,10 @@ def test_figures_command_writes_the_pngs(tmp_path):
 
 def test_figures_command_reports_bad_input(tmp_path, capsys):
     assert figures.cli_main(["--part", "no_such_part", "--out", str(tmp_path)]) == 2
-    assert "unknown part" in capsys.readouterr().out
+    assert "unknown part" in capsys.readouterr().err
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    assert figures.cli_main(["--part", "example", "--out", str(blocker / "figs"), "--only", "energy"]) == 2
+    assert "a_file" in capsys.readouterr().err
     assert figures.cli_main(["--part", "example", "--out", str(tmp_path), "--only", "nonsense"]) == 2
     assert figures.cli_main(["--part", "example", "--out", str(tmp_path), "--phi", "4"]) == 2

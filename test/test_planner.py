@@ -282,7 +282,7 @@ def test_settings_from_params_file_and_errors(tmp_path) -> None:
         PlannerSettings.from_params_file(bad)
 
 
-def test_plan_command_json(capsys) -> None:
+def test_plan_command_json(capsys, tmp_path) -> None:
     import json
 
     from cone_manipulator.plan_command import cli_main
@@ -307,6 +307,15 @@ def test_plan_command_json(capsys) -> None:
         cli_main(["--part", "example", "--from", "0/left", "--to", "1/left", "--goal-config", "1.5", "0.3",
                   "--goal-theta", "0.1"])
     assert stopped.value.code == 2 and "not allowed with" in capsys.readouterr().err
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    assert cli_main(["--part", "example", "--from", "0/left", "--to", "1/left", "--figure",
+                     str(blocker / "plan.png")]) == 2
+    assert "a_file" in capsys.readouterr().err
+    (tmp_path / "a_folder.png").mkdir()
+    assert cli_main(["--part", "example", "--from", "0/left", "--to", "1/left", "--figure",
+                     str(tmp_path / "a_folder.png")]) == 2
+    assert "cannot write the figure" in capsys.readouterr().err
     assert StateId  # the state type the command parses into
 
 
