@@ -65,7 +65,14 @@ def test_unreadable_or_malformed_files_are_reported(tmp_path, capsys):
     with pytest.raises(ConformanceFileError, match="'parts'"):
         check_vectors(bad)
     assert cli_main([str(bad)]) == 2
-    assert "conformance" in capsys.readouterr().out
+    assert "conformance" in capsys.readouterr().err
+    square = [[0, 0], [0.02, 0], [0.02, 0.02], [0, 0.02]]
+    entries = ({"polygon": square[:2]}, {"polygon": square, "centroid": "middle"},
+               {"polygon": [["a", 0], [0.02, 0], [0.02, 0.02]]})
+    for entry in entries:      # a bad polygon or number in the file: malformed (exit 2), not a traceback
+        bad.write_text(json.dumps({"parts": [{"name": "square", "palm_length": 0.25} | entry]}))
+        with pytest.raises(ConformanceFileError, match="malformed"):
+            check_vectors(bad)
 
 
 def test_a_file_whose_part_disagrees_with_its_polygon_is_rejected(tmp_path):

@@ -16,6 +16,7 @@ import argparse
 import json
 import math
 import os
+import sys
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
@@ -226,7 +227,7 @@ def check_vectors(path: str | os.PathLike) -> ConformanceReport:
     try:
         for label, check in _checks(document):
             report.record(label, check())
-    except (KeyError, TypeError) as exc:
+    except (KeyError, TypeError, ValueError) as exc:      # ValueError: a bad polygon, palm or number in the file
         raise ConformanceFileError(f"{os.fspath(path)}: malformed entry ({type(exc).__name__}: {exc})") from None
     return report
 
@@ -241,7 +242,7 @@ def cli_main(argv: Sequence[str]) -> int:
     try:
         report = check_vectors(args.file)
     except ConformanceFileError as exc:
-        print(f"cone-manipulator conformance: {exc}")
+        print(f"cone-manipulator conformance: {exc}", file=sys.stderr)
         return 2
     if args.verbose:
         for label in report.passed_checks:
