@@ -12,7 +12,9 @@
 - ``graph.png``: the transition graph, arcs labelled by motion, arcs removed by device
   limits dashed (paper Fig. 6), the states in two columns by palm.
 
-Command line: ``cone-manipulator figures --part NAME --out DIR [--phi PHI --beta BETA]``.
+Command line: ``cone-manipulator figures --part NAME --out DIR [--phi PHI --beta BETA] [--params FILE]``;
+the device limits (the shadows' faint parts, the graph's dashed arcs) are those of the params file, the
+planner's.
 """
 
 from __future__ import annotations
@@ -36,6 +38,8 @@ from .core import mechanics  # noqa: E402
 from .core.conventions import Palm, StateId, palm_direction, rotation  # noqa: E402
 from .core.graph import DeviceLimits, Motion, TransitionGraph, build_transition_graph  # noqa: E402
 from .core.part import InvalidPartError, Part, parse_polygon, resolve_part  # noqa: E402
+from .core.planner import PlannerSettings  # noqa: E402
+from .plan_command import default_params_file  # noqa: E402
 from .core.regions import BoundaryCurve, BoundaryKind, PhiBoundary, Shadow  # noqa: E402
 
 #: Resolution of the PNG files, dots per inch; the sizes below are in inches.
@@ -414,13 +418,18 @@ def cli_main(argv: Sequence[str]) -> int:
     parser.add_argument("--out", required=True, help="directory to write the PNG files to")
     parser.add_argument("--phi", type=float, default=DEFAULT_PHI, help="opening of the energy figures, rad")
     parser.add_argument("--beta", type=float, default=DEFAULT_BETA, help="tilt of the energy figures, rad")
-    parser.add_argument("--palm-length", type=float, default=DeviceLimits().palm_length, help="palm length, m")
+    parser.add_argument("--params", type=Path, default=None,
+                        help="params file of the device limits (default config/cone_manipulator.yaml, as plan uses)")
+    parser.add_argument("--palm-length", type=float, default=None, help="palm length, m (default from the params file)")
     parser.add_argument("--only", default=",".join(FIGURES),
                         help=f"comma-separated figures to write (default all: {','.join(FIGURES)})")
     args = parser.parse_args(list(argv))
     try:
         part = resolve_part(args.part, parse_polygon(args.polygon) if args.polygon else None)
-        limits = DeviceLimits(palm_length=args.palm_length)
+        settings = PlannerSettings.from_params_file(args.params or default_params_file())
+        if args.palm_length is not None:
+            settings = settings.with_palm_length(args.palm_length)
+        limits = settings.limits
         which = [name.strip() for name in args.only.split(",") if name.strip()]
         written = write_figures(part, args.out, args.phi, args.beta, limits, which)
     except (InvalidPartError, ValueError, OSError) as exc:

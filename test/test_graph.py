@@ -378,6 +378,20 @@ def test_figures_command_writes_the_pngs(tmp_path):
         round(figures.BY_STATE_WIDTH * figures.DPI), round((figures.BY_STATE_ROW_HEIGHT * rows + 0.8) * figures.DPI))
 
 
+def test_figures_command_draws_the_limits_of_the_params_file(tmp_path, monkeypatch):
+    from cone_manipulator.core.planner import PlannerSettings
+    from cone_manipulator.plan_command import default_params_file
+
+    used = []
+    monkeypatch.setattr(figures, "write_figures", lambda part, out, phi, beta, limits, which: used.append(limits) or [])
+    planners = PlannerSettings.from_params_file(default_params_file()).limits
+    assert figures.cli_main(["--part", "example", "--out", str(tmp_path)]) == 0
+    assert used[-1] == planners and planners != DeviceLimits()     # the planner's limits, not the defaults
+    assert figures.cli_main(["--part", "example", "--out", str(tmp_path), "--palm-length", "0.3"]) == 0
+    assert used[-1].palm_length == 0.3 and used[-1].phi_max == planners.phi_max
+    assert figures.cli_main(["--part", "example", "--out", str(tmp_path), "--params", str(tmp_path / "none")]) == 2
+
+
 def test_figures_command_reports_bad_input(tmp_path, capsys):
     assert figures.cli_main(["--part", "no_such_part", "--out", str(tmp_path)]) == 2
     assert "unknown part" in capsys.readouterr().err
