@@ -11,11 +11,12 @@
    (:meth:`Planner.flat_start_configuration`).
 3. Asks ``/cone_planner/reorient`` to plan and execute the paper's trial (as
    :func:`cone_manipulator.core.experiments.paper_plan`): from edge 0 lying on
-   the flat left palm to edge 1 on the left palm, robust to friction up to
+   the flat left palm to edge 1 on the left palm, planned for friction up to
    mu_max = 0.25 (the simulated palms have mu = 0.19, the paper's air table).
-   The plan has two transitions, both pure tilts as in the paper's Figure 7:
-   tilting down drops the part onto edge 2 on the right palm, tilting up
-   brings it back onto the left palm on edge 1 (a turn of about -1.58 rad).
+   The plan has two transitions: after the flat start's ramp past the friction
+   angle, closing the cone drops the part onto edge 2 on the right palm, and
+   tilting up brings it back onto the left palm on edge 1 (a turn of about
+   -1.58 rad).
 4. Prints the plan and the observed result, writes ``plan.png`` (the paper's
    Figure 7, :func:`plot_plan`) and ``execution.gif`` (the simulated run, from
    the driver's ``~/object_state`` and ``joint_states``, with the planner's
