@@ -378,6 +378,12 @@ def test_figures_command_writes_the_pngs(tmp_path):
         round(figures.BY_STATE_WIDTH * figures.DPI), round((figures.BY_STATE_ROW_HEIGHT * rows + 0.8) * figures.DPI))
 
 
+def test_palms_shorter_than_the_part_give_a_graph_of_drops():
+    # Every release from the example (about 5 cm) drops it off 1 cm palms: no fall to take margins of.
+    graph = build_transition_graph(LIBRARY["example"], DeviceLimits(palm_length=0.01))
+    assert not graph.arcs and not graph.removed and "drops/unsupported" in graph.summary()
+
+
 def test_figures_command_draws_the_limits_of_the_params_file(tmp_path, monkeypatch):
     from cone_manipulator.core.planner import PlannerSettings
     from cone_manipulator.plan_command import default_params_file

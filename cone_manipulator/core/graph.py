@@ -1454,8 +1454,9 @@ def _path_arcs(boundary: list[BoundaryPath], limits: DeviceLimits, overshoot: fl
     outcome = decoded[0]
     margin_min, margin_max = np.full(len(arcs_at), np.nan), np.full(len(arcs_at), np.nan)
     fallen = np.flatnonzero(outcome == _FALL)
-    margin_min[fallen], margin_max[fallen] = _margin_ranges(finder, run_path[fallen], run_key[fallen],
-                                                            first[fallen], last[fallen])
+    if fallen.size:       # none, e.g. on palms shorter than the part: every release drops it
+        margin_min[fallen], margin_max[fallen] = _margin_ranges(finder, run_path[fallen], run_key[fallen],
+                                                                first[fallen], last[fallen])
     u_start, u_end = finder.samples.u[first], finder.samples.u[last]
     tilt = paths.tilt[run_path]
     # The release points of the arcs' end samples: their other joint is the boundary point's.
