@@ -425,7 +425,7 @@ def cli_main(argv: Sequence[str]) -> int:
                         help=f"comma-separated figures to write (default all: {','.join(FIGURES)})")
     args = parser.parse_args(list(argv))
     try:
-        part = resolve_part(args.part, parse_polygon(args.polygon) if args.polygon else None)
+        part = resolve_part(args.part, parse_polygon(args.polygon) if args.polygon is not None else None)
         settings = PlannerSettings.from_params_file(args.params or default_params_file())
         if args.palm_length is not None:
             settings = settings.with_palm_length(args.palm_length)

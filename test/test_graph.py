@@ -405,5 +405,7 @@ def test_figures_command_reports_bad_input(tmp_path, capsys):
     blocker.write_text("")
     assert figures.cli_main(["--part", "example", "--out", str(blocker / "figs"), "--only", "energy"]) == 2
     assert "a_file" in capsys.readouterr().err
+    assert figures.cli_main(["--polygon", "", "--out", str(tmp_path)]) == 2
+    assert "polygon must be" in capsys.readouterr().err
     assert figures.cli_main(["--part", "example", "--out", str(tmp_path), "--only", "nonsense"]) == 2
     assert figures.cli_main(["--part", "example", "--out", str(tmp_path), "--phi", "4"]) == 2
