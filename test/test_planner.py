@@ -319,6 +319,22 @@ def test_plan_command_json(capsys, tmp_path) -> None:
     assert StateId  # the state type the command parses into
 
 
+def test_plan_figure_names_what_it_draws() -> None:
+    import matplotlib.pyplot as plt
+
+    from cone_manipulator.plan_figure import plan_figure
+
+    planner = _library_planner("example")
+    states = planner.graph.states
+    plan = planner.plan(PlanRequest(start=states[0], goal=states[1]))
+    fig = plan_figure(planner, plan)
+    labels = [text.get_text() for text in fig.axes[-1].get_legend().get_texts()]
+    plt.close(fig)
+    visited = {plan.request.start} | {step.to_state for step in plan.transitions}
+    assert {f"shadow of {state.label}" for state in visited} <= set(labels)
+    assert "device limits" in labels and any(label.startswith("catch limit") for label in labels)   # the box, dots
+
+
 def test_unverified_transitions_are_named_in_a_warning() -> None:
     """With mu_max > 0, a plan that has to use crossings not verified for friction says which and why."""
     planner = Planner(LIBRARY["example"], SETTINGS)
