@@ -138,6 +138,23 @@ def test_verification_by_simulation_and_the_planner_hook(paper_plan):
     assert not any("simulation check" in w for w in planned.warnings)
 
 
+def test_the_agreement_figure_title_fits_in_the_figure(tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+
+    fits = []
+
+    def savefig(figure, *args, **kwargs):
+        figure.canvas.draw()
+        box = figure.axes[0].title.get_window_extent()
+        fits.append(box.x0 >= 0.0 and box.x1 <= figure.bbox.width)
+
+    monkeypatch.setattr(Figure, "savefig", savefig)
+    rows = [{"bin": label, "transitions": 100, "agree": 99, "agreement": 0.99, "start_not_held": 10, "dropped": 0}
+            for label in ("<0", "0-0.02", "0.02-0.05", ">=0.05")]
+    ex._plot_agreement({"by_margin": rows, "mu": 0.02, "parts": ["example", "pentagon", "hex_nut"]}, tmp_path / "a.png")
+    assert fits == [True]
+
+
 def test_the_simulate_command_writes_json_csv_and_png(tmp_path, capsys):
     from cone_manipulator.cli import main
 

@@ -799,7 +799,7 @@ def _plot_agreement(document: dict[str, Any], path: Path) -> None:
     held = sum(r["transitions"] for r in rows)
     slipped = sum(r["start_not_held"] for r in rows)
     axes.set_title(f"model against pymunk at mu = {document['mu']:g}: {held} transitions of {len(document['parts'])} "
-                   f"parts ({slipped} whose start slipped left out)", fontsize=9)
+                   f"part(s)\n({slipped} more whose start slipped, left out)", fontsize=9)   # one line overflowed
     figure.savefig(path, dpi=120)
     plt.close(figure)
 
