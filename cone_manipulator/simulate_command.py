@@ -93,9 +93,10 @@ def _summary(document: dict[str, Any]) -> str:
                 f"{sum(verified.values())} (robust {verified['robust']}, sensitive {verified['sensitive']}, other "
                 f"{verified['other']}); {len(document['no_plan'])} pairs without a plan; {document['elapsed']:.1f} s")
     rows = "; ".join(f"{r['bin']}: {r['agree']}/{r['transitions']}" for r in document["by_margin"])
-    return (f"{document['transitions']} transitions of {', '.join(document['parts'])} at mu {document['mu']:g}: "
-            f"{rows}; clearly positive (>= {document['clear_margin']:g}): {document['clear_agreement']:.1%}; "
-            f"{document['elapsed']:.1f} s")
+    slipped = sum(r["start_not_held"] for r in document["by_margin"])
+    return (f"{document['transitions']} transitions of {', '.join(document['parts'])} at mu {document['mu']:g} "
+            f"({slipped} whose start slipped, left out): {rows}; clearly positive (>= {document['clear_margin']:g}): "
+            f"{document['clear_agreement']:.1%}; {document['elapsed']:.1f} s")
 
 
 def cli_main(argv: Sequence[str]) -> int:

@@ -155,6 +155,16 @@ def test_the_agreement_figure_title_fits_in_the_figure(tmp_path, monkeypatch):
     assert fits == [True]
 
 
+def test_the_agreement_summary_counts_the_transitions_left_out():
+    from cone_manipulator.simulate_command import _summary
+
+    rows = [{"bin": "<0", "transitions": 2, "agree": 2, "start_not_held": 0},
+            {"bin": ">=0.05", "transitions": 17, "agree": 17, "start_not_held": 1}]
+    line = _summary({"experiment": "agreement", "transitions": 20, "parts": ["example"], "mu": 0.0, "by_margin": rows,
+                     "clear_margin": 0.05, "clear_agreement": 1.0, "elapsed": 0.1})
+    assert "20 transitions" in line and "1 whose start slipped" in line       # the rows add up to 19
+
+
 def test_the_simulate_command_writes_json_csv_and_png(tmp_path, capsys):
     from cone_manipulator.cli import main
 
