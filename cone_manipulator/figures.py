@@ -383,6 +383,8 @@ def write_figures(part: Part, out_dir: str | Path, phi: float = DEFAULT_PHI, bet
         raise ValueError(f"unknown figure(s) {', '.join(unknown)}; choose from {', '.join(FIGURES)}")
     if not 0.0 < phi < math.pi:
         raise ValueError(f"phi must be in (0, pi) rad, got {phi}")
+    if not -0.5 * math.pi <= beta <= 0.5 * math.pi:      # beyond, no cone catches a part: an empty figure
+        raise ValueError(f"beta must be in [-pi/2, pi/2] rad, got {beta}")
     limits = DeviceLimits() if limits is None else limits
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

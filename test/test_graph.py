@@ -409,3 +409,6 @@ def test_figures_command_reports_bad_input(tmp_path, capsys):
     assert "polygon must be" in capsys.readouterr().err
     assert figures.cli_main(["--part", "example", "--out", str(tmp_path), "--only", "nonsense"]) == 2
     assert figures.cli_main(["--part", "example", "--out", str(tmp_path), "--phi", "4"]) == 2
+    for beta in ("nan", "inf", "5"):        # were drawn as an empty energy figure, exit 0
+        assert figures.cli_main(["--part", "example", "--out", str(tmp_path), "--beta", beta, "--only", "energy"]) == 2
+        assert "beta must be" in capsys.readouterr().err
