@@ -1,8 +1,8 @@
 """``cone-manipulator plan``: plan a reorientation from the command line (no ROS needed).
 
 State syntax (shared with ``cone-manipulator reorient``): ``EDGE/PALM`` with
-EDGE a hull edge index (canonical hull order) or ``n=<normal angle, rad>`` and
-PALM ``left`` or ``right``.
+EDGE a hull edge index (canonical hull order) or ``n=<normal angle, rad>`` (to
+1e-4 rad: the 4 decimals states are printed with) and PALM ``left`` or ``right``.
 """
 
 from __future__ import annotations
@@ -19,6 +19,11 @@ from cone_manipulator.core.part import InvalidPartError, Part, load_parts_librar
 from cone_manipulator.core.planner import (Objective, Plan, Planner, PlannerSettings, PlanningError, PlanRequest)
 
 
+#: How near an ``n=`` angle must be to an edge's normal, rad: the 4 decimals states are printed with
+#: (``e0/left (n=-1.5708)``) can be typed back.
+NORMAL_TOLERANCE = 1e-4
+
+
 def parse_state(text: str, part: Part) -> StateId:
     """A state from ``EDGE/PALM`` (EDGE: index or ``n=<normal angle>``; PALM: left/right)."""
     try:
@@ -32,7 +37,7 @@ def parse_state(text: str, part: Part) -> StateId:
     edge_text = edge_text.strip()
     if edge_text.startswith("n="):
         try:
-            index = part.edge_index(float(edge_text[2:]))
+            index = part.edge_index(float(edge_text[2:]), NORMAL_TOLERANCE)
         except (KeyError, ValueError) as exc:
             raise ValueError(f"state {text!r}: {exc.args[0] if exc.args else exc}") from None
     else:

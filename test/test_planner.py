@@ -295,6 +295,8 @@ def test_plan_command_json(capsys, tmp_path) -> None:
     assert points[0]["t"] == 0.0 and points[-1]["velocities"] == [0.0, 0.0]
     assert cli_main(["--part", "example", "--from", "7/left", "--to", "0/left"]) == 2
     assert "hull edges 0 to 3" in capsys.readouterr().err
+    assert cli_main(["--part", "example", "--from", "n=-1.5708/left", "--to", "n=-0.3081/left"]) == 0   # as printed
+    assert "e0/left (n=-1.5708) -> e1/left (n=-0.3081)" in capsys.readouterr().out
     assert cli_main(["--polygon", "", "--from", "0/left", "--to", "1/left"]) == 2     # empty: not the library file
     assert "polygon must be" in capsys.readouterr().err
     assert cli_main(["--part", "example", "--from", "0/up", "--to", "1/left"]) == 2
