@@ -9,7 +9,7 @@ then, executed, the state observed at the end.
 Exit status: 0 when the node answers with success; 1 when it refuses or the
 execution fails (its error code and message are printed); 2 for bad input on
 the command line; 3 when the service does not appear within ``--timeout``
-seconds or the node goes away before it answers.
+seconds or the node goes away before it answers; 130 when interrupted (Ctrl-C).
 
 It uses the ROS environment as it is: run it with the same ``ROS_DOMAIN_ID``
 (and ``ROS_AUTOMATIC_DISCOVERY_RANGE``) as the nodes.
