@@ -4,7 +4,8 @@ Three experiments (issue 5):
 
 1. :func:`paper_trial`: the paper's trial. The default plan of the example part
    from edge 0 lying on the flat left palm to edge 1 on the left palm (a quarter
-   turn, 1.26 rad, with both end states on the left palm as in the paper's
+   turn: theta from 0 to about -1.58 rad, the two edges' normals being 1.26 rad
+   apart; both end states on the left palm as in the paper's
    Figure 7; the plan passes through the right palm), planned with
    mu_max = 0.25 and run 50 times at mu = 0.19 from uniformly random positions
    along the palm.
