@@ -31,8 +31,9 @@ DEFAULT_OUT = Path("out/simulate")
 class ProgressBar:
     """A one-line text progress bar: ``label [#####.....] done/total elapsed``."""
 
-    def __init__(self, label: str, stream: TextIO = sys.stderr, width: int = 30) -> None:
-        self.label, self.stream, self.width = label, stream, width
+    def __init__(self, label: str, stream: TextIO | None = None, width: int = 30) -> None:
+        """Draw to ``stream``, by default the ``sys.stderr`` of the moment (not of the import)."""
+        self.label, self.stream, self.width = label, sys.stderr if stream is None else stream, width
         self.began = time.perf_counter()
         self._shown = -1
 
