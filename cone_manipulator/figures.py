@@ -327,9 +327,9 @@ def graph_figure(graph: TransitionGraph) -> plt.Figure:
                 ha="right" if x < 0.5 else "left", va="center", color="#444444")
     handles = [plt.Line2D([], [], color=MOTION_COLOURS[m], lw=2) for m in MOTION_COLOURS]
     labels = [f"{MOTION_LABELS[m]} ({m.name.lower()})" for m in MOTION_COLOURS]
-    handles.append(plt.Line2D([], [], color="#999999", lw=1.5, ls="--"))
-    labels.append("removed by device limits")
-    ax.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=5, fontsize=10)
+    handles += [plt.Line2D([], [], color="#333333", lw=2), plt.Line2D([], [], color="#999999", lw=1.5, ls="--")]
+    labels += ["several motions (its labels)", "removed by device limits"]
+    ax.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=3, fontsize=10)
     ax.text(0.0, 1.04, "left palm", ha="center", fontsize=13, fontweight="bold")
     ax.text(1.0, 1.04, "right palm", ha="center", fontsize=13, fontweight="bold")
     ax.set_title(f"Transition graph of {graph.part.name!r}: {graph.summary().split(': ', 1)[1]}\n"
