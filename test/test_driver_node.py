@@ -330,6 +330,11 @@ class TestOneDriver:
             type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[-1.0, 0.5]))])
         result = client.call(SetParameters, PREFIX + "/set_parameters", request, driver).results[0]
         assert not result.successful and "max_velocity must be two finite positive speeds" in result.reason
+        # A speed limit far above a quasi-static palm's (here once hung the physics thread in its first step).
+        request = SetParameters.Request(parameters=[ParameterMsg(name="max_velocity", value=ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[1e300, 1e300]))])
+        result = client.call(SetParameters, PREFIX + "/set_parameters", request, driver).results[0]
+        assert not result.successful and "max_velocity must be two speeds" in result.reason
         request = SetParameters.Request(parameters=[ParameterMsg(name="beta_max", value=ParameterValue(
             type=ParameterType.PARAMETER_DOUBLE, double_value=0.05))])
         assert client.call(SetParameters, PREFIX + "/set_parameters", request, driver).results[0].successful

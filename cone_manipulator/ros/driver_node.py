@@ -81,7 +81,7 @@ from cone_manipulator.core.conventions import JOINT_NAMES, Palm, StateId, flat_p
 from cone_manipulator.core.part import InvalidPartError, Part, load_parts_library
 from cone_manipulator.core.sim import DEFAULT_DT, ConeRig
 from cone_manipulator.ros import process
-from cone_manipulator.ros.parameters import ParameterSpec
+from cone_manipulator.ros.parameters import SPEED_LIMIT_RANGE, ParameterSpec
 from cone_manipulator.ros.conversions import (MessageError, observation_to_object_state, part_from_msg,
                                               require_finite, rig_markers, state_from_msg, trajectory_from_msg,
                                               TrajectoryArrays)
@@ -139,7 +139,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   minimum=-math.pi, maximum=math.pi),
     ParameterSpec("beta_max", 1.4, "upper limit of the tilt beta, rad",
                   minimum=-math.pi, maximum=math.pi),
-    ParameterSpec("max_velocity", [0.5, 0.5], "speed limits [hinge, tilt], rad/s"),
+    ParameterSpec("max_velocity", [0.5, 0.5], "speed limits [hinge, tilt], rad/s", *SPEED_LIMIT_RANGE),
     ParameterSpec("initial_placement", PLACEMENT_STATE,
                   "sim: 'state' (the part in a rest state) or 'flat' (lying on a horizontal palm)", read_only=True),
     ParameterSpec("initial_palm", "left", "sim: palm of the initial state, or the flat palm: 'left' or 'right'",
@@ -250,6 +250,9 @@ def _check_max_velocity(value: Any, values: Mapping[str, Any]) -> str | None:
     speeds = list(value)
     if len(speeds) != 2 or not all(_is_number(v) and v > 0 for v in speeds):
         return f"must be two finite positive speeds [hinge, tilt] in rad/s, got {speeds}"
+    low, high = SPEED_LIMIT_RANGE
+    if not all(low <= v <= high for v in speeds):
+        return f"must be two speeds [hinge, tilt] in [{low:g}, {high:g}] rad/s, got {speeds}"
     return None
 
 
