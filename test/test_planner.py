@@ -276,6 +276,8 @@ def test_settings_from_params_file_and_errors(tmp_path) -> None:
         PlannerSettings.from_mapping({"bogus": 1.0})
     with pytest.raises(ValueError, match="settle_time"):
         PlannerSettings.from_mapping({"settle_time": -1.0})
+    with pytest.raises(ValueError, match="min_overshoot"):
+        PlannerSettings.from_mapping({"min_overshoot": 0.9, "max_overshoot": 0.01})
     bad = tmp_path / "p.yaml"
     bad.write_text("other: {}\n")
     with pytest.raises(ValueError, match="ros__parameters"):

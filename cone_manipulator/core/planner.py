@@ -218,6 +218,9 @@ class PlannerSettings:
             value = getattr(settings, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value}")
+        if settings.min_overshoot > settings.max_overshoot:
+            raise ValueError(f"min_overshoot ({settings.min_overshoot}) must not exceed max_overshoot "
+                             f"({settings.max_overshoot})")
         if settings.flat_start_tilt < MIN_FLAT_START_TILT:
             raise ValueError(f"flat_start_tilt must be at least {MIN_FLAT_START_TILT} rad, "
                              f"got {settings.flat_start_tilt}")

@@ -103,7 +103,7 @@ from cone_manipulator.core.planner import (MIN_FLAT_START_TILT, Objective, Plan,
 from cone_manipulator.core.tracker import ModelTracker
 from cone_manipulator.core.trajectory import JointTrajectory
 from cone_manipulator.ros import process
-from cone_manipulator.ros.parameters import ParameterSpec
+from cone_manipulator.ros.parameters import ACCELERATION_LIMIT_RANGE, SPEED_LIMIT_RANGE, ParameterSpec
 from cone_manipulator.ros.conversions import (MessageError, RequestError, fill_plan_response, limits_from_msg,
                                               nonfinite_fields, object_state_from_msg, object_state_msg,
                                               part_from_msg, plan_request_from_msg, state_to_msg, trajectory_to_msg,
@@ -169,9 +169,10 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("palm_length", _DEFAULT_LIMITS.palm_length, "length of each palm from the hinge, m", 1e-3, 10.0),
     ParameterSpec("forbid_hinge_crossing", _DEFAULT_LIMITS.forbid_hinge_crossing,
                   "forbid falls in which the part slides over the hinge from one palm to the other"),
-    ParameterSpec("max_velocity", list(_DEFAULT_SETTINGS.max_velocity), "speed limits [hinge, tilt], rad/s"),
+    ParameterSpec("max_velocity", list(_DEFAULT_SETTINGS.max_velocity), "speed limits [hinge, tilt], rad/s",
+                  *SPEED_LIMIT_RANGE),
     ParameterSpec("max_acceleration", list(_DEFAULT_SETTINGS.max_acceleration),
-                  "acceleration limits [hinge, tilt], rad/s^2"),
+                  "acceleration limits [hinge, tilt], rad/s^2", *ACCELERATION_LIMIT_RANGE),
     ParameterSpec("settle_time", _DEFAULT_SETTINGS.settle_time, "hold after each fall while the part settles, s",
                   0.0, 60.0),
     ParameterSpec("clearance", _DEFAULT_SETTINGS.clearance,
@@ -261,6 +262,9 @@ class PlannerNodeConfig:
                 problems.append(f"{name} must be a finite positive number, got {values[name]}")
         if values["graph_cache_size"] < 1:
             problems.append(f"graph_cache_size must be >= 1, got {values['graph_cache_size']}")
+        # Ranges of arrays (rclpy checks those of single numbers itself).
+        problems += [reason for spec in PARAMETERS if isinstance(spec.default, list)
+                     and (reason := spec.out_of_range(values[spec.name])) is not None]
         if problems:
             raise ValueError("; ".join(problems))
         return cls(path, library, settings, objective, float(values["default_mu_max"]), tuple(names),
