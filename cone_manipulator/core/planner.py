@@ -626,6 +626,10 @@ def is_friction_verified(crossing: Crossing) -> bool:
 
 #: Smallest flat-start tilt, rad: there the hold for the slide (``Planner._flat_slide_time``) is 15 s for a 0.25 m palm.
 MIN_FLAT_START_TILT = 1e-3
+#: Largest friction bound ``mu_max`` a request may ask for (a friction angle of 84 degrees; real palms are far
+#: below). The friction checks grow with mu_max (every 0.05 up to it): at 1e6 a plan took 160 s of CPU, and
+#: larger values allocate gigabytes.
+MAX_MU = 10.0
 
 #: How many times the search may drop an unrealisable edge and search again.
 MAX_SEARCH_ROUNDS = 50
@@ -670,8 +674,9 @@ class Planner:
             PlanningError: invalid start or goal, out of limits, or unreachable (with the reason).
         """
         began = time.perf_counter()
-        if not (math.isfinite(request.mu_max) and request.mu_max >= 0.0):
-            raise PlanningError(PlanError.INVALID_REQUEST, f"mu_max must be a finite number >= 0, got {request.mu_max}")
+        if not (math.isfinite(request.mu_max) and 0.0 <= request.mu_max <= MAX_MU):
+            raise PlanningError(PlanError.INVALID_REQUEST, f"mu_max must be a finite number in [0, {MAX_MU:g}], got "
+                                                           f"{request.mu_max}")
         goal_point = self._goal_point(request)
         attempt = None
         for start_points in self._start_candidates(request):

@@ -28,7 +28,7 @@ from cone_manipulator.core.conventions import (JOINT_NAMES, Palm, StateId, flush
                                                 wrap_angle)
 from cone_manipulator.core.graph import DeviceLimits, Motion, TransitionGraph
 from cone_manipulator.core.part import InvalidPartError, Part, make_part, resolve_part
-from cone_manipulator.core.planner import Objective, Plan, PlanRequest, PlanStep
+from cone_manipulator.core.planner import MAX_MU, Objective, Plan, PlanRequest, PlanStep
 from cone_manipulator.core.trajectory import JointTrajectory
 
 if TYPE_CHECKING:  # the simulator (pymunk) is not needed to convert its observations
@@ -378,8 +378,9 @@ def plan_request_from_msg(msg, part: Part, default_objective: Objective, default
     else:
         raise RequestError(_CODES.INVALID_REQUEST, f"objective must be 0 (default), "
                            f"{', '.join(f'{o.value} ({o.name.lower()})' for o in Objective)}; got {msg.objective}")
-    if msg.mu_max < 0.0:
-        raise RequestError(_CODES.INVALID_REQUEST, f"mu_max must be >= 0 (0: the node's default), got {msg.mu_max}")
+    if not 0.0 <= msg.mu_max <= MAX_MU:
+        raise RequestError(_CODES.INVALID_REQUEST, f"mu_max must be in [0, {MAX_MU:g}] (0: the node's default), "
+                                                   f"got {msg.mu_max}")
     return PlanRequest(start=states["start"], goal=states["goal"],
                        start_configuration=configuration_from_msg(msg.start_configuration),
                        flat_start=bool(msg.start_flat),

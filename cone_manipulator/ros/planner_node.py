@@ -98,7 +98,7 @@ from cone_manipulator_msgs.srv import GetTransitionGraph, Reorient
 from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import JOINT_NAMES, angle_difference
 from cone_manipulator.core.part import InvalidPartError, Part, load_parts_library
-from cone_manipulator.core.planner import (MIN_FLAT_START_TILT, Objective, Plan, Planner, PlannerSettings,
+from cone_manipulator.core.planner import (MAX_MU, MIN_FLAT_START_TILT, Objective, Plan, Planner, PlannerSettings,
                                           PlanningError, PlanRequest)
 from cone_manipulator.core.tracker import ModelTracker
 from cone_manipulator.core.trajectory import JointTrajectory
@@ -195,7 +195,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "friction-verified (such plans otherwise carry a warning)"),
     ParameterSpec("default_objective", Objective.MOST_ROBUST.name.lower(),
                   "objective of requests with objective 0: most_robust, fewest_transitions or shortest_motion"),
-    ParameterSpec("default_mu_max", 0.0, "friction bound of requests with mu_max 0", 0.0, 10.0),
+    ParameterSpec("default_mu_max", 0.0, "friction bound of requests with mu_max 0", 0.0, MAX_MU),
     ParameterSpec("joint_names", list(JOINT_NAMES), "names of the hinge (phi) and tilt (beta) joints, in that order"),
     ParameterSpec("execution_timeout", 60.0, "longest execution, from sending the trajectory to rest, s",
                   0.0, 3600.0),
