@@ -203,6 +203,9 @@ BAD_REQUESTS = [
     ("CG outside", {"part.name": "", "part.outline.points": outline((0, 0), (0.04, 0), (0.04, 0.04), (0, 0.04)),
                     "part.has_center_of_gravity": True, "part.center_of_gravity.x": 0.1}, {},
      CODES.INVALID_PART, "centre of gravity"),
+    # A 4 m part on 0.25 m palms: nothing falls within reach (the graph's build failed with an IndexError).
+    ("part longer than the palms", {"part.name": "", "part.outline.points": outline((0, 0), (4, 0), (0, 3))}, {},
+     CODES.UNREACHABLE, "cannot be reached"),
     ("NaN mu_max", {"mu_max": math.nan}, {}, CODES.INVALID_REQUEST, "mu_max"),
     ("negative mu_max", {"mu_max": -0.1}, {}, CODES.INVALID_REQUEST, "mu_max"),
     # The friction checks grow with mu_max: at 1e6 the plan took minutes and held the part's planner meanwhile.
