@@ -193,6 +193,9 @@ def test_the_planners_knot_points_played_as_splines_reproduce_its_profile():
     exact = trajectory.sample(times)[0]
     spline = np.array([played.setpoint(2.0 + t) for t in times])
     assert np.max(np.abs(spline - exact)) < 1e-8
+    # Its peak speeds are those of the profile (at its knots), within the limits: the driver accepts it.
+    speeds = np.abs(np.diff(exact, axis=0) / np.diff(times)[:, None]).max(axis=0)
+    assert np.allclose(played.peak_speeds(), speeds, rtol=1e-3) and np.all(played.peak_speeds() <= 0.5 * (1 + 1e-6))
     linear = ActiveTrajectory(played.times, played.positions)       # positions only: straight between points
     assert np.max(np.abs(np.array([linear.setpoint(2.0 + t) for t in times]) - exact)) > 1e-3
     assert np.array_equal(played.setpoint(1.0), waypoints[0]) and np.allclose(played.setpoint(99.0), waypoints[-1])
@@ -268,6 +271,14 @@ def _mismatched() -> JointTrajectory:
     return msg
 
 
+def _spline_too_fast() -> JointTrajectory:
+    """At rest at both points, 0.45 rad/s on average: the spline through them peaks at 1.5 times that."""
+    msg = _bad([(0.0, (PHI0, BETA0)), (1.0, (PHI0, BETA0 + 0.45))])
+    for point in msg.points:
+        point.velocities = [0.0, 0.0]
+    return msg
+
+
 BAD_TRAJECTORIES = {
     "empty points": (lambda: _bad([]), "no points"),
     "unknown joint": (lambda: _bad([(1.0, (PHI0, 0.1))], ("hinge", "wrist")), "unknown: ['wrist']"),
@@ -277,6 +288,7 @@ BAD_TRAJECTORIES = {
     "mismatched sizes": (_mismatched, "3 values for 2 joints"),
     "position out of limits": (lambda: _bad([(10.0, (2.9, 0.0))]), "outside the joint limits"),
     "speed above limits": (lambda: _bad([(0.1, (PHI0, 0.3))]), "above the limit"),
+    "spline between the points too fast": (_spline_too_fast, "tilt moves at up to 0.675000 rad/s"),
 }
 
 

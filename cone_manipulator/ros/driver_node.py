@@ -8,7 +8,8 @@ Interface (names relative to the node's namespace, node name ``cone_driver``):
 - subscribes ``~/joint_trajectory`` (``trajectory_msgs/JointTrajectory``):
   checked as a joint_trajectory_controller checks it (joint names in any
   order, no points, sizes, non-finite values, times, joint limits, speed
-  limits, and the speed from the current position to the first point); a bad
+  limits, and the speed from the current position to the first point, also
+  between the points of the spline it plays); a bad
   one is logged, counted in ``/diagnostics`` and ignored (a running trajectory
   goes on). A good one replaces the running one: its ``time_from_start`` counts
   from the control period in which it is received, it starts from the current
@@ -352,6 +353,26 @@ class ActiveTrajectory:
             if velocities is not None:
                 velocities = np.concatenate([np.zeros((1, velocities.shape[1])), velocities])
         return cls(now + times, positions, velocities)
+
+    def peak_speeds(self) -> np.ndarray:
+        """The largest speed of each joint as played, rad/s (J,).
+
+        Linear: the segments' mean speeds. Spline: on a segment the velocity is quadratic in time, so its
+        extremes are at the points or at the quadratic's vertex (with zero velocities at both ends, 1.5 times
+        the mean speed).
+        """
+        times, positions, velocities = self.times, self.positions, self.velocities
+        if len(times) == 1:
+            return np.zeros(positions.shape[1])
+        chord = np.diff(positions, axis=0) / np.diff(times)[:, None]
+        if velocities is None:
+            return np.abs(chord).max(axis=0)
+        v0, v1 = velocities[:-1], velocities[1:]
+        linear, quadratic = 6.0 * chord - 4.0 * v0 - 2.0 * v1, 3.0 * (v0 + v1) - 6.0 * chord  # v(s), s in [0, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = np.clip(np.where(quadratic != 0.0, -0.5 * linear / quadratic, 0.0), 0.0, 1.0)
+        vertex = v0 + linear * s + quadratic * s**2
+        return np.abs(np.concatenate([velocities, vertex])).max(axis=0)
 
     @property
     def end(self) -> float:
@@ -777,7 +798,14 @@ class ConeDriverNode(Node):
             times, positions = arrays.times, arrays.positions
             if times[0] < 0.0:
                 raise MessageError(f"point 0: time_from_start {times[0]:.6f} s is negative")
-            check_start(times, positions, self.backend.current_joints(), self.joint_names, self.limits.max_velocity)
+            current = self.backend.current_joints()
+            check_start(times, positions, current, self.joint_names, self.limits.max_velocity)
+            played = ActiveTrajectory.starting(0.0, current, *arrays) if current is not None else \
+                ActiveTrajectory(*arrays)
+            for name, speed, limit in zip(self.joint_names, played.peak_speeds(), self.limits.max_velocity):
+                if speed > limit * (1 + 1e-6):
+                    raise MessageError(f"played as a spline through the points' positions and velocities, {name} "
+                                       f"moves at up to {speed:.6f} rad/s, above the limit {limit:.6f} rad/s")
         except ValueError as exc:
             self._reject(str(exc))
             return
