@@ -427,6 +427,24 @@ def test_use_sim_time_publishes_clock_faster_than_real_time(ros_process, client)
     assert all(m.header.stamp.sec < 1000 for m in during())  # sim time starts at 0; wall time is ~1.8e9 s
 
 
+def test_without_a_params_file_the_driver_accepts_the_limits_the_planner_plans_within(ros_process, client):
+    """Both nodes run bare (``ros2 run`` without parameters): the driver's limits are the planner's defaults (its
+    default phi_max was 2.6 against the planner's pi - 0.2: 16 of the example part's plans were rejected)."""
+    from cone_manipulator.ros.planner_node import PARAMETERS as PLANNER_PARAMETERS
+    from cone_manipulator.ros.driver_node import PARAMETERS as DRIVER_PARAMETERS
+
+    planner = {spec.name: spec.default for spec in PLANNER_PARAMETERS}
+    assert {spec.name: spec.default for spec in DRIVER_PARAMETERS if spec.name in planner} == {
+        name: planner[name] for name in ("phi_min", "phi_max", "beta_min", "beta_max", "max_velocity", "palm_length",
+                                         "joint_names", "parts_library")}
+    driver = ros_process(["python", "-m", "cone_manipulator.ros.driver_node"])
+    client.wait_ready(driver)
+    edge = (planner["phi_max"] - 0.01, planner["beta_max"] - 0.01)    # inside the planner's limits, at their edge
+    client.trajectory_publisher.publish(trajectory([(2.0 * max(edge[0] - PHI0, edge[1]) / 0.4, edge)]))
+    client.wait_joints(edge, 2.0 * MOVE_TIMEOUT, driver)
+    assert client.diagnostics()["trajectories_rejected"] == "0"
+
+
 @pytest.mark.parametrize("parameters, reason", [
     (("phi_min:=2.7",), "phi_min < phi_max"),
     (("part:=no_such_part",), "known parts"),

@@ -79,6 +79,7 @@ from cone_manipulator_msgs.srv import ResetSimulation
 
 from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import JOINT_NAMES, Palm, StateId, flat_palm_beta
+from cone_manipulator.core.graph import DeviceLimits
 from cone_manipulator.core.part import InvalidPartError, Part, load_parts_library
 from cone_manipulator.core.sim import DEFAULT_DT, ConeRig
 from cone_manipulator.ros import process
@@ -107,6 +108,10 @@ RESET_TIMEOUT = 5.0
 JOINT_STATES_TIMEOUT = 1.0
 
 
+#: The joint limits and palm length by default: the planner's (``cone_planner`` without a params file plans within
+#: them, and the driver must accept its plans).
+_DEFAULT_LIMITS = DeviceLimits()
+
 #: The driver's parameters, in declaration order (a validator may look at those declared before it).
 PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("backend", BACKEND_SIM, "'sim' (the pymunk rig) or 'ros2_control' (a joint_trajectory_controller)",
@@ -124,21 +129,21 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("part", "example", "sim: library name of the part at start-up (~/reset changes it)", read_only=True),
     ParameterSpec("friction", 0.19, "sim: Coulomb friction part/palms at start-up (~/reset changes it)",
                   minimum=0.0, maximum=10.0, read_only=True),
-    ParameterSpec("palm_length", 0.25, "length of each palm from the hinge, m", minimum=1e-3, maximum=10.0,
-                  read_only=True),
+    ParameterSpec("palm_length", _DEFAULT_LIMITS.palm_length, "length of each palm from the hinge, m",
+                  minimum=1e-3, maximum=10.0, read_only=True),
     ParameterSpec("real_time_factor", 1.0, "sim with use_sim_time: sim time per wall time; 0: as fast as possible",
                   minimum=0.0, maximum=1000.0),
     ParameterSpec("controller_name", "joint_trajectory_controller",
                   "ros2_control: trajectories go to <controller_name>/joint_trajectory", read_only=True),
     ParameterSpec("controller_joint_states_topic", "joint_state_broadcaster/joint_states",
                   "ros2_control: joint states relayed to joint_states (must be another topic)", read_only=True),
-    ParameterSpec("phi_min", 0.5, "lower limit of the hinge opening phi, rad",
+    ParameterSpec("phi_min", _DEFAULT_LIMITS.phi_min, "lower limit of the hinge opening phi, rad",
                   minimum=0.0, maximum=math.pi),
-    ParameterSpec("phi_max", 2.6, "upper limit of the hinge opening phi, rad",
+    ParameterSpec("phi_max", _DEFAULT_LIMITS.phi_max, "upper limit of the hinge opening phi, rad",
                   minimum=0.0, maximum=math.pi),
-    ParameterSpec("beta_min", -1.4, "lower limit of the tilt beta, rad",
+    ParameterSpec("beta_min", _DEFAULT_LIMITS.beta_min, "lower limit of the tilt beta, rad",
                   minimum=-math.pi, maximum=math.pi),
-    ParameterSpec("beta_max", 1.4, "upper limit of the tilt beta, rad",
+    ParameterSpec("beta_max", _DEFAULT_LIMITS.beta_max, "upper limit of the tilt beta, rad",
                   minimum=-math.pi, maximum=math.pi),
     ParameterSpec("max_velocity", [0.5, 0.5], "speed limits [hinge, tilt], rad/s", *SPEED_LIMIT_RANGE),
     ParameterSpec("initial_placement", PLACEMENT_STATE,
