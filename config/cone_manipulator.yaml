@@ -13,7 +13,8 @@ cone_planner:
     palm_length: 0.25
     # Forbid falls in which the part slides over the hinge from one palm to the other.
     forbid_hinge_crossing: true
-    # Joint speed and acceleration limits [hinge, tilt]: quasi-static, slow against gravity.
+    # Joint speed and acceleration limits [hinge, tilt]: quasi-static, slow against gravity
+    # (each within [0.001, 10] rad/s and [0.001, 100] rad/s^2).
     max_velocity: [0.5, 0.5]
     max_acceleration: [2.0, 2.0]
     # Hold after each fall while the part settles, s.
