@@ -500,6 +500,22 @@ def test_end_to_end_cancel_holds_the_palms_with_the_sim_driver(client, driver, p
 
 
 
+def test_end_to_end_a_trajectory_the_driver_rejects_fails_the_execution_at_once(client, ros_process):
+    """A driver with narrower joint limits rejects the plan (it goes down to phi 0.79): the joints never leave the
+    start, and the answer says so (it was a TIMEOUT after the whole execution_timeout, 60 s)."""
+    process = ros_process(DRIVER + ["-p", "phi_min:=1.0"])
+    begin = len(client.joint_states)
+    deadline = time.monotonic() + START_TIMEOUT
+    while len(client.joint_states) <= begin + 5:
+        if time.monotonic() > deadline or process.poll() is not None:
+            pytest.fail(f"the driver did not publish joint states:\n{process_output(process)}")
+        time.sleep(0.05)
+    response = client.call(reorient_request(execute=True), timeout=40.0)
+    assert (response.success, response.error_code) == (False, CODES.EXECUTION_FAILED), response.message
+    assert "the driver did not play it" in response.message
+    assert "trajectory rejected" in process_output(process)
+
+
 # ---------------------------------------------------------------- the model estimate when joint states are dropped
 
 #: The stand-in driver's joint states during the motion: one every GAP_TIME of its (simulated) time, as a depth-10

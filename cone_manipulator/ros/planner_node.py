@@ -11,7 +11,9 @@ Interface (names relative to the node, node name ``cone_planner``):
   ``joint_states_topic`` and ``driver_object_state_topic``, and answer once the
   trajectory's duration has passed (on the node's clock: the simulated time
   with ``use_sim_time``, as is ``execution_timeout``), the joints are at its end and the part is
-  at rest: success only if the observed rest state is the goal. Without a
+  at rest: success only if the observed rest state is the goal (EXECUTION_FAILED
+  at once if the joints have not left the trajectory's start ``driver_timeout``
+  after the plan does: a driver that rejected it). Without a
   driver object state (e.g. a ros2_control rig without a part sensor) the
   model's estimate is the observation.
 - ``~/reorient_part`` (``action/ReorientPart``): the same, always executing,
@@ -831,6 +833,11 @@ class ConePlannerNode(Node):
         step_starts = np.array([step.start_time for step in plan.steps])
         step_index = -1
         settled_count: int | None = None     # driver object states counted when the joints reached the end
+        # When the plan leaves its start (by more than START_TOLERANCE), and whether the joints have left it.
+        first = plan.trajectory.positions[0]
+        away = np.flatnonzero(np.abs(plan.trajectory.positions - first).max(axis=1) > START_TOLERANCE)
+        leaves = float(plan.trajectory.times[away[0]]) if away.size else math.inf
+        moved = False
         while True:
             with self._inputs:
                 self._inputs.wait(POLL_PERIOD)
@@ -849,6 +856,13 @@ class ConePlannerNode(Node):
             if now - joints.received > config.driver_timeout:
                 return Outcome(_CODES.TIMEOUT, f"the driver stopped answering: no joint states on "
                                                f"{self.joint_states_topic} for {now - joints.received:.1f} s", observed)
+            # Judged by when the joints were measured (sparse joint states may come seconds apart).
+            measured = joints.measured - started.nanoseconds * 1e-9 if joints.stamped else elapsed
+            moved = moved or np.abs(np.asarray(joints.positions) - first).max() > 0.5 * START_TOLERANCE
+            if not moved and measured > leaves + config.driver_timeout:
+                return Outcome(_CODES.EXECUTION_FAILED, f"the joints have not left the trajectory's start "
+                               f"{measured - leaves:.1f} s after it does: the driver did not play it (a driver "
+                               f"rejects a trajectory outside its joint or speed limits: see /diagnostics)", observed)
             if elapsed > config.execution_timeout:
                 return Outcome(_CODES.TIMEOUT, f"execution took longer than execution_timeout = "
                                                f"{config.execution_timeout:g} s; last observed: "
