@@ -492,3 +492,36 @@ def test_ros2_control_backend_forwards_trajectories_and_relays_joint_states(ros_
     client.spin_for(0.2)
     assert len(forwarded) == 1
     assert_clean_exit(driver)
+
+
+def test_diagnostics_warn_when_the_physics_loop_stalls(client):
+    """The node in this process (real time): once its physics loop stops running control periods, /diagnostics
+    says so (it said OK "running" with control_rate_measured 0.0 while the loop hung)."""
+    from cone_manipulator.ros.driver_node import ConeDriverNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = ConeDriverNode(f"stall_test_driver_{os.getpid()}", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    name = f"{node.get_name()}: driver"
+
+    def status():
+        arrays = [a for a in client.received["diagnostics"] if a.status and a.status[0].name == name]
+        return arrays[-1].status[0] if arrays else None
+
+    try:
+        def spin_both() -> None:
+            executor.spin_once(timeout_sec=0.01)
+
+        client.wait_for(lambda: (spin_both(), status())[1] is not None and status().level == status().OK, 10.0,
+                        "an OK status of the running driver")
+        node.backend.stop()        # the physics loop ends: no more control periods
+        stalled = client.wait_for(lambda: (spin_both(), status())[1] is not None and status().level == status().WARN
+                                  and status(), 10.0, "a WARN status of the stalled driver")
+        assert "physics loop" in stalled.message and "stalled" in stalled.message
+    finally:
+        node.shutdown()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)

@@ -18,7 +18,9 @@ Interface (names relative to the node's namespace, node name ``cone_driver``):
   position and velocity), ``~/object_state`` (``cone_manipulator_msgs/ObjectState``,
   sim only: the rig's true state, source SIMULATION), ``~/markers``
   (``visualization_msgs/MarkerArray``: the palms and the part, frame ``world``),
-  ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``) and, with the sim
+  ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``; WARN after a rejected
+  trajectory, a dropped part, or, sim in real time, a physics loop running under
+  half its control rate) and, with the sim
   backend and ``use_sim_time``, ``/clock`` (``rosgraph_msgs/Clock``).
 - serves ``~/reset`` (``cone_manipulator_msgs/ResetSimulation``, sim only).
 - parameters: :data:`PARAMETERS` (see also the ``cone_driver`` section of
@@ -104,6 +106,8 @@ START_TOLERANCE = 1e-2
 MAX_LAG = 0.25
 #: How long ``~/reset`` waits for the physics loop to apply a reset, s (wall time).
 RESET_TIMEOUT = 5.0
+#: Sim in real time: the diagnostics WARN when fewer than half the control periods ran over this long or more, s.
+STALL_WINDOW = 0.5
 #: ros2_control: joint states older than this (wall time) make the diagnostics WARN, s.
 JOINT_STATES_TIMEOUT = 1.0
 
@@ -612,10 +616,11 @@ class SimBackend:
         last_wall, last_periods, last_steps = self._measured
         self._measured = (wall, periods, steps)
         elapsed = max(wall - last_wall, 1e-9)
+        rate = (periods - last_periods) / elapsed
         rig = self.rig
         values = [
             ("control_rate_effective", f"{1.0 / self.period:g}"),
-            ("control_rate_measured", f"{(periods - last_periods) / elapsed:.1f}"),
+            ("control_rate_measured", f"{rate:.1f}"),
             ("publish_rate_effective", f"{1.0 / (self.period * self.publish_every):g}"),
             ("physics_rate", f"{1.0 / self.dt:g}"),
             ("real_time_factor_measured", f"{(steps - last_steps) * self.dt / elapsed:.2f}"),
@@ -627,7 +632,13 @@ class SimBackend:
             ("friction", f"{rig.mu:g}"),
             ("part_dropped", str(rig.dropped).lower()),
         ]
-        return values, "the part has dropped (reset the simulation)" if rig.dropped else ""
+        if rig.dropped:
+            return values, "the part has dropped (reset the simulation)"
+        # In real time the diagnostics run on wall time (in lock step on the loop's own /clock, which stops with it).
+        if not self.lock_step and elapsed >= STALL_WINDOW and rate < 0.5 / self.period:
+            return values, (f"the physics loop runs {rate:.1f} control periods per second, under half of "
+                            f"{1.0 / self.period:g}: stalled or overloaded")
+        return values, ""
 
 
 # ---------------------------------------------------------------- the ros2_control backend
