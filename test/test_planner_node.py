@@ -210,6 +210,8 @@ BAD_REQUESTS = [
     ("negative mu_max", {"mu_max": -0.1}, {}, CODES.INVALID_REQUEST, "mu_max"),
     # The friction checks grow with mu_max: at 1e6 the plan took minutes and held the part's planner meanwhile.
     ("huge mu_max", {"mu_max": 1e6}, {}, CODES.INVALID_REQUEST, "mu_max must be in [0, 10]"),
+    ("flat start off the palm", {"start_flat": True, "start_flat_position": 5.0}, {}, CODES.INVALID_START,
+     "off the palm"),
     ("infinite start configuration", {"start_configuration.beta": math.inf}, {}, CODES.INVALID_START,
      "start_configuration.beta"),
     ("NaN goal theta", {"goal.theta": math.nan, "has_goal_theta": True}, {}, CODES.INVALID_GOAL, "goal.theta"),

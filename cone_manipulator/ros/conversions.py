@@ -350,13 +350,15 @@ def configuration_from_msg(msg: ConeConfiguration) -> tuple[float, float] | None
     return None if msg.phi == 0.0 and msg.beta == 0.0 else (float(msg.phi), float(msg.beta))
 
 
-def plan_request_from_msg(msg, part: Part, default_objective: Objective, default_mu_max: float) -> PlanRequest:
+def plan_request_from_msg(msg, part: Part, default_objective: Objective, default_mu_max: float,
+                          palm_length: float = math.inf) -> PlanRequest:
     """The core request of a ``Reorient`` request or ``ReorientPart`` goal (same fields).
 
     A NaN or infinity anywhere is refused with the code of its field. ``start_configuration``
     (0, 0) means not given; ``objective`` 0 means ``default_objective``; ``mu_max`` 0 means
-    ``default_mu_max``. ``start_flat_position`` is checked but not used (the plan holds
-    wherever the part lies on the flat palm).
+    ``default_mu_max``. ``start_flat_position`` is checked (finite; with ``start_flat``, on
+    the palm: at most ``palm_length``) but not used (the plan holds wherever the part lies
+    on the flat palm).
 
     Raises:
         RequestError: a bad field, with the error code of its kind.
@@ -365,6 +367,9 @@ def plan_request_from_msg(msg, part: Part, default_objective: Objective, default
     if bad:
         code = _FIELD_CODES.get(bad[0].split(".")[0].split("[")[0], _CODES.INVALID_REQUEST)
         raise RequestError(code, f"{', '.join(bad)} must be finite numbers (got NaN or infinity)")
+    if msg.start_flat and msg.start_flat_position > palm_length:
+        raise RequestError(_CODES.INVALID_START, f"start_flat_position {msg.start_flat_position:g} m is off the palm "
+                                                 f"(palm length {palm_length:g} m; < 0: unknown)")
     states = {}
     for what, code in (("start", _CODES.INVALID_START), ("goal", _CODES.INVALID_GOAL)):
         try:

@@ -679,7 +679,8 @@ class ConePlannerNode(Node):
         try:
             config = self.config
             part = part_from_msg(request.part, config.library)
-            plan_request = plan_request_from_msg(request, part, config.default_objective, config.default_mu_max)
+            plan_request = plan_request_from_msg(request, part, config.default_objective, config.default_mu_max,
+                                                 config.settings.limits.palm_length)
             if not execute:
                 key = (plan_request, config.joint_names)
                 planner = (self.planners.find if quick_only else self.planners.get)(part, config.settings)
