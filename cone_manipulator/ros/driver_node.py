@@ -814,10 +814,10 @@ class ConeDriverNode(Node):
             times, positions = arrays.times, arrays.positions
             if times[0] < 0.0:
                 raise MessageError(f"point 0: time_from_start {times[0]:.6f} s is negative")
-            current = self.backend.current_joints()
-            check_start(times, positions, current, self.joint_names, self.limits.max_velocity)
-            played = ActiveTrajectory.starting(0.0, current, *arrays) if current is not None else \
-                ActiveTrajectory(*arrays)
+            check_start(times, positions, self.backend.current_joints(), self.joint_names, self.limits.max_velocity)
+            # Between its own points only: the join from the current state is checked by its mean speed, as a
+            # cancel's hold (one point at the last measured joints, which lag the moving palms) must not be refused.
+            played = ActiveTrajectory(*arrays)
             for name, speed, limit in zip(self.joint_names, played.peak_speeds(), self.limits.max_velocity):
                 if speed > limit * (1 + 1e-6):
                     raise MessageError(f"played as a spline through the points' positions and velocities, {name} "

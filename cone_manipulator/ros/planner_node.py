@@ -838,7 +838,7 @@ class ConePlannerNode(Node):
         first = plan.trajectory.positions[0]
         away = np.flatnonzero(np.abs(plan.trajectory.positions - first).max(axis=1) > START_TOLERANCE)
         leaves = float(plan.trajectory.times[away[0]]) if away.size else math.inf
-        moved = False
+        moved, published = False, time.monotonic()
         while True:
             with self._inputs:
                 self._inputs.wait(POLL_PERIOD)
@@ -857,10 +857,12 @@ class ConePlannerNode(Node):
             if now - joints.received > config.driver_timeout:
                 return Outcome(_CODES.TIMEOUT, f"the driver stopped answering: no joint states on "
                                                f"{self.joint_states_topic} for {now - joints.received:.1f} s", observed)
-            # Judged by when the joints were measured (sparse joint states may come seconds apart).
+            # Judged by when the joints were measured (sparse joint states may come seconds apart), and by the wall
+            # clock too: a simulation running faster than real time passes driver_timeout of its time while the
+            # trajectory is still on its way.
             measured = joints.measured - started.nanoseconds * 1e-9 if joints.stamped else elapsed
             moved = moved or np.abs(np.asarray(joints.positions) - first).max() > 0.5 * START_TOLERANCE
-            if not moved and measured > leaves + config.driver_timeout:
+            if not moved and measured > leaves + config.driver_timeout and now - published > config.driver_timeout:
                 return Outcome(_CODES.EXECUTION_FAILED, f"the joints have not left the trajectory's start "
                                f"{measured - leaves:.1f} s after it does: the driver did not play it (a driver "
                                f"rejects a trajectory outside its joint or speed limits: see /diagnostics)", observed)
