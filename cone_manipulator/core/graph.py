@@ -1242,8 +1242,6 @@ def _margin_ranges(finder: _ArcFinder, run_path: NDArray, run_key: NDArray, firs
     """
     paths, samples = finder.paths, finder.samples
     runs = len(run_path)
-    if runs == 0:   # e.g. a part longer than the palms: nothing falls within reach, but events may exist
-        return np.empty(0), np.empty(0)
     u0, u1 = samples.u[first], samples.u[last]
     # The runs' samples, and both sides of each event root strictly inside a run (if they have its key).
     lengths = last - first + 1
