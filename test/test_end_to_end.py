@@ -446,6 +446,10 @@ def test_reorient_command_plans_executes_and_refuses_with_a_message(client):
     assert answer["observed_final_state"]["rest_state"]["edge_index"] == 2
     assert answer["observed_final_state"]["rest_state"]["palm"] == "right"
     assert answer["steps"] and answer["trajectory"]["points"]
+    # The part rests in e2/right now: an execution from e0/left is refused before the palms move.
+    wrong_start = reorient_command("--part", "rectangle_2to1", "--from", "0/left", "--to", "2/right", "--execute")
+    assert wrong_start.returncode == 1, wrong_start.stdout + wrong_start.stderr
+    assert "failed (INVALID_START)" in wrong_start.stdout and "the part rests in e2/right" in wrong_start.stdout
 
     no_edge = reorient_command("--part", "example", "--from", "9/left", "--to", "1/left")
     assert no_edge.returncode == 2 and "part 'example' has hull edges 0 to 3" in no_edge.stderr

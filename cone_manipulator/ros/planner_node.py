@@ -7,7 +7,8 @@ and calls the core (:class:`cone_manipulator.core.planner.Planner`,
 Interface (names relative to the node, node name ``cone_planner``):
 
 - ``~/reorient`` (``srv/Reorient``): plan; with ``execute`` also run the plan on
-  the driver: publish its trajectory on ``driver_trajectory_topic``, follow
+  the driver (INVALID_START, before the palms move, if the driver's object state
+  after the request has the part at rest in another state): publish its trajectory on ``driver_trajectory_topic``, follow
   ``joint_states_topic`` and ``driver_object_state_topic``, and answer once the
   trajectory's duration has passed (on the node's clock: the simulated time
   with ``use_sim_time``, as is ``execution_timeout``), the joints are at its end and the part is
@@ -98,7 +99,7 @@ from cone_manipulator_msgs.msg import ObjectState
 from cone_manipulator_msgs.srv import GetTransitionGraph, Reorient
 
 from cone_manipulator.core import mechanics
-from cone_manipulator.core.conventions import JOINT_NAMES, angle_difference
+from cone_manipulator.core.conventions import JOINT_NAMES, StateId, angle_difference
 from cone_manipulator.core.part import InvalidPartError, Part, load_parts_library
 from cone_manipulator.core.planner import (MAX_MU, MIN_FLAT_START_TILT, Objective, Plan, Planner, PlannerSettings,
                                           PlanningError, PlanRequest)
@@ -770,9 +771,10 @@ class ConePlannerNode(Node):
                  feedback: Callable | None, cancelled: Callable[[], bool]) -> Outcome:
         """Plan from the measured joints, send the trajectory and follow it to rest (holds the execution lock)."""
         timeout = config.driver_timeout
+        arrived = self.get_clock().now().nanoseconds
         # Joints measured about when the request came (by their stamps; unstamped ones count as fresh): when
         # the inputs lag (a simulation far faster than real time), the last sample taken may predate e.g. a reset.
-        since = self.get_clock().now().nanoseconds - round(JOINT_FRESHNESS * 1e9)
+        since = arrived - round(JOINT_FRESHNESS * 1e9)
 
         def fresh() -> bool:
             joints = self._joints
@@ -797,6 +799,10 @@ class ConePlannerNode(Node):
                 raise RequestError(_CODES.INVALID_START, f"start configuration (phi={phi:.4f}, beta={beta:.4f}) is not "
                                    f"where the device is (measured phi={measured[0]:.4f}, beta={measured[1]:.4f}); "
                                    f"leave it (0, 0) to start there")
+        resting = self._resting_state_after(arrived, timeout, cancelled)
+        if resting is not None and not request.start.matches(resting.edge_normal_angle, resting.palm):
+            raise RequestError(_CODES.INVALID_START, f"the part rests in {resting} (the driver's object state), not "
+                                                     f"in the start {request.start}: give the state it is in")
         # Plan from where the device is (a flat start uses the measured opening).
         request = replace(request, start_configuration=(float(measured[0]), float(measured[1])))
         plan = self.planners.get(part, config.settings).plan(request)
@@ -824,6 +830,26 @@ class ConePlannerNode(Node):
         outcome = replace(outcome, message=f"{outcome.message} ({self._plan_summary(plan)})")
         self.get_logger().info(f"execution ended ({outcome.code}): {outcome.message}")
         return outcome
+
+    def _resting_state_after(self, stamp_ns: int, timeout: float, cancelled: Callable[[], bool]) -> StateId | None:
+        """The rest state of the driver's first object state stamped from ``stamp_ns`` on (node clock), if at rest.
+
+        None without a driver object state (a rig without a part sensor), when none comes within ``timeout`` s,
+        and when the part is moving, lost or between states: then the execution goes by the request's start.
+        """
+        if self._driver_state is None:
+            return None
+        count = self._driver_state.count
+
+        def fresh() -> bool:     # (unstamped: received after the request)
+            stamp = self._driver_state.msg.header.stamp
+            taken = stamp.sec * 1_000_000_000 + stamp.nanosec
+            return taken >= stamp_ns if taken > 0 else self._driver_state.count > count
+
+        if not self._wait(fresh, timeout, cancelled):
+            return None
+        msg = self._driver_state.msg
+        return object_state_from_msg(msg) if msg.at_rest else None
 
     def _follow(self, part: Part, plan: Plan, config: PlannerNodeConfig, driver_count: int, feedback: Callable | None,
                 cancelled: Callable[[], bool]) -> Outcome:
