@@ -381,6 +381,9 @@ def test_reset_places_the_part_and_refuses_bad_requests(ros_process, client):
     bad.state.edge_index, bad.configuration.phi = 0, 3.0
     answer = client.call(ResetSimulation, PREFIX + "/reset", bad, driver)
     assert not answer.success and "outside the joint limits" in answer.message
+    bad.configuration.phi, bad.friction = PHI0, 1e9      # beyond the friction parameter's range
+    answer = client.call(ResetSimulation, PREFIX + "/reset", bad, driver)
+    assert not answer.success and "friction must be in [0, 10], got 1e+09" in answer.message
 
     flat = ResetSimulation.Request(flat=True, flat_position=0.1, friction=0.3)
     flat.state = RestState(edge_index=0, palm=RestState.LEFT)

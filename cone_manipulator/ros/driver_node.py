@@ -110,6 +110,8 @@ RESET_TIMEOUT = 5.0
 STALL_WINDOW = 0.5
 #: ros2_control: joint states older than this (wall time) make the diagnostics WARN, s.
 JOINT_STATES_TIMEOUT = 1.0
+#: The largest Coulomb friction the sim takes (the ``friction`` parameter and ``~/reset``).
+MAX_FRICTION = 10.0
 
 
 #: The joint limits and palm length by default: the planner's (``cone_planner`` without a params file plans within
@@ -132,7 +134,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   read_only=True),
     ParameterSpec("part", "example", "sim: library name of the part at start-up (~/reset changes it)", read_only=True),
     ParameterSpec("friction", 0.19, "sim: Coulomb friction part/palms at start-up (~/reset changes it)",
-                  minimum=0.0, maximum=10.0, read_only=True),
+                  minimum=0.0, maximum=MAX_FRICTION, read_only=True),
     ParameterSpec("palm_length", _DEFAULT_LIMITS.palm_length, "length of each palm from the hinge, m",
                   minimum=1e-3, maximum=10.0, read_only=True),
     ParameterSpec("real_time_factor", 1.0, "sim with use_sim_time: sim time per wall time; 0: as fast as possible",
@@ -442,8 +444,8 @@ def place_part(part: Part, friction: float, palm_length: float, placement: Place
     """
     require_finite(**{"configuration.phi": placement.phi, "configuration.beta": placement.beta,
                       "flat_position": placement.flat_position, "friction": friction})
-    if friction < 0.0:
-        raise ValueError(f"friction must be >= 0, got {friction}")
+    if not 0.0 <= friction <= MAX_FRICTION:
+        raise ValueError(f"friction must be in [0, {MAX_FRICTION:g}], got {friction:g}")
     beta = float(flat_palm_beta(placement.phi, placement.state.palm)) if placement.flat else placement.beta
     for name, value, (low, high) in (("phi", placement.phi, limits.bounds[0]), ("beta", beta, limits.bounds[1])):
         if not low <= value <= high:
