@@ -197,6 +197,22 @@ def test_a_squeeze_that_would_lift_a_contact_goes_at_a_tilt_where_it_does_not() 
     assert planner._stable_path(state, start, end) == ([end], True)   # no friction bound: the straight move
 
 
+def test_a_stable_path_does_not_cut_the_corner_of_a_step_in_its_shadow() -> None:
+    """The example's e0/right shadow steps down at phi 1.19029 (upper bound 0.397 to 0.133): a straight move
+    from the landing of e3/left's fall passed 0.001 rad above the step's corner, between two samples, and
+    the part fell into e3/left and back (two transitions the plan did not list, missed by its replay)."""
+    planner = Planner(LIBRARY["example"], SETTINGS)
+    state = mechanics.state_id(planner.part, 0, Palm.RIGHT)
+    start, end = (1.1602899496825316, 0.17690428618521198), (2.937713346474425, -0.009854240448221849)
+    path = stable_path(planner.shadow(state), start, end, SETTINGS.clearance)
+    assert path is not None and path[-1] == end
+    t = np.linspace(0.0, 1.0, 100_001)[:, None]
+    for p, q in zip([start] + path[:-1], path):
+        points = (1.0 - t) * np.array(p) + t * np.array(q)
+        assert mechanics.stable_along(planner.part, state, points[:, 0], points[:, 1],
+                                      SETTINGS.limits.palm_length).all()
+
+
 @functools.lru_cache(maxsize=None)
 def _library_planner(name: str) -> Planner:
     return Planner(LIBRARY[name], SETTINGS)

@@ -410,9 +410,29 @@ _COARSE_FIRST = 1000
 _COARSE_STRIDE = 8
 
 
+def _crosses_vertical_boundary(shadow: Shadow, p: Point, ends: Sequence[Point]) -> NDArray[np.bool_]:
+    """For each q of ``ends``: True when segment p-q meets one of the shadow's vertical boundaries.
+
+    Exact, where the samples of :func:`_segments_inside` are not: the tilt clearance says nothing about a
+    vertical boundary, so with a small threshold a segment can cut a step's corner between two samples.
+    """
+    if not shadow.phi_boundaries or not len(ends):
+        return np.zeros(len(ends), dtype=bool)
+    q = np.asarray(ends, dtype=float).reshape(-1, 2)
+    phi_v, beta_start, beta_end = (np.array([getattr(b, name) for b in shadow.phi_boundaries])[None, :]
+                                   for name in ("phi", "beta_start", "beta_end"))
+    d_phi = q[:, :1] - p[0]
+    moves = d_phi != 0.0            # a pure tilt stays at the start's phi, where the shadow is open
+    t = np.where(moves, (phi_v - p[0]) / np.where(moves, d_phi, 1.0), np.nan)
+    beta = p[1] + t * (q[:, 1:] - p[1])
+    return np.any((t >= 0.0) & (t <= 1.0) & (beta >= beta_start) & (beta <= beta_end), axis=1)
+
+
 def _segments_inside(shadow: Shadow, p: Point, ends: Sequence[Point], threshold: float,
                      step: float = 0.004) -> NDArray[np.bool_]:
     """For each q of ``ends``: True when every sample of p-q but its endpoints is inside with clearance.
+
+    And when p-q meets none of the shadow's vertical boundaries (:func:`_crosses_vertical_boundary`).
 
     All segments are sampled at once and the shadow is evaluated for all of them together:
     with many samples, first every ``_COARSE_STRIDE``-th one (a segment failing there is out,
@@ -420,7 +440,7 @@ def _segments_inside(shadow: Shadow, p: Point, ends: Sequence[Point], threshold:
     """
     samples, counts = _segment_samples([p] * len(ends), ends, step, with_ends=False)
     segment = np.repeat(np.arange(len(ends)), counts)
-    inside = np.ones(len(ends), dtype=bool)
+    inside = ~_crosses_vertical_boundary(shadow, p, ends)
     if len(samples) > _COARSE_FIRST:
         coarse = np.arange(0, len(samples), _COARSE_STRIDE)
         inside[segment[coarse[~(shadow.interior_tilt_clearance(samples[coarse, 0], samples[coarse, 1])
