@@ -197,13 +197,18 @@ def test_a_squeeze_that_would_lift_a_contact_goes_at_a_tilt_where_it_does_not() 
     assert planner._stable_path(state, start, end) == ([end], True)   # no friction bound: the straight move
 
 
-def test_a_stable_path_does_not_cut_the_corner_of_a_step_in_its_shadow() -> None:
-    """The example's e0/right shadow steps down at phi 1.19029 (upper bound 0.397 to 0.133): a straight move
-    from the landing of e3/left's fall passed 0.001 rad above the step's corner, between two samples, and
-    the part fell into e3/left and back (two transitions the plan did not list, missed by its replay)."""
-    planner = Planner(LIBRARY["example"], SETTINGS)
-    state = mechanics.state_id(planner.part, 0, Palm.RIGHT)
-    start, end = (1.1602899496825316, 0.17690428618521198), (2.937713346474425, -0.009854240448221849)
+@pytest.mark.parametrize("part, edge, palm, start, end", [
+    # The example's e0/right shadow steps down at phi 1.19029 (upper bound 0.397 to 0.133): a straight move from
+    # the landing of e3/left's fall passed 0.001 rad above the step's corner, between two samples, and the part
+    # fell into e3/left and back (two transitions the plan e3/left -> e0/left did not list, nor its replay).
+    ("example", 0, Palm.RIGHT, (1.1602899496825316, 0.17690428618521198), (2.937713346474425, -0.009854240448221849)),
+    # The hex nut's e2/left lower bound has a corner at phi 2 pi / 3 (two slope curves meet at beta 0): with an
+    # end 2e-6 rad inside, the move passed 2e-4 rad below the corner, between two samples.
+    ("hex_nut", 2, Palm.LEFT, (2.053649545826894, -0.01811249872796191), (2.74986640092254, -0.11526561642873721)),
+])
+def test_a_stable_path_does_not_cut_a_corner_of_its_shadow(part: str, edge: int, palm: Palm, start, end) -> None:
+    planner = Planner(LIBRARY[part], SETTINGS)
+    state = mechanics.state_id(planner.part, edge, palm)
     path = stable_path(planner.shadow(state), start, end, SETTINGS.clearance)
     assert path is not None and path[-1] == end
     t = np.linspace(0.0, 1.0, 100_001)[:, None]

@@ -416,23 +416,35 @@ def _crosses_vertical_boundary(shadow: Shadow, p: Point, ends: Sequence[Point]) 
     Exact, where the samples of :func:`_segments_inside` are not: the tilt clearance says nothing about a
     vertical boundary, so with a small threshold a segment can cut a step's corner between two samples.
     """
-    if not shadow.phi_boundaries or not len(ends):
-        return np.zeros(len(ends), dtype=bool)
+    crosses = np.zeros(len(ends), dtype=bool)
+    if shadow.phi_boundaries and len(ends):
+        phi, low, high = shadow.vertical_table
+        points, segment, which = _points_at_openings(p, ends, phi)
+        crosses[segment[(points[:, 1] >= low[which]) & (points[:, 1] <= high[which])]] = True
+    return crosses
+
+
+def _points_at_openings(p: Point, ends: Sequence[Point],
+                        openings: NDArray) -> tuple[NDArray, NDArray[np.intp], NDArray[np.intp]]:
+    """The points of the segments p-q (q of ``ends``) strictly between their ends at the given openings phi.
+
+    Returns the points (K, 2), the index in ``ends`` of each one's segment and that in ``openings`` of its phi.
+    """
     q = np.asarray(ends, dtype=float).reshape(-1, 2)
-    phi_v, beta_start, beta_end = (np.array([getattr(b, name) for b in shadow.phi_boundaries])[None, :]
-                                   for name in ("phi", "beta_start", "beta_end"))
     d_phi = q[:, :1] - p[0]
-    moves = d_phi != 0.0            # a pure tilt stays at the start's phi, where the shadow is open
-    t = np.where(moves, (phi_v - p[0]) / np.where(moves, d_phi, 1.0), np.nan)
-    beta = p[1] + t * (q[:, 1:] - p[1])
-    return np.any((t >= 0.0) & (t <= 1.0) & (beta >= beta_start) & (beta <= beta_end), axis=1)
+    moves = d_phi != 0.0
+    t = np.where(moves, (np.asarray(openings, dtype=float)[None, :] - p[0]) / np.where(moves, d_phi, 1.0), np.nan)
+    segment, column = np.nonzero((t > 0.0) & (t < 1.0))
+    t = t[segment, column][:, None]
+    return (1.0 - t) * np.asarray(p, dtype=float) + t * q[segment], segment, column
 
 
 def _segments_inside(shadow: Shadow, p: Point, ends: Sequence[Point], threshold: float,
                      step: float = 0.004) -> NDArray[np.bool_]:
     """For each q of ``ends``: True when every sample of p-q but its endpoints is inside with clearance.
 
-    And when p-q meets none of the shadow's vertical boundaries (:func:`_crosses_vertical_boundary`).
+    And when p-q meets none of the shadow's vertical boundaries (:func:`_crosses_vertical_boundary`) and its
+    points at the openings where two boundary curves meet are inside with clearance too.
 
     All segments are sampled at once and the shadow is evaluated for all of them together:
     with many samples, first every ``_COARSE_STRIDE``-th one (a segment failing there is out,
@@ -441,6 +453,11 @@ def _segments_inside(shadow: Shadow, p: Point, ends: Sequence[Point], threshold:
     samples, counts = _segment_samples([p] * len(ends), ends, step, with_ends=False)
     segment = np.repeat(np.arange(len(ends)), counts)
     inside = ~_crosses_vertical_boundary(shadow, p, ends)
+    # Where two boundary curves meet the bound has a corner that can reach between two samples: the segments'
+    # points at the corners' openings are samples too.
+    corners, segment_at, _ = _points_at_openings(p, ends, shadow.curve_openings)
+    if len(corners):
+        inside[segment_at[~(shadow.interior_tilt_clearance(corners[:, 0], corners[:, 1]) >= threshold)]] = False
     if len(samples) > _COARSE_FIRST:
         coarse = np.arange(0, len(samples), _COARSE_STRIDE)
         inside[segment[coarse[~(shadow.interior_tilt_clearance(samples[coarse, 0], samples[coarse, 1])

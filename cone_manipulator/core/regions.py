@@ -428,7 +428,7 @@ class Shadow:
         with np.errstate(invalid="ignore"):
             inside = (beta > lower) & (beta < upper)
         if self.phi_boundaries:
-            b = self._vertical_table
+            b = self.vertical_table
             on = phi[..., None] == b[0]
             if on.any():            # rarely: a phi exactly that of a vertical boundary
                 on &= (beta[..., None] >= b[1]) & (beta[..., None] <= b[2])
@@ -436,9 +436,14 @@ class Shadow:
         return inside
 
     @cached_property
-    def _vertical_table(self) -> NDArray[np.float64]:
-        """The vertical boundaries as rows phi, beta_start, beta_end (3, K)."""
+    def vertical_table(self) -> NDArray[np.float64]:
+        """The vertical boundaries as rows phi, beta_start, beta_end (3, K); computed once."""
         return np.array([[b.phi, b.beta_start, b.beta_end] for b in self.phi_boundaries]).T.reshape(3, -1)
+
+    @cached_property
+    def curve_openings(self) -> NDArray[np.float64]:
+        """The openings phi at which its boundary curves start or end (where two meet in a corner), sorted; once."""
+        return np.unique([(curve.phi_start, curve.phi_end) for curve in self.curves]).astype(float)
 
     def tilt_clearance(self, phi: ArrayLike, beta: ArrayLike) -> NDArray[np.float64]:
         """How far beta can change at fixed phi before leaving: min(beta - lower, upper - beta).
