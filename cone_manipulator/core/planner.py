@@ -451,13 +451,12 @@ def _segments_inside(shadow: Shadow, p: Point, ends: Sequence[Point], threshold:
     as most are when the search looks far), then the remaining segments' samples.
     """
     samples, counts = _segment_samples([p] * len(ends), ends, step, with_ends=False)
-    segment = np.repeat(np.arange(len(ends)), counts)
-    inside = ~_crosses_vertical_boundary(shadow, p, ends)
     # Where two boundary curves meet the bound has a corner that can reach between two samples: the segments'
     # points at the corners' openings are samples too.
     corners, segment_at, _ = _points_at_openings(p, ends, shadow.curve_openings)
-    if len(corners):
-        inside[segment_at[~(shadow.interior_tilt_clearance(corners[:, 0], corners[:, 1]) >= threshold)]] = False
+    samples = np.concatenate([samples, corners])
+    segment = np.concatenate([np.repeat(np.arange(len(ends)), counts), segment_at])
+    inside = ~_crosses_vertical_boundary(shadow, p, ends)
     if len(samples) > _COARSE_FIRST:
         coarse = np.arange(0, len(samples), _COARSE_STRIDE)
         inside[segment[coarse[~(shadow.interior_tilt_clearance(samples[coarse, 0], samples[coarse, 1])
