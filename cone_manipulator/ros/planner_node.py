@@ -8,13 +8,14 @@ Interface (names relative to the node, node name ``cone_planner``):
 
 - ``~/reorient`` (``srv/Reorient``): plan; with ``execute`` also run the plan on
   the driver (INVALID_START, before the palms move, if the driver's object state
-  after the request has the part at rest in another state): publish its trajectory on ``driver_trajectory_topic``, follow
-  ``joint_states_topic`` and ``driver_object_state_topic``, and answer once the
-  trajectory's duration has passed (on the node's clock: the simulated time
-  with ``use_sim_time``, as is ``execution_timeout``), the joints are at its end and the part is
-  at rest: success only if the observed rest state is the goal (EXECUTION_FAILED
-  at once if the joints have not left the trajectory's start ``driver_timeout``
-  after the plan does: a driver that rejected it). Without a
+  after the request has the part at rest in another state): publish its
+  trajectory on ``driver_trajectory_topic``, follow ``joint_states_topic`` and
+  ``driver_object_state_topic``, and answer once the trajectory's duration has
+  passed (on the node's clock: the simulated time with ``use_sim_time``, as is
+  ``execution_timeout``), the joints are at its end and the part is at rest:
+  success only if the observed rest state is the goal (EXECUTION_FAILED at once
+  if the joints have not left the trajectory's start ``driver_timeout`` after
+  the plan does, also in wall time: a driver that rejected it). Without a
   driver object state (e.g. a ros2_control rig without a part sensor) the
   model's estimate is the observation.
 - ``~/reorient_part`` (``action/ReorientPart``): the same, always executing,
