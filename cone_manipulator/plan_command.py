@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any, Sequence
 
 from cone_manipulator.core.conventions import Palm, StateId
 from cone_manipulator.core.part import InvalidPartError, Part, load_parts_library, parse_polygon, resolve_part
-from cone_manipulator.core.planner import (Objective, Plan, Planner, PlannerSettings, PlanningError, PlanRequest)
+from cone_manipulator.core.planner import (MAX_MU, Objective, Plan, Planner, PlannerSettings, PlanningError,
+                                           PlanRequest)
 
 
 #: How near an ``n=`` angle must be to an edge's normal, rad: the 4 decimals states are printed with
@@ -51,10 +51,10 @@ def parse_state(text: str, part: Part) -> StateId:
 
 
 def friction(text: str) -> float:
-    """An argparse type: a friction coefficient (finite, >= 0), so that a bad one is bad input (exit 2)."""
+    """An argparse type: a friction coefficient in [0, MAX_MU], so that a bad one is bad input (exit 2)."""
     value = float(text)
-    if not (math.isfinite(value) and value >= 0.0):
-        raise argparse.ArgumentTypeError(f"a friction coefficient must be a finite number >= 0, got {text!r}")
+    if not 0.0 <= value <= MAX_MU:
+        raise argparse.ArgumentTypeError(f"a friction coefficient must be a number in [0, {MAX_MU:g}], got {text!r}")
     return value
 
 

@@ -186,7 +186,8 @@ def test_the_simulate_command_writes_json_csv_and_png(tmp_path, capsys):
     assert all(row["friction_verified"] == (not row["friction_problems"]) for row in sweep["table"])
     assert (tmp_path / "sweep_right_triangle_table.csv").exists()
     assert main(["simulate", "trial", "--part", "no_such_part"]) == 2
-    for bad in (["trial", "--mu", "-1"], ["trial", "--mu-max", "nan"], ["sweep", "--mu", "0", "-0.1"]):
+    for bad in (["trial", "--mu", "-1"], ["trial", "--mu-max", "nan"], ["trial", "--mu-max", "11"],
+                ["sweep", "--mu", "0", "-0.1"]):
         with pytest.raises(SystemExit) as stopped:        # refused before planning, not a traceback after it
             main(["simulate", *bad, "--trials", "1", "--out", str(tmp_path)])
         assert stopped.value.code == 2

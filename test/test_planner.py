@@ -299,6 +299,11 @@ def test_settings_from_params_file_and_errors(tmp_path) -> None:
         PlannerSettings.from_mapping({"settle_time": -1.0})
     with pytest.raises(ValueError, match="min_overshoot"):
         PlannerSettings.from_mapping({"min_overshoot": 0.9, "max_overshoot": 0.01})
+    # The limits' ranges are the core's, so that a params file read by the CLI is checked as the node checks it.
+    with pytest.raises(ValueError, match=r"max_acceleration must be two numbers \(hinge, tilt\) in \[0.001, 100\]"):
+        PlannerSettings.from_mapping({"max_acceleration": [1e-300, 2.0]})
+    with pytest.raises(ValueError, match=r"max_velocity must be two numbers \(hinge, tilt\) in \[0.001, 10\]"):
+        PlannerSettings.from_mapping({"max_velocity": [0.5, 1e300]})
     bad = tmp_path / "p.yaml"
     bad.write_text("other: {}\n")
     with pytest.raises(ValueError, match="ros__parameters"):
@@ -324,7 +329,7 @@ def test_plan_command_json(capsys, tmp_path) -> None:
     assert "polygon must be" in capsys.readouterr().err
     assert cli_main(["--part", "example", "--from", "0/up", "--to", "1/left"]) == 2
     assert "palm must be 'left' or 'right', got 'up'" in capsys.readouterr().err
-    for mu in ("-1", "nan"):      # bad input (exit 2, as documented), not a planner refusal (1)
+    for mu in ("-1", "nan", "11"):      # bad input (exit 2, as documented), not a planner refusal (1)
         with pytest.raises(SystemExit) as stopped:
             cli_main(["--part", "example", "--from", "0/left", "--to", "1/left", "--mu-max", mu])
         assert stopped.value.code == 2 and "friction coefficient" in capsys.readouterr().err

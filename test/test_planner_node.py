@@ -263,7 +263,7 @@ def test_invalid_parameters_are_rejected_with_a_reason(client):
     # Array ranges (rclpy checks only those of single numbers): at 1e-300 rad/s^2 every plan was an internal error.
     for name, value in (("max_acceleration", [1e-300, 2.0]), ("max_velocity", [1e300, 0.5])):
         results = client.set_parameters(**{name: value})
-        assert not results[0].successful and f"{name} values must lie in" in results[0].reason
+        assert not results[0].successful and f"{name} must be two numbers (hinge, tilt) in [" in results[0].reason
     # Inconsistent overshoots (the planner then overshot max_overshoot only, below min_overshoot).
     results = client.set_parameters(max_overshoot=0.02)
     assert not results[0].successful and "min_overshoot" in results[0].reason

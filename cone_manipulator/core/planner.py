@@ -224,10 +224,12 @@ class PlannerSettings:
         if settings.flat_start_tilt < MIN_FLAT_START_TILT:
             raise ValueError(f"flat_start_tilt must be at least {MIN_FLAT_START_TILT} rad, "
                              f"got {settings.flat_start_tilt}")
-        for name in ("max_velocity", "max_acceleration"):
+        for name, (low, high), unit in (("max_velocity", SPEED_LIMIT_RANGE, "rad/s"),
+                                        ("max_acceleration", ACCELERATION_LIMIT_RANGE, "rad/s^2")):
             value = getattr(settings, name)
-            if len(value) != 2 or not all(math.isfinite(v) and v > 0 for v in value):
-                raise ValueError(f"{name} must be two positive numbers (hinge, tilt), got {list(value)}")
+            if len(value) != 2 or not all(low <= v <= high for v in value):
+                raise ValueError(f"{name} must be two numbers (hinge, tilt) in [{low:g}, {high:g}] {unit}, "
+                                 f"got {list(value)}")
         return settings
 
     @classmethod
@@ -662,10 +664,16 @@ def is_friction_verified(crossing: Crossing) -> bool:
 
 #: Smallest flat-start tilt, rad: there the hold for the slide (``Planner._flat_slide_time``) is 15 s for a 0.25 m palm.
 MIN_FLAT_START_TILT = 1e-3
-#: Largest friction bound ``mu_max`` a request may ask for (a friction angle of 84 degrees; real palms are far
-#: below). The friction checks grow with mu_max (every 0.05 up to it): at 1e6 a plan took 160 s of CPU, and
-#: larger values allocate gigabytes.
+#: Largest friction coefficient the package takes: a request's bound ``mu_max``, the simulated rig's friction (a
+#: friction angle of 84 degrees; real palms are far below). The friction checks grow with mu_max (every 0.05 up
+#: to it): at 1e6 a plan took 160 s of CPU, and larger values allocate gigabytes.
 MAX_MU = 10.0
+#: Range of each joint's speed limit (``max_velocity``), rad/s. Above it the simulated rig splits every physics
+#: step into thousands of pymunk steps (at 1e300 rad/s its physics thread never finished one); below it a plan
+#: takes days.
+SPEED_LIMIT_RANGE = (1e-3, 10.0)
+#: Range of each joint's acceleration limit (``max_acceleration``), rad/s^2 (at 1e-300 every plan failed).
+ACCELERATION_LIMIT_RANGE = (1e-3, 100.0)
 
 #: How many times the search may drop an unrealisable edge and search again.
 MAX_SEARCH_ROUNDS = 50

@@ -83,9 +83,10 @@ from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import JOINT_NAMES, Palm, StateId, flat_palm_beta
 from cone_manipulator.core.graph import DeviceLimits
 from cone_manipulator.core.part import InvalidPartError, Part, load_parts_library
+from cone_manipulator.core.planner import MAX_MU, SPEED_LIMIT_RANGE
 from cone_manipulator.core.sim import DEFAULT_DT, ConeRig
 from cone_manipulator.ros import process
-from cone_manipulator.ros.parameters import SPEED_LIMIT_RANGE, ParameterSpec
+from cone_manipulator.ros.parameters import ParameterSpec
 from cone_manipulator.ros.conversions import (MessageError, observation_to_object_state, part_from_msg,
                                               require_finite, rig_markers, state_from_msg, trajectory_from_msg,
                                               TrajectoryArrays)
@@ -110,8 +111,6 @@ RESET_TIMEOUT = 5.0
 STALL_WINDOW = 0.5
 #: ros2_control: joint states older than this (wall time) make the diagnostics WARN, s.
 JOINT_STATES_TIMEOUT = 1.0
-#: The largest Coulomb friction the sim takes (the ``friction`` parameter and ``~/reset``).
-MAX_FRICTION = 10.0
 
 
 #: The joint limits and palm length by default: the planner's (``cone_planner`` without a params file plans within
@@ -134,7 +133,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   read_only=True),
     ParameterSpec("part", "example", "sim: library name of the part at start-up (~/reset changes it)", read_only=True),
     ParameterSpec("friction", 0.19, "sim: Coulomb friction part/palms at start-up (~/reset changes it)",
-                  minimum=0.0, maximum=MAX_FRICTION, read_only=True),
+                  minimum=0.0, maximum=MAX_MU, read_only=True),
     ParameterSpec("palm_length", _DEFAULT_LIMITS.palm_length, "length of each palm from the hinge, m",
                   minimum=1e-3, maximum=10.0, read_only=True),
     ParameterSpec("real_time_factor", 1.0, "sim with use_sim_time: sim time per wall time; 0: as fast as possible",
@@ -444,8 +443,8 @@ def place_part(part: Part, friction: float, palm_length: float, placement: Place
     """
     require_finite(**{"configuration.phi": placement.phi, "configuration.beta": placement.beta,
                       "flat_position": placement.flat_position, "friction": friction})
-    if not 0.0 <= friction <= MAX_FRICTION:
-        raise ValueError(f"friction must be in [0, {MAX_FRICTION:g}], got {friction:g}")
+    if not 0.0 <= friction <= MAX_MU:
+        raise ValueError(f"friction must be in [0, {MAX_MU:g}], got {friction:g}")
     beta = float(flat_palm_beta(placement.phi, placement.state.palm)) if placement.flat else placement.beta
     for name, value, (low, high) in (("phi", placement.phi, limits.bounds[0]), ("beta", beta, limits.bounds[1])):
         if not low <= value <= high:

@@ -102,12 +102,12 @@ from cone_manipulator_msgs.srv import GetTransitionGraph, Reorient
 from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import JOINT_NAMES, StateId, angle_difference
 from cone_manipulator.core.part import InvalidPartError, Part, load_parts_library
-from cone_manipulator.core.planner import (MAX_MU, MIN_FLAT_START_TILT, Objective, Plan, Planner, PlannerSettings,
-                                          PlanningError, PlanRequest)
+from cone_manipulator.core.planner import (ACCELERATION_LIMIT_RANGE, MAX_MU, MIN_FLAT_START_TILT, SPEED_LIMIT_RANGE,
+                                          Objective, Plan, Planner, PlannerSettings, PlanningError, PlanRequest)
 from cone_manipulator.core.tracker import ModelTracker
 from cone_manipulator.core.trajectory import JointTrajectory
 from cone_manipulator.ros import process
-from cone_manipulator.ros.parameters import ACCELERATION_LIMIT_RANGE, SPEED_LIMIT_RANGE, ParameterSpec
+from cone_manipulator.ros.parameters import ParameterSpec
 from cone_manipulator.ros.conversions import (MessageError, RequestError, fill_plan_response, limits_from_msg,
                                               nonfinite_fields, object_state_from_msg, object_state_msg,
                                               part_from_msg, plan_request_from_msg, state_to_msg, trajectory_to_msg,
@@ -266,9 +266,6 @@ class PlannerNodeConfig:
                 problems.append(f"{name} must be a finite positive number, got {values[name]}")
         if values["graph_cache_size"] < 1:
             problems.append(f"graph_cache_size must be >= 1, got {values['graph_cache_size']}")
-        # Ranges of arrays (rclpy checks those of single numbers itself).
-        problems += [reason for spec in PARAMETERS if isinstance(spec.default, list)
-                     and (reason := spec.out_of_range(values[spec.name])) is not None]
         if problems:
             raise ValueError("; ".join(problems))
         return cls(path, library, settings, objective, float(values["default_mu_max"]), tuple(names),
