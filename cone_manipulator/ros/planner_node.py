@@ -798,6 +798,8 @@ class ConePlannerNode(Node):
                                    f"where the device is (measured phi={measured[0]:.4f}, beta={measured[1]:.4f}); "
                                    f"leave it (0, 0) to start there")
         resting = self._resting_state_after(arrived, timeout, cancelled)
+        if cancelled():
+            return Outcome(_CODES.CANCELED, "canceled before execution")
         if resting is not None and not request.start.matches(resting.edge_normal_angle, resting.palm):
             raise RequestError(_CODES.INVALID_START, f"the part rests in {resting} (the driver's object state), not "
                                                      f"in the start {request.start}: give the state it is in")
