@@ -12,9 +12,9 @@
 - ``graph.png``: the transition graph, arcs labelled by motion, arcs removed by device
   limits dashed (paper Fig. 6), the states in two columns by palm.
 
-Command line: ``cone-manipulator figures --part NAME --out DIR [--phi PHI --beta BETA] [--params FILE]``;
-the device limits (the shadows' faint parts, the graph's dashed arcs) are those of the params file, the
-planner's.
+Command line: ``cone-manipulator figures (--part NAME | --polygon 'x1,y1 ...') --out DIR [--phi PHI]
+[--beta BETA] [--params FILE] [--palm-length L] [--only NAME,...]``; the device limits (the shadows'
+faint parts, the graph's dashed arcs) are those of the params file, the planner's.
 """
 
 from __future__ import annotations
@@ -207,13 +207,18 @@ def _draw_boundary(ax: plt.Axes, boundary: BoundaryCurve | PhiBoundary, colour: 
         ax.plot([boundary.phi, boundary.phi], [boundary.beta_start, boundary.beta_end], color=colour, lw=width)
 
 
-def draw_limits(ax: plt.Axes, limits: DeviceLimits) -> None:
-    """Draw the device limits (dashed box) and the catch limits |beta| = pi/2 - phi/2 (dotted)."""
-    ax.add_patch(Rectangle((limits.phi_min, limits.beta_min), limits.phi_max - limits.phi_min,
-                           limits.beta_max - limits.beta_min, fill=False, ls="--", lw=1.5, ec="k"))
+def draw_limits(ax: plt.Axes, limits: DeviceLimits, labelled: bool = False) -> None:
+    """Draw the device limits (dashed box) and the catch limits |beta| = pi/2 - phi/2 (dotted).
+
+    ``labelled``: with legend labels (an axes legend then names them).
+    """
+    phi_box = [limits.phi_min, limits.phi_max, limits.phi_max, limits.phi_min, limits.phi_min]
+    beta_box = [limits.beta_min, limits.beta_min, limits.beta_max, limits.beta_max, limits.beta_min]
+    ax.plot(phi_box, beta_box, color="k", lw=1.5, ls="--", label="device limits" if labelled else None)
     phi = np.linspace(1e-3, math.pi - 1e-3, 200)
     for sign in (1.0, -1.0):
-        ax.plot(phi, sign * (0.5 * math.pi - 0.5 * phi), color="k", lw=0.8, ls=":")
+        ax.plot(phi, sign * (0.5 * math.pi - 0.5 * phi), color="k", lw=0.8, ls=":",
+                label="catch limit |beta| = pi/2 - phi/2" if labelled and sign > 0 else None)
 
 
 def shadow_axes(ax: plt.Axes) -> None:
@@ -234,12 +239,12 @@ def shadows_figure(graph: TransitionGraph) -> plt.Figure:
         draw_shadow(ax, graph.domain_shadows[state], colours[state], 0.06, outline=False)
     for state in states:
         draw_shadow(ax, graph.shadows[state], colours[state], 0.12)
+    draw_limits(ax, graph.limits, labelled=True)
     handles = [Rectangle((0, 0), 1, 1, facecolor=colours[s], alpha=0.6, edgecolor=colours[s]) for s in states]
     labels = [f"{_state_name(s)}  (normal {s.edge_normal_angle:+.3f})" for s in states]
-    handles.append(Rectangle((0, 0), 1, 1, fill=False, ls="--", ec="k"))
-    labels.append("device limits")
-    ax.legend(handles, labels, loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=10, title="state (edge/palm)")
-    draw_limits(ax, graph.limits)
+    limit_handles, limit_labels = ax.get_legend_handles_labels()       # the limits' own lines
+    ax.legend(handles + limit_handles, labels + limit_labels, loc="center left", bbox_to_anchor=(1.01, 0.5),
+              fontsize=10, title="state (edge/palm)")
     shadow_axes(ax)
     ax.set_title(f"Shadows of the equivalence regions of {graph.part.name!r} (palm length "
                  f"{graph.limits.palm_length:g} m); faint: outside the device limits; dotted: catch limit")

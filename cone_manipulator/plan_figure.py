@@ -53,9 +53,7 @@ def plan_figure(planner: Planner, plan: Plan) -> plt.Figure:
                       f"(margin {1e3 * step.energy_margin:+.1f} mm)")
     for state in dict.fromkeys(visited):
         ax.plot([], [], "s", color=colours[state], alpha=0.6, ms=10, label=f"shadow of {state.label}")
-    ax.plot([], [], "--", color="k", lw=1.5, label="device limits")
-    ax.plot([], [], ":", color="k", lw=0.8, label="catch limit |beta| = pi/2 - phi/2")
-    draw_limits(ax, graph.limits)
+    draw_limits(ax, graph.limits, labelled=True)
     shadow_axes(ax)
     ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=9)
     stops = [s for s in plan.steps if s.motion is not Motion.STABLE_MOVE]

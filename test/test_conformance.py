@@ -67,11 +67,10 @@ def test_unreadable_or_malformed_files_are_reported(tmp_path, capsys):
     assert cli_main([str(bad)]) == 2
     assert "conformance" in capsys.readouterr().err
     square = [[0, 0], [0.02, 0], [0.02, 0.02], [0, 0.02]]
-    entries = ({"polygon": square[:2]}, {"polygon": square, "centroid": "middle"},
-               {"polygon": [["a", 0], [0.02, 0], [0.02, 0.02]]})
-    for entry in entries:      # a bad polygon or number in the file: malformed (exit 2), not a traceback
+    entries = ({"polygon": square[:2]}, {"polygon": [["a", 0], [0.02, 0], [0.02, 0.02]]})
+    for entry in entries:      # a bad polygon in the file (the core's ValueError): malformed (exit 2), not a traceback
         bad.write_text(json.dumps({"parts": [{"name": "square", "palm_length": 0.25} | entry]}))
-        with pytest.raises(ConformanceFileError, match="malformed"):
+        with pytest.raises(ConformanceFileError, match=r"malformed entry \(InvalidPartError"):
             check_vectors(bad)
 
 

@@ -358,8 +358,14 @@ def test_plan_figure_names_what_it_draws() -> None:
     states = planner.graph.states
     plan = planner.plan(PlanRequest(start=states[0], goal=states[1]))
     fig = plan_figure(planner, plan)
-    labels = [text.get_text() for text in fig.axes[-1].get_legend().get_texts()]
+    legend = fig.axes[-1].get_legend()
+    labels = [text.get_text() for text in legend.get_texts()]
+    # The limits' entries are the drawn box and dotted line themselves, in their styles.
+    styles = {text.get_text(): handle.get_linestyle()
+              for text, handle in zip(legend.get_texts(), legend.legend_handles)}
     plt.close(fig)
+    assert styles["device limits"] in ("--", "dashed")
+    assert styles["catch limit |beta| = pi/2 - phi/2"] in (":", "dotted")
     visited = {plan.request.start} | {step.to_state for step in plan.transitions}
     assert {f"shadow of {state.label}" for state in visited} <= set(labels)
     assert "device limits" in labels and any(label.startswith("catch limit") for label in labels)   # the box, dots
