@@ -72,6 +72,8 @@ KIND_COLOURS = {
 MOTION_COLOURS = {Motion.TILT_UP: "#d62728", Motion.TILT_DOWN: "#1f77b4", Motion.OPEN: "#2ca02c",
                   Motion.CLOSE: "#ff7f0e"}
 MOTION_LABELS = {Motion.TILT_UP: "tilt+", Motion.TILT_DOWN: "tilt-", Motion.OPEN: "open", Motion.CLOSE: "close"}
+#: The transition graph's arrows of several motions, and of arcs removed by device limits (dashed).
+SEVERAL_MOTIONS_COLOUR, REMOVED_COLOUR = "#333333", "#999999"
 
 
 def state_colours(states: Sequence[StateId]) -> dict[StateId, tuple]:
@@ -332,7 +334,8 @@ def graph_figure(graph: TransitionGraph) -> plt.Figure:
                 ha="right" if x < 0.5 else "left", va="center", color="#444444")
     handles = [plt.Line2D([], [], color=MOTION_COLOURS[m], lw=2) for m in MOTION_COLOURS]
     labels = [f"{MOTION_LABELS[m]} ({m.name.lower()})" for m in MOTION_COLOURS]
-    handles += [plt.Line2D([], [], color="#333333", lw=2), plt.Line2D([], [], color="#999999", lw=1.5, ls="--")]
+    handles += [plt.Line2D([], [], color=SEVERAL_MOTIONS_COLOUR, lw=2),
+                plt.Line2D([], [], color=REMOVED_COLOUR, lw=1.5, ls="--")]
     labels += ["several motions (its labels)", "removed by device limits"]
     ax.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=3, fontsize=10)
     ax.text(0.0, 1.04, "left palm", ha="center", fontsize=13, fontweight="bold")
@@ -363,7 +366,8 @@ def _draw_arc(ax: plt.Axes, start: tuple[float, float], end: tuple[float, float]
     a = p0 + radius * (control - p0) / np.linalg.norm(control - p0)
     b = p2 + radius * (control - p2) / np.linalg.norm(control - p2)
     ordered = sorted(motions)
-    colour = "#999999" if dashed else (MOTION_COLOURS[ordered[0]] if len(ordered) == 1 else "#333333")
+    colour = REMOVED_COLOUR if dashed else (MOTION_COLOURS[ordered[0]] if len(ordered) == 1 else
+                                            SEVERAL_MOTIONS_COLOUR)
     ax.add_patch(FancyArrowPatch(tuple(a), tuple(b), connectionstyle=f"arc3,rad={bend}", arrowstyle="-|>",
                                  mutation_scale=13, lw=1.1 if dashed else 1.5, ls="--" if dashed else "-",
                                  color=colour, shrinkA=0, shrinkB=0, zorder=2))

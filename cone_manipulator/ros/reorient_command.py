@@ -40,7 +40,7 @@ from cone_manipulator.ros.conversions import object_state_from_msg, part_to_msg,
 #: The planner's service.
 SERVICE = "/cone_planner/reorient"
 #: Exit statuses.
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_UNAVAILABLE = 0, 1, 2, 3
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_UNAVAILABLE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 #: Queue depth of a ``~/reorient`` client's answers. Every client of a DDS service receives every client's answers
 #: (ros2/rmw_fastrtps#559) and its queue keeps the latest of them: with many clients calling at once, a shallow queue
 #: drops the client's own answer. 40 clients calling 20 times each, back to back, lost an answer in 1 of 2 runs at
@@ -174,7 +174,7 @@ def cli_main(argv: Sequence[str]) -> int:
         print(f"{prog}: interrupted" + (" (an execution goes on in the planner; the action "
                                         "/cone_planner/reorient_part can be canceled)" if args.execute else ""),
               file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     finally:
         rclpy.try_shutdown()
     if isinstance(answer, str):
