@@ -31,7 +31,7 @@ from cone_manipulator.core.conventions import Palm, flat_palm_beta
 from cone_manipulator.core.part import load_parts_library
 from cone_manipulator.core.trajectory import time_parameterise
 from cone_manipulator.ros.conversions import joint_trajectory_from_msg, trajectory_from_msg, trajectory_to_msg
-from cone_manipulator.ros.driver_node import DIAGNOSTICS_PERIOD, ActiveTrajectory
+from cone_manipulator.ros.driver_node import DIAGNOSTICS_PERIOD, ActiveTrajectory, JointLimits, Placement, place_part
 from cone_manipulator_msgs.msg import ObjectState, RestState
 from cone_manipulator_msgs.srv import ResetSimulation
 from conftest import process_output, stop_process
@@ -205,6 +205,17 @@ def test_the_planners_knot_points_played_as_splines_reproduce_its_profile():
     recovered = joint_trajectory_from_msg(msg).sample(times)
     for got, want in zip(recovered, trajectory.sample(times)):
         assert np.max(np.abs(got - want)) < 1e-8
+
+
+def test_the_simulated_rig_keeps_each_joints_speed_limit():
+    """With limits [0.2, 0.5] the hinge moves at 0.2 rad/s at most (it moved at the larger limit, 0.5)."""
+    part = load_parts_library()["rectangle_2to1"]
+    limits = JointLimits(bounds=((0.1, 3.0), (-1.5, 1.5)), max_velocity=(0.2, 0.5))
+    rig, _ = place_part(part, 0.0, 0.25, Placement(mechanics.state_id(part, 0, Palm.LEFT), 1.2, 0.0), limits)
+    assert rig.joint_speed_limits == (0.2, 0.5)
+    rig.command(1.21, 0.0)
+    rig.step()
+    assert rig.observe().phi_velocity == pytest.approx(0.2)
 
 
 def test_valid_trajectory_is_followed_and_the_part_rests_in_the_expected_state(ros_process, client):

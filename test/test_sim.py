@@ -236,6 +236,30 @@ def test_command_moves_the_joints_in_a_straight_line_at_the_rate_limit():
     assert np.allclose(samples[:, 0] - 1.0, -0.5 * samples[:, 1], atol=1e-12)
 
 
+def test_each_joint_keeps_its_own_rate_limit():
+    phi, beta = 1.2, 0.1
+    rig = ConeRig(RECTANGLE, mu=0.0, palm_length=PALM_LENGTH, max_joint_speed=(0.2, 0.5))
+    rig.place_in_state(mechanics.stable_states(RECTANGLE, phi, beta, PALM_LENGTH)[0].state, phi, beta)
+    rig.command(phi + 0.1, beta + 0.2)  # the hinge, at 0.2 rad/s, takes longest: the tilt moves at 0.4
+    samples = [rig.joints]
+    for _ in range(math.ceil(0.1 / (0.2 * rig.dt)) + 2):
+        rig.step()
+        samples.append(rig.joints)
+    samples = np.array(samples)
+    assert np.max(np.abs(np.diff(samples, axis=0)), axis=0) == pytest.approx([0.2 * rig.dt, 0.4 * rig.dt])
+    assert samples[-1] == pytest.approx([phi + 0.1, beta + 0.2], abs=1e-12)
+    # A setpoint jump of the hinge alone, as the driver streams it over a control period of 0.01 s.
+    rig.follow(Trajectory(np.array([0.0, 0.01]), np.array([samples[-1], samples[-1] + [0.009, 0.0]])))
+    rig.step()
+    assert rig.observe().phi_velocity == pytest.approx(0.2)
+    # One number sets both limits; the substeps follow the larger one.
+    rig.max_joint_speed = 0.5
+    assert rig.joint_speed_limits == (0.5, 0.5)
+    assert rig.substeps == ConeRig(RECTANGLE, mu=0.0, palm_length=PALM_LENGTH, max_joint_speed=(0.1, 0.5)).substeps
+    with pytest.raises(ValueError, match="speed limits"):
+        rig.joint_speed_limits = (0.2, 0.0)
+
+
 @pytest.mark.parametrize("transition", _clear_tilt_transitions(RECTANGLE, [1.0, 1.3, 1.6])[::3],
                          ids=lambda t: f"{t[0].label}@phi={t[1]}->{t[4].label}")
 def test_a_clear_tilt_transition_reaches_the_model_target(transition):

@@ -32,12 +32,14 @@ boundary) and 1158 placements in stable states:
   orientation error.
 - Segment radius ``0.02 * part.radius``: thin next to the part; it rounds the
   palm ends, and the part, being far larger, cannot tunnel through it.
-- Joint rate limit: each joint moves at most ``max_joint_speed * dt`` per
-  step; the default, ``DEFAULT_MAX_JOINT_SPEED`` = 0.5 rad/s, is the
+- Joint rate limits: each joint moves at most its own limit
+  (``joint_speed_limits``, [hinge, tilt]) times ``dt`` per step; the
+  default, ``DEFAULT_MAX_JOINT_SPEED`` = 0.5 rad/s for both, is the
   planner's default joint speed (``PlannerSettings.max_velocity``), so the
-  rig follows the planner's trajectories without lag (set it from the
+  rig follows the planner's trajectories without lag (set them from the
   planner's settings when they differ). Each step of ``dt`` is split into
-  ``substeps = ceil(3 * max_joint_speed * dt / SLOP_FRACTION)`` pymunk steps
+  ``substeps = ceil(3 * max_joint_speed * dt / SLOP_FRACTION)`` pymunk steps,
+  ``max_joint_speed`` being the larger limit
   (3 at the default: 1800 Hz physics), so that at the rate limit a palm
   point within three part radii of the hinge (where a resting part touches
   it) moves at most one slop per pymunk step (contacts appear only once
@@ -70,7 +72,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, Sequence
 
 import numpy as np
 import pymunk
@@ -183,7 +185,8 @@ class ConeRig:
         dt: time step, s.
         iterations: pymunk solver iterations.
         areal_density: kg/m^2; the mass is ``part.area * areal_density``.
-        max_joint_speed: rate limit of each joint, rad/s (default: see the module docstring).
+        max_joint_speed: rate limit, rad/s: one for both joints or [hinge, tilt] (default: see the module
+            docstring).
         rest_speed: rest threshold for the CG speed and angular speed times ``part.radius``, m/s.
         rest_hold: how long the thresholds must hold, s.
         contact_tolerance: a vertex within this distance of a palm line (and on the palm) touches it, m.
@@ -191,7 +194,7 @@ class ConeRig:
 
     def __init__(self, part: Part, mu: float, palm_length: float, dt: float = DEFAULT_DT,
                  iterations: int = DEFAULT_ITERATIONS, areal_density: float = DEFAULT_AREAL_DENSITY,
-                 max_joint_speed: float | None = None, rest_speed: float | None = None,
+                 max_joint_speed: float | Sequence[float] | None = None, rest_speed: float | None = None,
                  rest_hold: float = DEFAULT_REST_HOLD, contact_tolerance: float | None = None) -> None:
         for name, value in (("palm_length", palm_length), ("dt", dt), ("areal_density", areal_density)):
             if not (math.isfinite(value) and value > 0.0):
@@ -210,7 +213,7 @@ class ConeRig:
         scale = part.radius
         self.collision_slop = SLOP_FRACTION * scale
         self.segment_radius = SEGMENT_RADIUS_FRACTION * scale
-        self.max_joint_speed = DEFAULT_MAX_JOINT_SPEED if max_joint_speed is None else max_joint_speed
+        self.joint_speed_limits = DEFAULT_MAX_JOINT_SPEED if max_joint_speed is None else max_joint_speed
         self.rest_speed = REST_SPEED_FRACTION * scale if rest_speed is None else float(rest_speed)
         self.rest_hold = float(rest_hold)
         self.contact_tolerance = CONTACT_TOLERANCE_FRACTION * scale if contact_tolerance is None \
@@ -221,17 +224,36 @@ class ConeRig:
         self._space: pymunk.Space | None = None  # built by the first placement
 
     @property
+    def joint_speed_limits(self) -> tuple[float, float]:
+        """Rate limits (hinge, tilt), rad/s; set one number for both or a pair (also sets :attr:`substeps`)."""
+        return self._joint_speed_limits
+
+    @joint_speed_limits.setter
+    def joint_speed_limits(self, value: float | Sequence[float]) -> None:
+        # Plain Python: the driver sets the limits every control period.
+        limits = (value, value) if np.ndim(value) == 0 else tuple(value)
+        if len(limits) != 2 or not all(math.isfinite(v) and v > 0.0 for v in limits):
+            raise ValueError(f"the joint speed limits must be one or two (hinge, tilt) finite positive numbers, "
+                             f"got {value!r}")
+        self._joint_speed_limits = (float(limits[0]), float(limits[1]))
+        self._max_steps = np.array(self._joint_speed_limits) * self.dt
+        per_step_motion = RATE_LIMIT_REACH * self.max_joint_speed * self.dt  # in part radii
+        self.substeps = max(1, math.ceil(per_step_motion / SLOP_FRACTION - 1e-9))
+
+    @property
     def max_joint_speed(self) -> float:
-        """Rate limit of each joint, rad/s (setting it also sets :attr:`substeps`)."""
-        return self._max_joint_speed
+        """The larger of the two joint rate limits, rad/s; setting it sets both limits to it."""
+        return max(self._joint_speed_limits)
 
     @max_joint_speed.setter
     def max_joint_speed(self, value: float) -> None:
-        if not (math.isfinite(value) and value > 0.0):
-            raise ValueError(f"max_joint_speed must be a finite positive number, got {value!r}")
-        self._max_joint_speed = float(value)
-        per_step_motion = RATE_LIMIT_REACH * self._max_joint_speed * self.dt  # in part radii
-        self.substeps = max(1, math.ceil(per_step_motion / SLOP_FRACTION - 1e-9))
+        if np.ndim(value) != 0:
+            raise ValueError(f"max_joint_speed is one number (set joint_speed_limits for one per joint), got {value!r}")
+        self.joint_speed_limits = value
+
+    def _steps_to_cover(self, change: NDArray) -> int:
+        """The number of steps a joint move of ``change`` (2,) takes at the rate limits."""
+        return math.ceil(float(np.max(np.abs(change) / self._max_steps)) - 1e-9)
 
     # ----------------------------------------------------------------- scene set-up
 
@@ -359,14 +381,12 @@ class ConeRig:
     # ----------------------------------------------------------------- commanding
 
     def command(self, phi: float, beta: float) -> None:
-        """Stream one setpoint: the joints move toward it in a straight line at the rate limit."""
+        """Stream one setpoint: the joints move toward it in a straight line, within each joint's rate limit."""
         self._require_scene()
         _check_phi(phi)
         if not math.isfinite(beta):
             raise ValueError(f"the tilt beta must be finite, got {beta!r}")
-        max_step = self.max_joint_speed * self.dt
-        change = max(abs(phi - self._phi), abs(beta - self._beta))
-        steps = math.ceil(change / max_step - 1e-9)
+        steps = self._steps_to_cover(np.array([phi - self._phi, beta - self._beta]))
         if steps == 0:
             self._clear_schedule()
             return
@@ -377,7 +397,7 @@ class ConeRig:
         """Load a trajectory to be played from the next step; returns the number of steps it takes.
 
         The trajectory's time ``times[0]`` is now; sample k (after k steps) is its
-        linear interpolation at ``times[0] + k * dt``. Faster than the rate limit,
+        linear interpolation at ``times[0] + k * dt``. Faster than a joint's rate limit,
         the joints lag and catch up with the last point at the limit. Call
         :meth:`step` to play it (a later ``command`` or ``follow`` replaces it).
         """
@@ -398,7 +418,7 @@ class ConeRig:
         current = np.array([self._phi, self._beta])
         path = self._rate_limited(current, targets)
         end = path[-1] if len(path) else current
-        catch_up = math.ceil(float(np.max(np.abs(positions[-1] - end))) / (self.max_joint_speed * self.dt) - 1e-9)
+        catch_up = self._steps_to_cover(positions[-1] - end)
         if catch_up > 0:
             fraction = np.arange(1, catch_up + 1)[:, None] / catch_up
             path = np.concatenate([path, end + fraction * (positions[-1] - end)], 0)
@@ -406,10 +426,10 @@ class ConeRig:
         return len(path)
 
     def _rate_limited(self, start: NDArray, targets: NDArray) -> NDArray:
-        """Joint path tracking ``targets`` (K, 2) from ``start`` with at most the rate limit per step."""
-        max_step = self.max_joint_speed * self.dt
+        """Joint path tracking ``targets`` (K, 2) from ``start`` with at most each joint's rate limit per step."""
+        max_step = self._max_steps
         steps = np.diff(np.concatenate([start[None], targets]), axis=0)
-        if len(targets) == 0 or np.max(np.abs(steps)) <= max_step * (1.0 + 1e-9):
+        if len(targets) == 0 or np.all(np.abs(steps) <= max_step * (1.0 + 1e-9)):
             return targets
         path = np.empty_like(targets)
         current = start.copy()

@@ -452,7 +452,7 @@ def place_part(part: Part, friction: float, palm_length: float, placement: Place
         if not low <= value <= high:
             flat = f" (the tilt that makes the {placement.state.palm.label} palm flat)" if placement.flat else ""
             raise ValueError(f"{name} = {value:.6f} rad{flat} is outside the joint limits [{low}, {high}]")
-    rig = ConeRig(part, mu=friction, palm_length=palm_length, max_joint_speed=max(limits.max_velocity))
+    rig = ConeRig(part, mu=friction, palm_length=palm_length, max_joint_speed=limits.max_velocity)
     if placement.flat:
         rig.place_on_flat_palm(placement.state.palm, placement.state.edge_index, placement.flat_position,
                                placement.phi)
@@ -577,7 +577,7 @@ class SimBackend:
                 break
             command()
         rig, k = self.rig, self.steps_per_period
-        rig.max_joint_speed = max(self.node.limits.max_velocity)
+        rig.joint_speed_limits = self.node.limits.max_velocity
         period_end = (self.steps + k) * self.dt
         if self.trajectory is not None:
             target = self.trajectory.setpoint(period_end)
