@@ -263,3 +263,20 @@ def test_joint_states_later_than_the_stamps_allow_are_off_the_path() -> None:
     tracker = _executing(PLAN, 99.0)
     tracker.measure(PLAN.trajectory.positions[-1], 99.0 + PUBLISH_PERIOD)
     assert not tracker.on_path
+
+
+def test_non_finite_joint_positions_are_refused_before_the_tracker_changes() -> None:
+    """A NaN tilt read as a drop, and a NaN sample on the expected path ended path following."""
+    tracker = _executing(PLAN, 99.0)
+    before = (tracker.state, tracker.phi, tracker.beta, tracker.on_path)
+    for bad in ((math.nan, 0.0), (1.0, math.nan), (math.inf, 0.0)):
+        with pytest.raises(ValueError, match="must be finite"):
+            tracker.measure(bad, 100.0)
+        with pytest.raises(ValueError, match="must be finite"):
+            tracker.update(*bad)
+        with pytest.raises(ValueError, match="must be finite"):
+            tracker.follow([PLAN.trajectory.positions[0], bad])
+    assert (tracker.state, tracker.phi, tracker.beta, tracker.on_path) == before and not tracker.transitions
+    position, stamp = _measured(PLAN.trajectory, [PLAN.duration])
+    tracker.measure(position[0], stamp[0])
+    assert tracker.on_path and tracker.state == PLAN.final_state

@@ -40,6 +40,9 @@ error beyond the tolerances) end path following: from then on the tracker
 moves straight from sample to sample, in steps of :data:`TRACK_STEP`, which can
 cut a corner of the path between sparse samples.
 
+Non-finite joint positions are refused (ValueError) before the tracker changes: a NaN tilt would otherwise
+read as a drop, and a NaN sample on the expected path would end path following.
+
 Rule (docs/cone-model.md): while the current state is stable the part stays in
 it (theta follows the flush orientation); when it stops being stable the part
 is released at rest in its flush orientation and falls quasi-statically to the
@@ -123,6 +126,7 @@ class ModelTracker:
 
     def update(self, phi: float, beta: float) -> Transition | None:
         """Move the cone to (phi, beta); return the transition it causes, if any."""
+        _require_finite(np.array([phi, beta], dtype=float))
         index = self._move(phi, beta)
         if self.state is None or bool(stable_along(self.part, self.state, phi, beta, self.palm_length)):
             return None
@@ -155,7 +159,7 @@ class ModelTracker:
         Same result as calling :meth:`update` row by row; stretches in which the current
         state stays stable are checked at once (:func:`mechanics.stable_along`).
         """
-        positions = np.asarray(positions, dtype=float).reshape(-1, 2)
+        positions = _require_finite(np.asarray(positions, dtype=float).reshape(-1, 2))
         found: list[Transition] = []
         start = 0
         while start < len(positions) and self.state is not None:
@@ -192,7 +196,7 @@ class ModelTracker:
         straight from the last configuration (see the module docstring). A non-finite ``stamp`` sets no time
         bound; ``velocities`` (rad/s, None or non-finite: unknown) tell apart passes through the same point.
         """
-        target = np.asarray(positions, dtype=float).reshape(2)
+        target = _require_finite(np.asarray(positions, dtype=float).reshape(2))
         path = self._path
         if path is not None:
             speed = None if velocities is None else np.asarray(velocities, dtype=float).reshape(2)
@@ -208,6 +212,15 @@ class ModelTracker:
             return self.follow(target[None])
         count = max(1, int(math.ceil(np.abs(target - previous).max() / TRACK_STEP)))
         return self.follow(previous + (target - previous) * (np.arange(1, count + 1) / count)[:, None])
+
+
+def _require_finite(positions: np.ndarray) -> np.ndarray:
+    """``positions`` ((phi, beta) or rows of them) if all finite; else ValueError naming the first bad row."""
+    if not np.all(np.isfinite(positions)):
+        rows = positions.reshape(-1, 2)
+        bad = int(np.flatnonzero(~np.isfinite(rows).all(axis=1))[0])
+        raise ValueError(f"joint positions (phi, beta) must be finite, got {rows[bad].tolist()} (row {bad})")
+    return positions
 
 
 @dataclass
