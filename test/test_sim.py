@@ -118,6 +118,22 @@ def test_a_state_that_is_no_minimum_does_not_stay():
         assert rested.state.matches(landed.target.edge_normal_angle, landed.target.palm)
 
 
+def test_with_edges_flush_on_both_palms_the_rest_state_is_the_pose_it_is_in():
+    """The right triangle in e1/right at the opening of its 0.54 rad vertex: edge 0 lies flush on the left palm
+    too, and the contact geometry alone names no state (it was None: the driver published no rest state)."""
+    part = LIBRARY["right_triangle"]
+    phi = float(math.pi - part.vertex_turns[1])
+    state = mechanics.state_id(part, 1, Palm.RIGHT)
+    rig = ConeRig(part, mu=0.0, palm_length=0.25)
+    rig.place_in_state(state, phi, -0.6)
+    for _ in range(900):
+        rig.step()
+    observed = rig.observe()
+    assert {c.palm for c in observed.contacts if c.vertex_index in (0, 1)} == {Palm.LEFT, Palm.RIGHT}
+    assert observed.at_rest and observed.state is not None and observed.state.matches(state.edge_normal_angle,
+                                                                                       state.palm)
+
+
 def test_tilting_past_the_catch_limit_drops_the_part():
     phi = math.pi / 3
     rig = ConeRig(RECTANGLE, mu=0.0, palm_length=PALM_LENGTH)

@@ -55,12 +55,11 @@ from typing import Any, Callable, Iterable, Sequence, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from . import mechanics
 from .conventions import Palm, StateId
 from .graph import Motion, TransitionArc
 from .part import Part, load_parts_library
 from .planner import Plan, PlanError, Planner, PlannerSettings, PlanningError, PlanRequest
-from .sim import ConeRig, RigObservation
+from .sim import ConeRig, pose_state
 
 #: Friction of the paper's air-table trials (static friction about 0.19).
 PAPER_MU = 0.19
@@ -98,10 +97,6 @@ SETTLE_TIMEOUT = 4.0
 #: Simulated seconds allowed for a transition of the agreement experiment to come to rest: without
 #: friction a part that fell in a wide cone can slide to and fro for 20 s before it settles.
 TRANSITION_TIMEOUT = 30.0
-#: A part whose orientation and CG are this close (rad; fraction of its radius) to a state's model
-#: rest pose is in that state.
-POSE_ANGLE_TOLERANCE = 0.01
-POSE_DISTANCE_FRACTION = 0.02
 #: A plan trial samples the part's state every this many rig steps (0.05 s) ...
 SEQUENCE_STEPS = 30
 #: ... and counts a state as visited once it is seen in this many samples in a row.
@@ -246,29 +241,13 @@ def _rig(part: Part, mu: float, palm_length: float, max_joint_speed: float) -> C
     return ConeRig(part, mu=mu, palm_length=palm_length, max_joint_speed=max_joint_speed)
 
 
-def _pose_state(rig: ConeRig, observation: RigObservation) -> StateId | None:
-    """The state whose model rest pose at the current joints the part is in (orientation and CG), if any.
-
-    This also names the pose when the rig's contact test sees two flush edges (a vertex in the
-    hinge with both palms almost flush), where ``contact_state`` is None.
-    """
-    part = rig.part
-    nearest, nearest_error = None, POSE_ANGLE_TOLERANCE
-    for state in mechanics.all_states(part):
-        pose = mechanics.rest_pose(part, state, observation.phi, observation.beta)
-        error = abs(math.remainder(observation.theta - pose.theta, 2.0 * math.pi))
-        if error <= nearest_error and \
-                math.dist((observation.x, observation.y), pose.cg_world) <= POSE_DISTANCE_FRACTION * part.radius:
-            nearest, nearest_error = state, error
-    return nearest
-
-
 def _observed_label(rig: ConeRig, mark_moving: bool = False) -> str:
     """The part's state label ('moving:' first if marked and the part moves), 'dropped' or 'none'."""
     observation = rig.observe()
     if observation.dropped:
         return "dropped"
-    state = observation.contact_state or _pose_state(rig, observation)
+    state = observation.contact_state or pose_state(rig.part, observation.phi, observation.beta, observation.x,
+                                                    observation.y, observation.theta)
     if state is None:
         return "none"
     return f"moving:{state.label}" if mark_moving and not observation.at_rest else state.label

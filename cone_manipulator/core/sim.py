@@ -103,6 +103,10 @@ CONTACT_TOLERANCE_FRACTION = 5e-3
 RATE_LIMIT_REACH = 3.0
 #: Default joint rate limit, rad/s: the planner's default joint speed.
 DEFAULT_MAX_JOINT_SPEED = 0.5
+#: A part whose orientation and CG are this close (rad; fraction of its radius) to a state's model rest pose is in
+#: that state (:func:`pose_state`).
+POSE_ANGLE_TOLERANCE = 0.01
+POSE_DISTANCE_FRACTION = 0.02
 
 
 class JointTrajectoryLike(Protocol):
@@ -135,7 +139,8 @@ class RigObservation:
 
     ``contact_state`` is the state the contact geometry shows right now (one
     hull edge flush on exactly one palm: a three-point contact, or the edge
-    contact of the flat-palm start), whether or not the part is moving;
+    contact of the flat-palm start; with edges flush on both palms, the state
+    whose model rest pose the part is in), whether or not the part is moving;
     ``state`` is the same only once the part is at rest.
     """
 
@@ -173,6 +178,21 @@ def _check_phi(phi: ArrayLike) -> None:
     phi = np.asarray(phi, dtype=float)
     if not np.all(np.isfinite(phi)) or np.any(phi <= 0.0) or np.any(phi >= math.pi):
         raise ValueError(f"the hinge angle phi must lie in (0, pi), got {np.min(phi):.6g}..{np.max(phi):.6g}")
+
+
+def pose_state(part: Part, phi: float, beta: float, x: float, y: float, theta: float) -> StateId | None:
+    """The state whose model rest pose at (phi, beta) has the part's orientation ``theta`` and CG (x, y), if any.
+
+    Within :data:`POSE_ANGLE_TOLERANCE` and :data:`POSE_DISTANCE_FRACTION` of the part's radius; the nearest
+    in orientation when several do.
+    """
+    nearest, nearest_error = None, POSE_ANGLE_TOLERANCE
+    for state in mechanics.all_states(part):
+        pose = mechanics.rest_pose(part, state, phi, beta)
+        error = abs(math.remainder(theta - pose.theta, 2.0 * math.pi))
+        if error <= nearest_error and math.dist((x, y), pose.cg_world) <= POSE_DISTANCE_FRACTION * part.radius:
+            nearest, nearest_error = state, error
+    return nearest
 
 
 class ConeRig:
@@ -552,18 +572,26 @@ class ConeRig:
             phi=self._phi, beta=self._beta,
             phi_velocity=(self._phi - self._previous_phi) / self.dt,
             beta_velocity=(self._beta - self._previous_beta) / self.dt,
-            contacts=tuple(contacts), contact_state=self._contact_state(contacts),
+            contacts=tuple(contacts),
+            contact_state=self._contact_state(contacts, float(position[0]), float(position[1]),
+                                              float(wrap_angle(theta))),
             at_rest=self.at_rest, dropped=self._dropped)
 
-    def _contact_state(self, contacts: list[VertexContact]) -> StateId | None:
-        """The edge flush on exactly one palm (both its end vertices touching), if there is one."""
+    def _contact_state(self, contacts: list[VertexContact], x: float, y: float, theta: float) -> StateId | None:
+        """The edge flush on exactly one palm (both its end vertices touching), if there is one.
+
+        With edges flush on both palms (a vertex in the hinge, the opening about the part's angle there),
+        the state whose model rest pose the part is in (:func:`pose_state`), if any.
+        """
         count = self.part.vertex_count
         flush: list[tuple[float, int, Palm]] = []
         for palm in Palm:
             depth = {c.vertex_index: abs(c.distance) for c in contacts if c.palm is palm}
             flush += [(depth[i] + depth[(i + 1) % count], i, palm) for i in range(count)
                       if i in depth and (i + 1) % count in depth]
-        if not flush or len({palm for _, _, palm in flush}) > 1:
+        if not flush:
             return None
+        if len({palm for _, _, palm in flush}) > 1:
+            return pose_state(self.part, self._phi, self._beta, x, y, theta)
         _, edge_index, palm = min(flush)
         return mechanics.state_id(self.part, edge_index, palm)
