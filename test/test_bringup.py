@@ -135,3 +135,36 @@ def test_reorient_without_a_planner_says_the_service_is_not_available(ros_env):
                             capture_output=True, text=True, timeout=60, env=ros_env)
     assert result.returncode == 3, result.stderr
     assert "/cone_planner/reorient is not available after 1 s" in result.stderr
+
+
+PLANNER_SECTION = "cone_planner:\n  ros__parameters:\n    settle_time: 0.8\n"
+DRIVER_SECTION = "cone_driver:\n  ros__parameters:\n    friction: 0.19\n"
+
+
+@pytest.mark.parametrize("text, reason", [
+    ("cone_planner:\n  phi_min: 0.5\n" + DRIVER_SECTION, "section 'cone_planner' must hold exactly 'ros__parameters:'"),
+    ("[1, 2\n", "not valid YAML: expected ',' or ']'"),
+    (PLANNER_SECTION + "    max_velocty: [0.5, 0.5]\n" + DRIVER_SECTION,
+     "cone_planner: unknown parameter 'max_velocty', which the node would ignore (did you mean 'max_velocity'?)"),
+    (PLANNER_SECTION + DRIVER_SECTION + "    phi_min: 1\n",
+     "section 'cone_driver': phi_min must be a float, got an integer 1 (write 1.0, not 1)"),
+    (PLANNER_SECTION, "no section for cone_driver"),
+    (PLANNER_SECTION + DRIVER_SECTION + "other_node:\n  x: 1\n",
+     "refused by rcl: Cannot have a value before ros__parameters"),
+], ids=["no ros__parameters", "not YAML", "unknown name", "wrong type", "missing node section", "refused by rcl"])
+def test_a_bad_params_file_is_refused_before_anything_starts_saying_what_is_wrong(tmp_path, ros_env, text, reason):
+    """The nodes printed rclpy tracebacks (or silently ignored the parameter, or ran on defaults); bringup exited 1."""
+    params = tmp_path / "params.yaml"
+    params.write_text(text)
+    result = subprocess.run([sys.executable, "-m", "cone_manipulator.cli", "bringup", "--params", str(params),
+                             "--log-dir", str(tmp_path / "logs")], capture_output=True, text=True, timeout=60,
+                            env=ros_env)
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert f"cone-manipulator bringup: params file {params}: " in result.stderr and reason in result.stderr
+    assert "Traceback" not in result.stderr and "started" not in result.stdout
+
+
+def test_a_missing_params_file_is_refused(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "cone_manipulator.cli", "bringup", "--params",
+                             str(tmp_path / "none.yaml")], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and f"params file {tmp_path / 'none.yaml'} does not exist" in result.stderr

@@ -16,6 +16,13 @@ reaches them, and they get SIGTERM if bringup itself is killed.
 
 The ROS environment (``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVERY_RANGE``) is
 passed on unchanged.
+
+Before anything starts, the params file is checked for both nodes
+(:mod:`cone_manipulator.ros.params_file`, then rcl's own parse): a file that is
+not in the ROS params-file format, lacks a node's section, or has a parameter
+the nodes do not declare or a value of the wrong type or range is refused with
+what is wrong, exit status 2 (as for bad options); sections for other nodes are
+a warning.
 """
 
 from __future__ import annotations
@@ -36,6 +43,7 @@ from typing import IO, Sequence
 
 from cone_manipulator.plan_command import default_params_file
 from cone_manipulator.ros import process
+from cone_manipulator.ros.params_file import ParamsFileCheck, params_file_problems
 
 #: Values of ``--backend`` (the driver's ``backend`` parameter).
 BACKENDS = ("sim", "ros2_control")
@@ -242,6 +250,30 @@ def _describe_status(status: int) -> str:
     return str(status)
 
 
+def check_params_file(params: Path) -> ParamsFileCheck:
+    """What is wrong with ``params`` for the two nodes (:func:`params_file_problems`), and then what rcl refuses.
+
+    rcl's own parse (a throwaway context, which starts no DDS participant) is the last word on the format.
+    """
+    import rclpy
+    from rclpy.impl.implementation_singleton import rclpy_implementation
+
+    from cone_manipulator.ros.driver_node import PARAMETERS as DRIVER_PARAMETERS
+    from cone_manipulator.ros.planner_node import PARAMETERS as PLANNER_PARAMETERS
+
+    check = params_file_problems(params, {"cone_planner": PLANNER_PARAMETERS, "cone_driver": DRIVER_PARAMETERS})
+    if check.problems:
+        return check
+    context = rclpy.Context()
+    try:
+        context.init(["bringup", "--ros-args", "--params-file", str(params)])
+    except rclpy_implementation.RCLError as exc:
+        reason = str(exc).split("Error: ", 1)[-1].split(", at /")[0]
+        return ParamsFileCheck([f"refused by rcl: {reason}"], check.warnings)
+    context.try_shutdown()
+    return check
+
+
 def cli_main(argv: Sequence[str]) -> int:
     """Run both nodes until Ctrl-C, SIGTERM or one of them exits; 0 only after a clean stop on request."""
     parser = argparse.ArgumentParser(prog="cone-manipulator bringup", description=__doc__,
@@ -272,6 +304,13 @@ def cli_main(argv: Sequence[str]) -> int:
         problem = f"--stop-timeout must be >= 0, got {args.stop_timeout}"
     if problem:
         print(f"cone-manipulator bringup: {problem}", file=sys.stderr)
+        return 2
+    check = check_params_file(params)
+    for warning in check.warnings:
+        print(f"bringup: params file {params}: warning: {warning}", file=sys.stderr, flush=True)
+    if check.problems:
+        print("\n".join(f"cone-manipulator bringup: params file {params}: {problem}" for problem in check.problems),
+              file=sys.stderr)
         return 2
     log_dir = args.log_dir or default_log_root() / f"cone_manipulator_bringup_{time.strftime('%Y%m%d-%H%M%S')}_" \
                                                    f"{os.getpid()}"

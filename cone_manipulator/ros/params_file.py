@@ -1,0 +1,151 @@
+"""Checks of a ROS params file for the nodes, before they start: what rcl refuses, and what rclpy silently ignores.
+
+rcl refuses a file it cannot parse with a traceback of ``rclpy.init`` in every node; rclpy ignores a
+parameter it has not declared (a misspelt name) and a node section that is not there (the node then runs
+on its defaults), and refuses a value of another type than the default's (``phi_min: 1`` for a float)
+only when the node declares it. :func:`params_file_problems` says all of that at once, per node, so
+that ``bringup`` can refuse the file (exit status 2) before it starts anything.
+
+The sections that apply to a node ``N`` of the root namespace are ``N``, ``/N`` and the wildcards
+``/**`` and ``/*`` (each ``{ros__parameters: {name: value}}``, nested names joined with dots); other
+sections are reported as applying to none of the nodes (a warning: a file may serve other nodes too).
+"""
+
+from __future__ import annotations
+
+import difflib
+from pathlib import Path
+from typing import Any, Mapping, NamedTuple, Sequence
+
+import yaml
+
+from cone_manipulator.ros.parameters import ParameterSpec
+
+#: The parameters every rclpy node declares itself (name -> type of the value).
+STANDARD_PARAMETERS: dict[str, type] = {"use_sim_time": bool, "start_type_description_service": bool}
+#: Prefix of the QoS override parameters (declared by rclpy for publishers and subscriptions that allow them).
+QOS_OVERRIDES_PREFIX = "qos_overrides."
+#: Section keys that apply to every node of the root namespace.
+WILDCARDS = ("/**", "/*")
+_PARAMETERS_KEY = "ros__parameters"
+
+
+class ParamsFileCheck(NamedTuple):
+    """What is wrong with a params file (``problems``: the nodes must not start) and what is only odd."""
+
+    problems: list[str]
+    warnings: list[str]
+
+
+_TYPE_NAMES = {bool: "a boolean", int: "an integer", float: "a float", str: "a string"}
+
+
+def _type_name(value: Any) -> str:
+    return _TYPE_NAMES.get(type(value), f"a {type(value).__name__}")
+
+
+def _type_problem(name: str, spec_default: Any, value: Any) -> str | None:
+    """Why ``value`` does not have the ROS type of ``spec_default`` (rclpy does not convert, e.g. 1 to 1.0)."""
+    if isinstance(spec_default, list):
+        item = type(spec_default[0]) if spec_default else float
+        if not isinstance(value, list) or not value or not all(type(v) is item for v in value):
+            return f"{name} must be a non-empty list of {_TYPE_NAMES[item].split()[-1]}s, got {value!r}" + (
+                " (write 1.0, not 1)" if item is float and isinstance(value, list)
+                and any(type(v) is int for v in value) else "")
+        return None
+    if type(value) is not type(spec_default):
+        hint = " (write 1.0, not 1)" if type(spec_default) is float and type(value) is int else ""
+        return f"{name} must be {_type_name(spec_default)}, got {_type_name(value)} {value!r}{hint}"
+    return None
+
+
+def _flatten(parameters: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{a: {b: 1}}`` as ``{"a.b": 1}`` (how rcl names nested parameters)."""
+    flat: dict[str, Any] = {}
+    for name, value in parameters.items():
+        if isinstance(value, dict):
+            flat.update(_flatten(value, f"{prefix}{name}."))
+        else:
+            flat[f"{prefix}{name}"] = value
+    return flat
+
+
+def _section_parameters(key: str, section: Any, problems: list[str]) -> dict[str, Any] | None:
+    """The flattened parameters of one node section, or None (a problem noted) when it is malformed."""
+    if not isinstance(section, dict) or set(section) != {_PARAMETERS_KEY}:
+        problems.append(f"section {key!r} must hold exactly '{_PARAMETERS_KEY}:' with the parameters under it "
+                        f"({key}: {{{_PARAMETERS_KEY}: {{name: value, ...}}}}), got "
+                        f"{sorted(section) if isinstance(section, dict) else repr(section)}")
+        return None
+    parameters = section[_PARAMETERS_KEY]
+    if parameters is None:
+        return {}
+    if not isinstance(parameters, dict):
+        problems.append(f"section {key!r}: '{_PARAMETERS_KEY}' must be a mapping of names to values, "
+                        f"got {parameters!r}")
+        return None
+    return _flatten(parameters)
+
+
+def _name_problem(node: str, name: str, known: Mapping[str, Any]) -> str:
+    close = difflib.get_close_matches(name, list(known), n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else f"; known: {', '.join(sorted(known))}"
+    return f"{node}: unknown parameter {name!r}, which the node would ignore{hint}"
+
+
+def params_file_problems(path: str | Path, nodes: Mapping[str, Sequence[ParameterSpec]]) -> ParamsFileCheck:
+    """Check the params file ``path`` for the ``nodes`` (name -> parameter declarations) about to run with it.
+
+    Problems: the file cannot be read or is not YAML, is not a mapping of node sections, a section
+    is malformed, a node has no section (it would run on its defaults: give it an empty
+    ``ros__parameters: {}`` to mean that), a parameter no node declares, a value of another type
+    than its declaration's, or outside its declared range. Warnings: sections for none of the nodes.
+    """
+    problems: list[str] = []
+    warnings: list[str] = []
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        return ParamsFileCheck([f"cannot be read: {exc}"], [])
+    try:
+        document = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        return ParamsFileCheck([f"not valid YAML: {getattr(exc, 'problem', None) or exc}{where}"], [])
+    if not isinstance(document, dict):
+        return ParamsFileCheck([f"not a mapping of node names to sections ({next(iter(nodes))}: "
+                                f"{{{_PARAMETERS_KEY}: {{...}}}}) but {_type_name(document)}"
+                                if document is not None else "empty: no node sections"], [])
+    specs = {node: {spec.name: spec for spec in declared} for node, declared in nodes.items()}
+    sections: dict[str, list[str]] = {node: [] for node in nodes}      # node -> keys of its sections
+    for key, section in document.items():
+        key = str(key)
+        targets = list(nodes) if key in WILDCARDS else [n for n in nodes if key in (n, f"/{n}")]
+        if not targets:
+            warnings.append(f"section {key!r} applies to none of the nodes {', '.join(nodes)}: it is not used")
+            continue
+        parameters = _section_parameters(key, section, problems)
+        for node in targets:
+            sections[node].append(key)
+        if parameters is None:
+            continue
+        for name, value in parameters.items():
+            if name.startswith(QOS_OVERRIDES_PREFIX):
+                continue
+            declared = [specs[node][name] for node in targets if name in specs[node]]
+            if name in STANDARD_PARAMETERS:
+                if type(value) is not STANDARD_PARAMETERS[name]:
+                    problems.append(f"section {key!r}: {name} must be {_TYPE_NAMES[STANDARD_PARAMETERS[name]]}, "
+                                    f"got {_type_name(value)} {value!r}")
+            elif not declared:
+                known = {n: None for node in targets for n in specs[node]} | STANDARD_PARAMETERS
+                problems.append(_name_problem(key if key in WILDCARDS else targets[0], name, known))
+            else:
+                reasons = [_type_problem(name, spec.default, value) or spec.out_of_range(value) for spec in declared]
+                problems += [f"section {key!r}: {reason}" for reason in dict.fromkeys(reasons) if reason]
+    for node, found in sections.items():
+        if not found:
+            problems.append(f"no section for {node} ({node}: {{{_PARAMETERS_KEY}: {{...}}}}): it would run on "
+                            f"its defaults (an empty '{_PARAMETERS_KEY}: {{}}' says that on purpose)")
+    return ParamsFileCheck(problems, warnings)

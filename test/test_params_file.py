@@ -1,0 +1,47 @@
+"""The params file check bringup runs before it starts the nodes (:mod:`cone_manipulator.ros.params_file`)."""
+
+from cone_manipulator.plan_command import default_params_file
+from cone_manipulator.ros.driver_node import PARAMETERS as DRIVER
+from cone_manipulator.ros.params_file import params_file_problems
+from cone_manipulator.ros.planner_node import PARAMETERS as PLANNER
+
+NODES = {"cone_planner": PLANNER, "cone_driver": DRIVER}
+
+
+def check(tmp_path, text: str):
+    path = tmp_path / "params.yaml"
+    path.write_text(text)
+    return params_file_problems(path, NODES)
+
+
+def test_the_package_params_file_passes():
+    assert params_file_problems(default_params_file(), NODES) == ([], [])
+
+
+def test_wildcard_sections_standard_parameters_and_qos_overrides_are_accepted(tmp_path):
+    result = check(tmp_path, "/**:\n  ros__parameters:\n    use_sim_time: true\n    palm_length: 0.3\n"
+                             "    backend: sim\n    qos_overrides:\n      /joint_states:\n        publisher:\n"
+                             "          depth: 5\n/cone_driver:\n  ros__parameters:\n    friction: 0.2\n")
+    assert result == ([], [])
+
+
+def test_every_problem_is_named_with_its_section(tmp_path):
+    problems, warnings = check(tmp_path, "/**:\n  ros__parameters:\n    max_velocity: [1, 0.5]\n    bogus: 1\n"
+                                         "    use_sim_time: 1\ncone_drvier:\n  ros__parameters: {}\n"
+                                         "cone_planner:\n  ros__parameters:\n    settle_time: 100.0\n"
+                                         "    joint_names: [hinge, 2]\n")
+    assert problems == [
+        "section '/**': max_velocity must be a non-empty list of floats, got [1, 0.5] (write 1.0, not 1)",
+        "/**: unknown parameter 'bogus', which the node would ignore; known: " + ", ".join(sorted(
+            {s.name for s in PLANNER + DRIVER} | {"use_sim_time", "start_type_description_service"})),
+        "section '/**': use_sim_time must be a boolean, got an integer 1",
+        "section 'cone_planner': settle_time values must lie in [0, 60], got 100.0",
+        "section 'cone_planner': joint_names must be a non-empty list of strings, got ['hinge', 2]",
+    ]
+    assert warnings == ["section 'cone_drvier' applies to none of the nodes cone_planner, cone_driver: it is not used"]
+
+
+def test_an_empty_file_and_a_list_are_not_params_files(tmp_path):
+    assert check(tmp_path, "").problems == ["empty: no node sections"]
+    assert check(tmp_path, "[1, 2]\n").problems == [
+        "not a mapping of node names to sections (cone_planner: {ros__parameters: {...}}) but a list"]
