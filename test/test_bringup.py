@@ -150,7 +150,8 @@ DRIVER_SECTION = "cone_driver:\n  ros__parameters:\n    friction: 0.19\n"
      "section 'cone_driver': phi_min must be a float, got an integer 1 (write 1.0, not 1)"),
     (PLANNER_SECTION, "no section for cone_driver"),
     (PLANNER_SECTION + DRIVER_SECTION + "other_node:\n  x: 1\n",
-     "refused by rcl: Cannot have a value before ros__parameters"),
+     "refused by rcl: Couldn't parse params file: '--params-file {params}'. Error: Cannot have a value before "
+     "ros__parameters at line 8\n"),
 ], ids=["no ros__parameters", "not YAML", "unknown name", "wrong type", "missing node section", "refused by rcl"])
 def test_a_bad_params_file_is_refused_before_anything_starts_saying_what_is_wrong(tmp_path, ros_env, text, reason):
     """The nodes printed rclpy tracebacks (or silently ignored the parameter, or ran on defaults); bringup exited 1."""
@@ -160,7 +161,8 @@ def test_a_bad_params_file_is_refused_before_anything_starts_saying_what_is_wron
                              "--log-dir", str(tmp_path / "logs")], capture_output=True, text=True, timeout=60,
                             env=ros_env)
     assert result.returncode == 2, result.stdout + result.stderr
-    assert f"cone-manipulator bringup: params file {params}: " in result.stderr and reason in result.stderr
+    assert f"cone-manipulator bringup: params file {params}: " in result.stderr
+    assert reason.format(params=params) in result.stderr
     assert "Traceback" not in result.stderr and "started" not in result.stdout
 
 

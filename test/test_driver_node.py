@@ -473,6 +473,21 @@ def test_bad_parameters_stop_the_start_with_a_reason(ros_process, parameters, re
     assert "cannot start" in output and reason in output and "Traceback" not in output
 
 
+@pytest.mark.parametrize("node", ["cone_driver", "cone_planner"])
+def test_a_params_file_rcl_cannot_parse_stops_the_start_with_its_reason(ros_process, tmp_path, node):
+    """Both nodes printed a traceback of rclpy.init."""
+    params = tmp_path / "params.yaml"
+    params.write_text(f"{node}:\n  phi_min: 0.5\n")      # no ros__parameters
+    process = ros_process(["python", "-m", "cone_manipulator.ros.process", node, "--ros-args", "--params-file",
+                           str(params)])
+    assert process.wait(timeout=START_TIMEOUT) == 1
+    process.reader.join(timeout=5.0)
+    output = process_output(process)
+    assert (f"{node}: cannot start: bad ROS arguments: Couldn't parse params file: '--params-file {params}'. Error: "
+            "Cannot have a value before ros__parameters at line 2\n" in output + "\n"), output
+    assert "Traceback" not in output, output
+
+
 def test_ros2_control_backend_forwards_trajectories_and_relays_joint_states(ros_process, client):
     driver = start_driver(ros_process, "backend:=ros2_control")
     forwarded = []

@@ -268,8 +268,7 @@ def check_params_file(params: Path) -> ParamsFileCheck:
     try:
         context.init(["bringup", "--ros-args", "--params-file", str(params)])
     except rclpy_implementation.RCLError as exc:
-        reason = str(exc).split("Error: ", 1)[-1].split(", at /")[0]
-        return ParamsFileCheck([f"refused by rcl: {reason}"], check.warnings)
+        return ParamsFileCheck([f"refused by rcl: {process.rcl_error_reason(exc)}"], check.warnings)
     context.try_shutdown()
     return check
 

@@ -917,8 +917,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     A signal ends the spin loop (:mod:`cone_manipulator.ros.process`); then the backend stops and the
     executor, node and context go.
     """
-    stop = process.init(argv)
     try:
+        stop = process.init(argv)
         node = ConeDriverNode()
     except (ValueError, ParameterException) as exc:
         print(f"{NODE_NAME}: cannot start: {exc}", file=sys.stderr, flush=True)

@@ -953,8 +953,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     A signal ends the spin loop (:mod:`cone_manipulator.ros.process`), then every wait ends, the
     requests being served get their answers, and only then the executor, node and context go.
     """
-    stop = process.init(argv)
     try:
+        stop = process.init(argv)
         node = ConePlannerNode()
     except (ValueError, ParameterException) as exc:
         print(f"{NODE_NAME}: cannot start: {exc}", file=sys.stderr, flush=True)

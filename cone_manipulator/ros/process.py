@@ -18,6 +18,7 @@ nodes with the stop signals blocked, so that even one sent before the interprete
 from __future__ import annotations
 
 import importlib
+import re
 import signal
 import sys
 import threading
@@ -56,12 +57,25 @@ def block_stop_signals() -> None:
 
 
 def init(argv: Sequence[str] | None = None) -> threading.Event:
-    """``rclpy.init(argv)`` without rclpy's signal handlers; returns the event that SIGINT and SIGTERM set."""
+    """``rclpy.init(argv)`` without rclpy's signal handlers; returns the event that SIGINT and SIGTERM set.
+
+    Raises:
+        ValueError: rcl refuses the arguments (a params file it cannot parse), with rcl's reason.
+    """
     stop = catch_stop_signals()
     import rclpy
+    from rclpy.impl.implementation_singleton import rclpy_implementation
     from rclpy.signals import SignalHandlerOptions
-    rclpy.init(args=list(argv) if argv is not None else None, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=list(argv) if argv is not None else None, signal_handler_options=SignalHandlerOptions.NO)
+    except rclpy_implementation.RCLError as exc:   # e.g. a params file rcl cannot parse: say so, no traceback
+        raise ValueError(f"bad ROS arguments: {rcl_error_reason(exc)}") from None
     return stop
+
+
+def rcl_error_reason(error: Exception) -> str:
+    """An ``RCLError``'s text without rcl's prefix and the C source locations it appends (", at /src/x.c:1")."""
+    return re.sub(r", at \S+\.c:\d+", "", str(error)).removeprefix("failed to initialize rcl: ")
 
 
 def spin_until(executor: Executor, stop: threading.Event, poll_period: float = STOP_POLL_PERIOD) -> None:
