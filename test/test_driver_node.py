@@ -511,6 +511,7 @@ def test_ros2_control_backend_forwards_trajectories_and_relays_joint_states(ros_
     good = trajectory([(1.0, (0.1, 1.25))], joint_names=("tilt", "hinge"))
     client.wait_for(lambda: client.node.count_subscribers(PREFIX + "/joint_trajectory") > 0, START_TIMEOUT,
                     "the driver's trajectory subscription", driver)
+    client.wait_diagnostic("controller_subscribers", "1", driver)     # the driver sees the controller
     client.trajectory_publisher.publish(good)
     client.wait_for(lambda: forwarded, 10.0, "the forwarded trajectory", driver)
     assert list(forwarded[0].joint_names) == ["tilt", "hinge"]
@@ -521,6 +522,20 @@ def test_ros2_control_backend_forwards_trajectories_and_relays_joint_states(ros_
     client.spin_for(0.2)
     assert len(forwarded) == 1
     assert_clean_exit(driver)
+
+
+def test_ros2_control_backend_refuses_a_trajectory_no_controller_would_receive(ros_process, client):
+    """Without a controller subscribed the trajectory was counted as forwarded and lost (the planner then waited
+    for a motion that never came)."""
+    driver = start_driver(ros_process, "backend:=ros2_control")
+    broadcaster = client.node.create_publisher(JointState, "/joint_state_broadcaster/joint_states", 10)
+    client.node.create_timer(0.02, lambda: broadcaster.publish(JointState(name=["hinge", "tilt"],
+                                                                          position=[1.2, 0.1])))
+    client.wait_ready(driver)
+    client.trajectory_publisher.publish(trajectory([(1.0, (1.25, 0.1))]))
+    values = client.wait_rejections(1, driver)
+    assert "no controller subscribes to /joint_trajectory_controller/joint_trajectory" in values["last_rejection"]
+    assert values["trajectories_forwarded"] == "0" and values["controller_subscribers"] == "0"
 
 
 def test_diagnostics_warn_when_the_physics_loop_stalls(client):

@@ -44,7 +44,8 @@ the executor's thread and talk to the loop only through a queue and
 immutable snapshots, so no lock is held across a physics step.
 
 ros2_control backend: an accepted trajectory is forwarded unchanged to
-``<controller_name>/joint_trajectory`` (a joint_trajectory_controller), and the
+``<controller_name>/joint_trajectory`` (a joint_trajectory_controller; refused
+while nothing subscribes to that topic, where it would be lost), and the
 joint states of ``controller_joint_states_topic`` are relayed to
 ``joint_states`` (hinge and tilt only, in ``joint_names`` order). That topic is
 a parameter, by default ``joint_state_broadcaster/joint_states`` (the
@@ -677,7 +678,13 @@ class ControllerBackend:
         return self.joints
 
     def execute(self, msg: JointTrajectoryMsg, arrays: TrajectoryArrays) -> None:
-        """Forward the (validated) message unchanged: the controller interpolates and starts from its state."""
+        """Forward the (validated) message unchanged: the controller interpolates and starts from its state.
+
+        Raises :class:`MessageError` when no controller subscribes to the topic: the message would be lost.
+        """
+        if self._publisher.get_subscription_count() == 0:
+            raise MessageError(f"no controller subscribes to {self.trajectory_topic} (is the "
+                               f"joint_trajectory_controller loaded and configured?): the trajectory would be lost")
         self._publisher.publish(msg)
         self.forwarded += 1
 
@@ -710,6 +717,7 @@ class ControllerBackend:
         values = [("controller_trajectory_topic", self.trajectory_topic),
                   ("controller_joint_states_topic", self.joint_states_topic),
                   ("trajectories_forwarded", str(self.forwarded)),
+                  ("controller_subscribers", str(self._publisher.get_subscription_count())),
                   ("joint_states_rate_measured", f"{(relayed - last_relayed) / max(wall - last_wall, 1e-9):.1f}")]
         stale = self.current_joints() is None
         return values, f"no joint states on {self.joint_states_topic} in the last {JOINT_STATES_TIMEOUT} s" if stale \
@@ -825,13 +833,13 @@ class ConeDriverNode(Node):
                 if speed > limit * (1 + 1e-6):
                     raise MessageError(f"played as a spline through the points' positions and velocities, {name} "
                                        f"moves at up to {speed:.6f} rad/s, above the limit {limit:.6f} rad/s")
+            self.backend.execute(msg, arrays)
         except ValueError as exc:
             self._reject(str(exc))
             return
         except Exception as exc:  # never crash on a message
             self._reject(f"internal error reading the trajectory: {type(exc).__name__}: {exc}")
             return
-        self.backend.execute(msg, arrays)
         self.trajectories_accepted += 1
         self._last_trajectory_rejected = False
         self.get_logger().info(f"trajectory accepted: {len(times)} points, {times[-1]:.3f} s")
