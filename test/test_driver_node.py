@@ -504,8 +504,12 @@ def test_ros2_control_backend_forwards_trajectories_and_relays_joint_states(ros_
 
     client.node.create_timer(0.02, broadcast)
     client.wait_ready(driver)
-    client.wait_joints((1.2, 0.1), 10.0, driver, tol=1e-12)
-    assert list(client.last("joint_states").name) == ["hinge", "tilt"]
+    client.wait_for(lambda: client.joints() is not None and list(client.joints()) == [1.2, 0.1, 7.0], 10.0,
+                    "the relayed joint states", driver)
+    # Every joint of the robot (robot_state_publisher reads joint_states), ours first; only ours were relayed.
+    relayed = client.last("joint_states")
+    assert list(relayed.name) == ["hinge", "tilt", "other"] and list(relayed.velocity) == [0.0, 0.0, 0.0]
+    assert relayed.header.stamp.sec > 0
     assert client.received["object_state"] == []  # no part sensing with a real controller
 
     good = trajectory([(1.0, (0.1, 1.25))], joint_names=("tilt", "hinge"))

@@ -17,8 +17,9 @@ Interface (names relative to the node's namespace, node name ``cone_driver``):
   from the control period in which it is received, it starts from the current
   joint positions and the last point is held. ``header.stamp`` is ignored.
 - publishes ``joint_states`` (``sensor_msgs/JointState``; hinge and tilt
-  position and velocity), ``~/object_state`` (``cone_manipulator_msgs/ObjectState``,
-  sim only: the rig's true state, source SIMULATION), ``~/markers``
+  position and velocity; ros2_control: all the broadcaster's joints),
+  ``~/object_state`` (``cone_manipulator_msgs/ObjectState``, sim only: the
+  rig's true state, source SIMULATION), ``~/markers``
   (``visualization_msgs/MarkerArray``: the palms and the part, frame ``world``),
   ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``; WARN after a rejected
   trajectory, a dropped part, or, sim in real time, a physics loop running under
@@ -47,7 +48,10 @@ ros2_control backend: an accepted trajectory is forwarded unchanged to
 ``<controller_name>/joint_trajectory`` (a joint_trajectory_controller; refused
 while nothing subscribes to that topic, where it would be lost), and the
 joint states of ``controller_joint_states_topic`` are relayed to
-``joint_states`` (hinge and tilt only, in ``joint_names`` order). That topic is
+``joint_states``: every joint of the robot (robot_state_publisher needs them all),
+hinge and tilt first in ``joint_names`` order, then the others in the
+broadcaster's order, with velocities and efforts when given for every joint, the
+header kept; a message without hinge or tilt is ignored. That topic is
 a parameter, by default ``joint_state_broadcaster/joint_states`` (the
 broadcaster's topic with ``use_local_topics: true``): the driver owns
 ``joint_states``, so relaying from ``joint_states`` itself would loop and is
@@ -696,13 +700,17 @@ class ControllerBackend:
                                         f"{missing} or {len(msg.position)} positions for {len(names)} names",
                                         throttle_duration_sec=5.0)
             return
-        index = [names.index(n) for n in self.node.joint_names]
-        positions = tuple(float(msg.position[i]) for i in index)
-        velocities = tuple(float(msg.velocity[i]) for i in index) if len(msg.velocity) == len(names) else None
-        self.joints = positions
+        ours = [names.index(n) for n in self.node.joint_names]
+        order = ours + [i for i in range(len(names)) if i not in ours]     # hinge and tilt first, then the others
+        self.joints = tuple(float(msg.position[i]) for i in ours)
         self._received_wall = time.monotonic()
         self.relayed += 1
-        self.node.publish_joint_states(msg.header.stamp, positions, velocities)
+        relayed = JointState(header=msg.header, name=[names[i] for i in order],
+                             position=[float(msg.position[i]) for i in order])
+        for field_name in ("velocity", "effort"):   # each only when given for every joint (else empty)
+            values = getattr(msg, field_name)
+            setattr(relayed, field_name, [float(values[i]) for i in order] if len(values) == len(names) else [])
+        self.node.publish_joint_state_msg(relayed)
 
     def _publish_markers(self) -> None:
         if self.joints is not None:
@@ -888,6 +896,10 @@ class ConeDriverNode(Node):
         msg.name = list(self.joint_names)
         msg.position = [float(v) for v in positions]
         msg.velocity = [float(v) for v in velocities] if velocities is not None else []
+        self.publish_joint_state_msg(msg)
+
+    def publish_joint_state_msg(self, msg: JointState) -> None:
+        """Publish a ``joint_states`` message as it is."""
         self._joint_state_publisher.publish(msg)
 
     def publish_markers(self, markers: MarkerArray) -> None:
