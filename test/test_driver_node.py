@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import rclpy
 from builtin_interfaces.msg import Duration
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.executors import SingleThreadedExecutor
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
@@ -540,6 +540,30 @@ def test_ros2_control_backend_refuses_a_trajectory_no_controller_would_receive(r
     values = client.wait_rejections(1, driver)
     assert "no controller subscribes to /joint_trajectory_controller/joint_trajectory" in values["last_rejection"]
     assert values["trajectories_forwarded"] == "0" and values["controller_subscribers"] == "0"
+
+
+def test_ros2_control_backend_with_nan_positions_warns_and_draws_no_markers(ros_process, client):
+    """A broadcaster's NaN position (no position interface, a fault) is relayed as it is and makes the current
+    position unknown, as stale joint states do: /diagnostics said OK and the markers had NaN points."""
+    driver = start_driver(ros_process, "backend:=ros2_control")
+    forwarded = []
+    client.node.create_subscription(JointTrajectory, "/joint_trajectory_controller/joint_trajectory",
+                                    forwarded.append, 10)
+    broadcaster = client.node.create_publisher(JointState, "/joint_state_broadcaster/joint_states", 10)
+    client.node.create_timer(0.02, lambda: broadcaster.publish(JointState(name=["tilt", "hinge"],
+                                                                          position=[0.1, math.nan])))
+    client.wait_ready(driver)
+    relayed = client.last("joint_states")
+    assert list(relayed.name) == ["hinge", "tilt"] and math.isnan(relayed.position[0]) and list(relayed.velocity) == []
+    values = client.wait_for(lambda: "no finite position for hinge" in client.last("diagnostics").status[0].message
+                             and client.diagnostics(), 10.0, "a warning of the unknown position", driver)
+    assert client.last("diagnostics").status[0].level == DiagnosticStatus.WARN
+    assert client.received["markers"] == []
+    client.wait_diagnostic("controller_subscribers", "1", driver)
+    # Unknown, so not checked: a first point at time 0 anywhere goes to the controller, which starts from its state.
+    client.trajectory_publisher.publish(trajectory([(0.0, (2.0, 0.1))]))
+    client.wait_for(lambda: forwarded, 10.0, "the forwarded trajectory", driver)
+    assert values["trajectories_rejected"] == "0"
 
 
 def test_diagnostics_warn_when_the_physics_loop_stalls(client):

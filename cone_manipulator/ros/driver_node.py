@@ -51,8 +51,11 @@ joint states of ``controller_joint_states_topic`` are relayed to
 ``joint_states``: every joint of the robot (robot_state_publisher needs them all),
 hinge and tilt first in ``joint_names`` order, then the others in the
 broadcaster's order, with velocities and efforts when given for every joint, the
-header kept; a message without hinge or tilt is ignored. That topic is
-a parameter, by default ``joint_state_broadcaster/joint_states`` (the
+header kept; a message without hinge or tilt is ignored. A NaN position is
+relayed as it is but makes the current position unknown, as stale joint
+states do (``/diagnostics`` WARN, no markers; a trajectory is then forwarded
+without the check from the current position, which the controller starts it
+from). That topic is a parameter, by default ``joint_state_broadcaster/joint_states`` (the
 broadcaster's topic with ``use_local_topics: true``): the driver owns
 ``joint_states``, so relaying from ``joint_states`` itself would loop and is
 refused.
@@ -676,10 +679,14 @@ class ControllerBackend:
         """Nothing to stop."""
 
     def current_joints(self) -> tuple[float, float] | None:
-        """The last relayed joint positions, None if none came within ``JOINT_STATES_TIMEOUT``."""
+        """The last relayed joint positions; None when unknown.
+
+        Unknown: none came within ``JOINT_STATES_TIMEOUT``, or they are not finite (a broadcaster's NaN: a joint
+        without a position interface, or a hardware fault).
+        """
         if self._received_wall is None or time.monotonic() - self._received_wall > JOINT_STATES_TIMEOUT:
             return None
-        return self.joints
+        return self.joints if all(map(math.isfinite, self.joints)) else None
 
     def execute(self, msg: JointTrajectoryMsg, arrays: TrajectoryArrays) -> None:
         """Forward the (validated) message unchanged: the controller interpolates and starts from its state.
@@ -713,7 +720,7 @@ class ControllerBackend:
         self.node.publish_joint_state_msg(relayed)
 
     def _publish_markers(self) -> None:
-        if self.joints is not None:
+        if self.joints is not None and all(map(math.isfinite, self.joints)):
             self.node.publish_markers(rig_markers(self.node.get_clock().now().to_msg(), WORLD_FRAME,
                                                   *self.joints, self.node.palm_length))
 
@@ -727,9 +734,14 @@ class ControllerBackend:
                   ("trajectories_forwarded", str(self.forwarded)),
                   ("controller_subscribers", str(self._publisher.get_subscription_count())),
                   ("joint_states_rate_measured", f"{(relayed - last_relayed) / max(wall - last_wall, 1e-9):.1f}")]
-        stale = self.current_joints() is None
-        return values, f"no joint states on {self.joint_states_topic} in the last {JOINT_STATES_TIMEOUT} s" if stale \
-            else ""
+        if self.current_joints() is not None:
+            return values, ""
+        if self._received_wall is None or time.monotonic() - self._received_wall > JOINT_STATES_TIMEOUT:
+            return values, f"no joint states on {self.joint_states_topic} in the last {JOINT_STATES_TIMEOUT} s"
+        bad = [name for name, value in zip(self.node.joint_names, self.joints) if not math.isfinite(value)]
+        return values, (f"the joint states on {self.joint_states_topic} give no finite position for "
+                        f"{', '.join(bad)}: the current position is unknown (relayed as it is; trajectories "
+                        "are forwarded unchecked against it)")
 
 
 # ---------------------------------------------------------------- the node
