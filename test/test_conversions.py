@@ -3,8 +3,12 @@
 import math
 
 import numpy as np
+import pytest
+from builtin_interfaces.msg import Duration
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
+from trajectory_msgs.msg import JointTrajectoryPoint
 
 from cone_manipulator.core.conventions import Palm, StateId
 from cone_manipulator.core.part import load_parts_library
@@ -41,6 +45,13 @@ def test_a_trajectory_of_knots_gives_back_the_profile(waypoints, holds, velocity
 def test_durations_are_whole_nanoseconds_with_a_non_negative_nanosec(nanoseconds):
     duration = conversions._duration(nanoseconds)
     assert 0 <= duration.nanosec < 1_000_000_000 and duration.sec * 1_000_000_000 + duration.nanosec == nanoseconds
+
+
+def test_a_negative_time_is_a_message_error():
+    points = [JointTrajectoryPoint(positions=[1.0, 0.0], velocities=[0.0, 0.0], time_from_start=Duration(sec=s))
+              for s in (-1, 1)]
+    with pytest.raises(conversions.MessageError):
+        conversions.joint_trajectory_from_msg(JointTrajectoryMsg(joint_names=["hinge", "tilt"], points=points))
 
 
 states = st.builds(lambda part, k, palm: (part, StateId(k % PARTS[part].vertex_count,

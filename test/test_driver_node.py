@@ -295,6 +295,7 @@ BAD_TRAJECTORIES = {
     "unknown joint": (lambda: _bad([(1.0, (PHI0, 0.1))], ("hinge", "wrist")), "unknown: ['wrist']"),
     "missing joint": (lambda: _bad([(1.0, (PHI0,))], ("hinge",)), "missing: ['tilt']"),
     "NaN position": (lambda: _bad([(1.0, (PHI0, math.nan))]), "NaN"),
+    "negative time": (lambda: _bad([(-0.5, (PHI0, 0.05)), (1.0, (PHI0, 0.1))]), "-0.500000 s is negative"),
     "times not increasing": (lambda: _bad([(1.0, (PHI0, 0.05)), (0.5, (PHI0, 0.1))]), "increase strictly"),
     "mismatched sizes": (_mismatched, "3 values for 2 joints"),
     "position out of limits": (lambda: _bad([(10.0, (2.9, 0.0))]), "outside the joint limits"),

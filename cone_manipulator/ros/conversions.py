@@ -200,7 +200,7 @@ def trajectory_from_msg(msg: JointTrajectoryMsg, joint_names: Sequence[str] = JO
 
     Rejects what a joint_trajectory_controller rejects: no points, unknown,
     repeated or missing joints, vectors of the wrong size, non-finite values,
-    times not strictly increasing, positions outside ``position_bounds`` and
+    negative times, times not strictly increasing, positions outside ``position_bounds`` and
     velocities above ``max_velocity`` (given or implied by consecutive points).
     """
     if not msg.points:
@@ -225,6 +225,8 @@ def trajectory_from_msg(msg: JointTrajectoryMsg, joint_names: Sequence[str] = JO
             if not all(math.isfinite(v) for v in values):
                 raise MessageError(f"point {k}: {field_name} has a NaN or infinite value")
         t = duration_to_seconds(point.time_from_start)
+        if t < 0.0:
+            raise MessageError(f"point {k}: time_from_start {t:.6f} s is negative")
         if times and t <= times[-1]:
             raise MessageError(f"point {k}: time_from_start {t:.6f} s is not after the previous point's "
                                f"{times[-1]:.6f} s (times must increase strictly)")

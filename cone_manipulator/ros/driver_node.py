@@ -843,8 +843,6 @@ class ConeDriverNode(Node):
         try:
             arrays = trajectory_from_msg(msg, self.joint_names, self.limits.bounds, self.limits.max_velocity)
             times, positions = arrays.times, arrays.positions
-            if times[0] < 0.0:
-                raise MessageError(f"point 0: time_from_start {times[0]:.6f} s is negative")
             check_start(times, positions, self.backend.current_joints(), self.joint_names, self.limits.max_velocity)
             # Between its own points only: the join from the current state is checked by its mean speed, as a
             # cancel's hold (one point at the last measured joints, which lag the moving palms) must not be refused.
