@@ -290,6 +290,13 @@ def _spline_too_fast() -> JointTrajectory:
     return msg
 
 
+def _moving_at_the_end() -> JointTrajectory:
+    """A joint_trajectory_controller (Jazzy) rejects it: allow_nonzero_velocity_at_trajectory_end is false."""
+    msg = _bad([(1.0, (PHI0, 0.05)), (2.0, (PHI0, 0.1))])
+    msg.points[0].velocities, msg.points[1].velocities = [0.0, 0.05], [0.0, 0.05]
+    return msg
+
+
 BAD_TRAJECTORIES = {
     "empty points": (lambda: _bad([]), "no points"),
     "unknown joint": (lambda: _bad([(1.0, (PHI0, 0.1))], ("hinge", "wrist")), "unknown: ['wrist']"),
@@ -300,6 +307,7 @@ BAD_TRAJECTORIES = {
     "mismatched sizes": (_mismatched, "3 values for 2 joints"),
     "position out of limits": (lambda: _bad([(10.0, (2.9, 0.0))]), "outside the joint limits"),
     "speed above limits": (lambda: _bad([(0.1, (PHI0, 0.3))]), "above the limit"),
+    "moving at the end": (_moving_at_the_end, "point 1 (the last): tilt velocity is not zero"),
     "spline between the points too fast": (_spline_too_fast, "tilt moves at up to 0.675000 rad/s"),
 }
 

@@ -185,6 +185,12 @@ def trajectory_to_msg(trajectory: JointTrajectory, joint_names: Sequence[str] = 
     return msg
 
 
+#: The last point's velocities must be zero to this, rad/s: a joint_trajectory_controller (ros2_controllers since
+#: Jazzy, ``allow_nonzero_velocity_at_trajectory_end: false`` by default) rejects a trajectory that ends moving,
+#: with a tolerance of float epsilon.
+END_VELOCITY_TOLERANCE = float(np.finfo(np.float32).eps)
+
+
 class TrajectoryArrays(NamedTuple):
     """A validated trajectory message as arrays, in the receiver's joint order."""
 
@@ -200,7 +206,8 @@ def trajectory_from_msg(msg: JointTrajectoryMsg, joint_names: Sequence[str] = JO
 
     Rejects what a joint_trajectory_controller rejects: no points, unknown,
     repeated or missing joints, vectors of the wrong size, non-finite values,
-    negative times, times not strictly increasing, positions outside ``position_bounds`` and
+    negative times, times not strictly increasing, a last point with non-zero velocities (see
+    :data:`END_VELOCITY_TOLERANCE`), positions outside ``position_bounds`` and
     velocities above ``max_velocity`` (given or implied by consecutive points).
     """
     if not msg.points:
@@ -233,6 +240,11 @@ def trajectory_from_msg(msg: JointTrajectoryMsg, joint_names: Sequence[str] = JO
         times.append(t)
         positions.append([point.positions[i] for i in order])
         velocities.append([point.velocities[i] for i in order] if len(point.velocities) else None)
+    last = msg.points[-1].velocities
+    moving = [joint_names[j] for j, i in enumerate(order) if len(last) and abs(last[i]) > END_VELOCITY_TOLERANCE]
+    if moving:
+        raise MessageError(f"point {len(msg.points) - 1} (the last): {', '.join(moving)} velocity is not zero "
+                           f"(a trajectory ends at rest, as a joint_trajectory_controller requires)")
     positions_array = np.array(positions, dtype=float)
     if position_bounds is not None:
         for j, (low, high) in enumerate(position_bounds):

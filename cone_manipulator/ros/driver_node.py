@@ -8,10 +8,11 @@ Interface (names relative to the node's namespace, node name ``cone_driver``):
 - subscribes ``~/joint_trajectory`` (``trajectory_msgs/JointTrajectory``):
   checked as a joint_trajectory_controller checks it (joint names in any
   order, no points, sizes, non-finite values, times, joint limits, speed
-  limits, the spline it plays between the points, and the mean speed from
-  the current position to the first point: the spline of that join may peak
-  above it, up to 1.5 times from rest to rest, for a cancel's hold at the last
-  measured joints, which lag the moving palms, must not be refused); a bad
+  limits, a last point that still moves (Jazzy's controller refuses it), the
+  spline it plays between the points, and the mean speed from the current
+  position to the first point: the spline of that join may peak above it, up
+  to 1.5 times from rest to rest, for a cancel's hold at the last measured
+  joints, which lag the moving palms, must not be refused); a bad
   one is logged, counted in ``/diagnostics`` and ignored (a running trajectory
   goes on). A good one replaces the running one: its ``time_from_start`` counts
   from the control period in which it is received, it starts from the current
