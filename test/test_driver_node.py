@@ -472,6 +472,9 @@ def test_without_a_params_file_the_driver_accepts_the_limits_the_planner_plans_w
     (("phi_min:=2.7",), "phi_min < phi_max"),
     (("part:=no_such_part",), "known parts"),
     (("backend:=ros2_control", "controller_joint_states_topic:=/joint_states"), "would loop"),
+    (("backend:=ros2_control", "controller_name:=9jtc"), "controller_name gives '9jtc/joint_trajectory', which is "
+                                                          "not a valid topic name: failed to resolve name: topic name "
+                                                          "token must not start with a number"),
     (("initial_placement:=flat", "initial_flat_position:=0.3"), "off the palm"),
 ])
 def test_bad_parameters_stop_the_start_with_a_reason(ros_process, parameters, reason):

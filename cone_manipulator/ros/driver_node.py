@@ -803,18 +803,23 @@ class ConeDriverNode(Node):
                                                                 "restart it")
         current = {spec.name: self._value(spec.name) for spec in PARAMETERS if self.has_parameter(spec.name)}
         problems = parameter_problems(proposed, current)
+        if "controller_name" in proposed and not problems:
+            problems += self._topic_problems("controller_name", f"{proposed['controller_name']}/joint_trajectory")
         if "controller_joint_states_topic" in proposed and not problems:
-            problems += self._joint_states_topic_problems(proposed["controller_joint_states_topic"])
+            topic = proposed["controller_joint_states_topic"]
+            problems += self._topic_problems("controller_joint_states_topic", topic)
+            if not problems and self.resolve_topic_name(topic) == self.resolve_topic_name("joint_states"):
+                problems.append(f"controller_joint_states_topic {topic!r} is the driver's own "
+                                f"{self.resolve_topic_name(topic)}: relaying it would loop; have the broadcaster "
+                                "publish elsewhere (use_local_topics: true) or remap it")
         return SetParametersResult(successful=not problems, reason="; ".join(problems))
 
-    def _joint_states_topic_problems(self, topic: str) -> list[str]:
+    def _topic_problems(self, parameter: str, topic: str) -> list[str]:
+        """Why ``topic`` (made from ``parameter``) is not a valid topic name; empty when it is."""
         try:
-            resolved = self.resolve_topic_name(topic)
+            self.resolve_topic_name(topic)
         except Exception as exc:  # rclpy has its own error types for bad names
-            return [f"controller_joint_states_topic {topic!r} is not a valid topic name: {exc}"]
-        if resolved == self.resolve_topic_name("joint_states"):
-            return [f"controller_joint_states_topic {topic!r} is the driver's own {resolved}: relaying it would "
-                    "loop; have the broadcaster publish elsewhere (use_local_topics: true) or remap it"]
+            return [f"{parameter} gives {topic!r}, which is not a valid topic name: {process.rcl_error_reason(exc)}"]
         return []
 
     def _read_dynamic_parameters(self) -> None:
