@@ -270,6 +270,21 @@ def test_invalid_parameters_are_rejected_with_a_reason(client):
     assert_good_plan_is_served(client)
 
 
+@pytest.mark.parametrize("parameter, topic, reason", [
+    ("driver_trajectory_topic", "9x", "topic name token must not start with a number"),
+    ("joint_states_topic", "a//b", "topic name must not contain repeated '/'"),
+    ("driver_object_state_topic", "a b", "must not contain characters other than alphanumerics"),
+])
+def test_a_topic_parameter_that_is_no_topic_name_stops_the_start_with_a_reason(ros_process, parameter, topic, reason):
+    """It was an RCLError traceback of resolve_topic_name."""
+    process = ros_process(PLANNER + ["-p", f"{parameter}:={topic}"])
+    assert process.wait(timeout=START_TIMEOUT) == 1
+    process.reader.join(timeout=5.0)
+    output = process_output(process)
+    assert f"cone_planner: cannot start: {parameter} gives {topic!r}, which is not a valid topic name: " in output
+    assert reason in output and "Traceback" not in output, output
+
+
 # ---------------------------------------------------------------- the transition graph
 
 def test_get_transition_graph_returns_states_and_arcs_with_consistent_indices(client):

@@ -97,7 +97,7 @@ from cone_manipulator.core.part import InvalidPartError, Part, load_parts_librar
 from cone_manipulator.core.planner import MAX_MU, SPEED_LIMIT_RANGE
 from cone_manipulator.core.sim import DEFAULT_DT, ConeRig
 from cone_manipulator.ros import process
-from cone_manipulator.ros.parameters import ParameterSpec
+from cone_manipulator.ros.parameters import ParameterSpec, resolve_topic
 from cone_manipulator.ros.conversions import (MessageError, observation_to_object_state, part_from_msg,
                                               require_finite, rig_markers, state_from_msg, trajectory_from_msg,
                                               TrajectoryArrays)
@@ -817,9 +817,9 @@ class ConeDriverNode(Node):
     def _topic_problems(self, parameter: str, topic: str) -> list[str]:
         """Why ``topic`` (made from ``parameter``) is not a valid topic name; empty when it is."""
         try:
-            self.resolve_topic_name(topic)
-        except Exception as exc:  # rclpy has its own error types for bad names
-            return [f"{parameter} gives {topic!r}, which is not a valid topic name: {process.rcl_error_reason(exc)}"]
+            resolve_topic(self, parameter, topic)
+        except ValueError as exc:
+            return [str(exc)]
         return []
 
     def _read_dynamic_parameters(self) -> None:

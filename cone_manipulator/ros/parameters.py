@@ -2,7 +2,8 @@
 
 A range is that of a number, or of every number of an array; rclpy enforces it for single numbers
 only, so the nodes check arrays themselves (the planner's speed and acceleration limits in
-:class:`~cone_manipulator.core.planner.PlannerSettings`).
+:class:`~cone_manipulator.core.planner.PlannerSettings`), and bringup checks a params file's values
+with :meth:`ParameterSpec.out_of_range` before it starts them.
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+from cone_manipulator.ros.process import rcl_error_reason
 
 
 @dataclass(frozen=True)
@@ -34,3 +37,27 @@ class ParameterSpec:
                 descriptor.floating_point_range = [FloatingPointRange(from_value=float(self.minimum),
                                                                       to_value=float(self.maximum))]
         return descriptor
+
+
+    def out_of_range(self, value: Any) -> str | None:
+        """Why ``value`` (a number, or every number of an array) is outside the range; None when inside or no range."""
+        if self.minimum is None:
+            return None
+        values = [value] if isinstance(value, (int, float)) else list(value)
+        bad = [v for v in values if not self.minimum <= v <= self.maximum]
+        if bad:
+            return f"{self.name} values must lie in [{self.minimum:g}, {self.maximum:g}], got {bad[0]!r}"
+        return None
+
+def resolve_topic(node: Any, parameter: str, topic: str) -> str:
+    """``node.resolve_topic_name(topic)``, for a topic a parameter gives.
+
+    Raises:
+        ValueError: not a valid topic name, naming the parameter and with rcl's reason (rclpy raises its
+            ``RCLError``, which the nodes' start did not expect: a traceback).
+    """
+    try:
+        return node.resolve_topic_name(topic)
+    except Exception as exc:  # rclpy's RCLError and its own name errors
+        raise ValueError(f"{parameter} gives {topic!r}, which is not a valid topic name: "
+                         f"{rcl_error_reason(exc)}") from None

@@ -107,7 +107,7 @@ from cone_manipulator.core.planner import (ACCELERATION_LIMIT_RANGE, MAX_MU, MIN
 from cone_manipulator.core.tracker import ModelTracker
 from cone_manipulator.core.trajectory import JointTrajectory
 from cone_manipulator.ros import process
-from cone_manipulator.ros.parameters import ParameterSpec
+from cone_manipulator.ros.parameters import ParameterSpec, resolve_topic
 from cone_manipulator.ros.conversions import (MessageError, RequestError, fill_plan_response, limits_from_msg,
                                               nonfinite_fields, object_state_from_msg, object_state_msg,
                                               part_from_msg, plan_request_from_msg, state_to_msg, trajectory_to_msg,
@@ -483,12 +483,13 @@ class ConePlannerNode(Node):
 
         requests = ReentrantCallbackGroup()
         value = self._value
-        self.trajectory_topic = self.resolve_topic_name(value("driver_trajectory_topic"))
-        self.joint_states_topic = self.resolve_topic_name(value("joint_states_topic"))
+        self.trajectory_topic = resolve_topic(self, "driver_trajectory_topic", value("driver_trajectory_topic"))
+        self.joint_states_topic = resolve_topic(self, "joint_states_topic", value("joint_states_topic"))
+        driver_state_topic = resolve_topic(self, "driver_object_state_topic", value("driver_object_state_topic"))
         self._trajectory_publisher = self.create_publisher(JointTrajectoryMsg, self.trajectory_topic, 10)
         self._estimate_publisher = self.create_publisher(ObjectState, "~/object_state_estimate", 10)
         self.create_subscription(JointState, self.joint_states_topic, self._on_joint_states, JOINT_STATES_DEPTH)
-        self.create_subscription(ObjectState, value("driver_object_state_topic"), self._on_driver_state, 10)
+        self.create_subscription(ObjectState, driver_state_topic, self._on_driver_state, 10)
         self._estimate_timer = self.create_timer(1.0 / self.config.estimate_rate, self.publish_estimate)
         # The services' default queue (10, reliable, volatile) drops requests, and answers, when more
         # clients call at once: the same profile with a deeper queue.
