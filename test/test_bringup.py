@@ -15,7 +15,7 @@ import pytest
 import rclpy
 from cone_manipulator_msgs.srv import Reorient, ResetSimulation
 
-from conftest import process_output, start_ros_process, stop_process
+from conftest import REPO_ROOT, process_output, start_ros_process, stop_process
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(100)]
 
@@ -170,3 +170,22 @@ def test_a_missing_params_file_is_refused(tmp_path):
     result = subprocess.run([sys.executable, "-m", "cone_manipulator.cli", "bringup", "--params",
                              str(tmp_path / "none.yaml")], capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and f"params file {tmp_path / 'none.yaml'} does not exist" in result.stderr
+
+
+def test_the_backend_is_the_params_files_unless_the_command_line_says_otherwise(tmp_path, ros_env):
+    """bringup passed backend:=sim by default, which overrode a params file's backend: ros2_control."""
+    params = tmp_path / "robot.yaml"
+    params.write_text((REPO_ROOT / "config" / "cone_manipulator.yaml").read_text().replace(
+        "    backend: sim\n", "    backend: ros2_control\n"))
+    for options, backend in (([], "ros2_control"), (["--backend", "sim"], "sim")):
+        process = start_ros_process(BRINGUP + ["--params", str(params), "--log-dir", str(tmp_path / backend),
+                                               *options])
+        try:
+            started_pids(process)
+            assert f"bringup: params {params}, backend {backend}; " in process_output(process)
+        finally:
+            stop_process(process)
+    result = subprocess.run([sys.executable, "-m", "cone_manipulator.cli", "bringup", "--params", str(params),
+                             "--sim-time", "--real-time-factor", "2"], capture_output=True, text=True, timeout=60,
+                            env=ros_env)
+    assert result.returncode == 2 and "--real-time-factor needs --sim-time and the sim backend" in result.stderr

@@ -22,7 +22,8 @@ Before anything starts, the params file is checked for both nodes
 not in the ROS params-file format, lacks a node's section, or has a parameter
 the nodes do not declare or a value of the wrong type or range is refused with
 what is wrong, exit status 2 (as for bad options); sections for other nodes are
-a warning.
+a warning. The driver's backend is the params file's unless ``--backend`` says
+otherwise.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ from typing import IO, Sequence
 
 from cone_manipulator.plan_command import default_params_file
 from cone_manipulator.ros import process
-from cone_manipulator.ros.params_file import ParamsFileCheck, params_file_problems
+from cone_manipulator.ros.params_file import ParamsFileCheck, node_parameters, params_file_problems
 
 #: Values of ``--backend`` (the driver's ``backend`` parameter).
 BACKENDS = ("sim", "ros2_control")
@@ -279,8 +280,9 @@ def cli_main(argv: Sequence[str]) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--params", type=Path, default=None,
                         help="ROS params file of both nodes (default: the package's config/cone_manipulator.yaml)")
-    parser.add_argument("--backend", choices=BACKENDS, default="sim",
-                        help="the driver's backend: the simulated rig or a ros2_control controller (default sim)")
+    parser.add_argument("--backend", choices=BACKENDS, default=None,
+                        help="the driver's backend: the simulated rig or a ros2_control controller (default: the "
+                             "params file's, else sim)")
     parser.add_argument("--sim-time", action="store_true",
                         help="use_sim_time for both nodes (the sim driver publishes /clock)")
     parser.add_argument("--real-time-factor", type=float, default=None, metavar="X",
@@ -295,8 +297,6 @@ def cli_main(argv: Sequence[str]) -> int:
     problem = None
     if not params.is_file():
         problem = f"params file {params} does not exist"
-    elif args.real_time_factor is not None and not (args.sim_time and args.backend == "sim"):
-        problem = "--real-time-factor needs --sim-time and the sim backend (in real time the rig runs at 1x)"
     elif args.real_time_factor is not None and not 0.0 <= args.real_time_factor <= 1000.0:
         problem = f"--real-time-factor must be between 0 and 1000, got {args.real_time_factor}"
     elif not args.stop_timeout >= 0.0:
@@ -311,13 +311,18 @@ def cli_main(argv: Sequence[str]) -> int:
         print("\n".join(f"cone-manipulator bringup: params file {params}: {problem}" for problem in check.problems),
               file=sys.stderr)
         return 2
+    backend = args.backend or node_parameters(params, "cone_driver").get("backend", "sim")
+    if args.real_time_factor is not None and not (args.sim_time and backend == "sim"):
+        print("cone-manipulator bringup: --real-time-factor needs --sim-time and the sim backend (in real time the "
+              "rig runs at 1x)", file=sys.stderr)
+        return 2
     log_dir = args.log_dir or default_log_root() / f"cone_manipulator_bringup_{time.strftime('%Y%m%d-%H%M%S')}_" \
                                                    f"{os.getpid()}"
-    supervisor = Supervisor(node_commands(params.resolve(), args.backend, args.sim_time, args.real_time_factor),
+    supervisor = Supervisor(node_commands(params.resolve(), backend, args.sim_time, args.real_time_factor),
                             log_dir, args.stop_timeout)
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, supervisor.request_stop)
-    print(f"bringup: params {params}, backend {args.backend}{', sim time' if args.sim_time else ''}; "
+    print(f"bringup: params {params}, backend {backend}{', sim time' if args.sim_time else ''}; "
           f"logs in {log_dir}", flush=True)
     try:
         supervisor.start()

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import difflib
 from pathlib import Path
-from typing import Any, Mapping, NamedTuple, Sequence
+from typing import Any, Iterable, Mapping, NamedTuple, Sequence
 
 import yaml
 
@@ -70,6 +70,26 @@ def _flatten(parameters: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return flat
 
 
+def _targets(key: str, nodes: Iterable[str]) -> list[str]:
+    """The nodes (of the root namespace) a section key applies to."""
+    return list(nodes) if key in WILDCARDS else [node for node in nodes if key in (node, f"/{node}")]
+
+
+def node_parameters(path: str | Path, node: str) -> dict[str, Any]:
+    """The parameters a params file gives ``node``: the wildcard sections', overridden by the node's own.
+
+    For a file :func:`params_file_problems` passed (it reads the sections without checking them again).
+    """
+    with open(path, encoding="utf-8") as stream:
+        document = yaml.safe_load(stream)
+    found: dict[str, Any] = {}
+    for wildcard in (True, False):
+        for key, section in document.items():
+            if (str(key) in WILDCARDS) == wildcard and _targets(str(key), [node]):
+                found.update(_flatten(section[_PARAMETERS_KEY] or {}))
+    return found
+
+
 def _section_parameters(key: str, section: Any, problems: list[str]) -> dict[str, Any] | None:
     """The flattened parameters of one node section, or None (a problem noted) when it is malformed."""
     if not isinstance(section, dict) or set(section) != {_PARAMETERS_KEY}:
@@ -121,7 +141,7 @@ def params_file_problems(path: str | Path, nodes: Mapping[str, Sequence[Paramete
     sections: dict[str, list[str]] = {node: [] for node in nodes}      # node -> keys of its sections
     for key, section in document.items():
         key = str(key)
-        targets = list(nodes) if key in WILDCARDS else [n for n in nodes if key in (n, f"/{n}")]
+        targets = _targets(key, nodes)
         if not targets:
             warnings.append(f"section {key!r} applies to none of the nodes {', '.join(nodes)}: it is not used")
             continue
