@@ -1,5 +1,7 @@
 """The params file check bringup runs before it starts the nodes (:mod:`cone_manipulator.ros.params_file`)."""
 
+from cone_manipulator.core.params_file import load_document, node_parameters
+from cone_manipulator.core.planner import PlannerSettings
 from cone_manipulator.plan_command import default_params_file
 from cone_manipulator.ros.driver_node import PARAMETERS as DRIVER
 from cone_manipulator.ros.params_file import params_file_problems
@@ -45,3 +47,24 @@ def test_an_empty_file_and_a_list_are_not_params_files(tmp_path):
     assert check(tmp_path, "").problems == ["empty: no node sections"]
     assert check(tmp_path, "[1, 2]\n").problems == [
         "not a mapping of node names to sections (cone_planner: {ros__parameters: {...}}) but a list"]
+
+
+def test_floats_with_an_exponent_and_rcl_wildcard_patterns_are_read_as_rcl_reads_them(tmp_path):
+    """PyYAML reads 6e-3 as a string (rcl: a float), and /**/cone_driver is a pattern rcl applies to the driver:
+    both made bringup refuse a file the nodes accept."""
+    text = ("/**/cone_driver:\n  ros__parameters:\n    max_velocity: [5e-1, 0.5]\n"
+            "cone_planner:\n  ros__parameters:\n    flat_start_tilt: 6e-3\n")
+    assert check(tmp_path, text) == ([], [])
+    document = load_document(text)
+    assert node_parameters(document, "cone_driver") == {"max_velocity": [0.5, 0.5]}
+    assert node_parameters(document, "cone_planner") == {"flat_start_tilt": 0.006}
+    assert PlannerSettings.from_params_file(tmp_path / "params.yaml").flat_start_tilt == 0.006
+
+
+def test_the_planner_settings_see_the_wildcard_sections_the_node_sees(tmp_path):
+    """`plan --params` read only the 'cone_planner' section: a palm length under /** was the node's, not the CLI's."""
+    path = tmp_path / "params.yaml"
+    path.write_text("/**:\n  ros__parameters:\n    palm_length: 0.3\ncone_planner:\n  ros__parameters:\n"
+                    "    settle_time: 0.5\n")
+    settings = PlannerSettings.from_params_file(path)
+    assert settings.limits.palm_length == 0.3 and settings.settle_time == 0.5

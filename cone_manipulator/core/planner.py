@@ -234,15 +234,20 @@ class PlannerSettings:
 
     @classmethod
     def from_params_file(cls, path: str | os.PathLike, node: str = "cone_planner") -> "PlannerSettings":
-        """Settings from a ROS params file (``<node>: ros__parameters: {...}``); other node keys are skipped."""
-        import yaml
+        """Settings from a ROS params file: the sections that apply to ``node``, as rcl reads them.
+
+        Other parameters of the node (topics, timeouts) are skipped.
+        """
+        from .params_file import load_document, node_parameters
 
         with open(path, encoding="utf-8") as stream:
-            document = yaml.safe_load(stream) or {}
+            document = load_document(stream.read()) or {}
         try:
-            params = document[node]["ros__parameters"]
-        except (KeyError, TypeError):
-            raise ValueError(f"{path}: no '{node}: ros__parameters:' section") from None
+            params = node_parameters(document, node)
+        except (AttributeError, TypeError):      # not a mapping of sections to {ros__parameters: {...}}
+            params = None
+        if params is None:
+            raise ValueError(f"{path}: no '{node}: ros__parameters:' section")
         wanted = (set(cls.__dataclass_fields__) - {"limits"}) | set(DeviceLimits.__dataclass_fields__)
         return cls.from_mapping({k: v for k, v in params.items() if k in wanted})
 

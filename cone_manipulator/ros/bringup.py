@@ -44,7 +44,8 @@ from typing import IO, Sequence
 
 from cone_manipulator.plan_command import default_params_file
 from cone_manipulator.ros import process
-from cone_manipulator.ros.params_file import ParamsFileCheck, node_parameters, params_file_problems
+from cone_manipulator.core.params_file import load_document, node_parameters
+from cone_manipulator.ros.params_file import ParamsFileCheck, params_file_problems
 
 #: Values of ``--backend`` (the driver's ``backend`` parameter).
 BACKENDS = ("sim", "ros2_control")
@@ -267,7 +268,7 @@ def check_params_file(params: Path) -> ParamsFileCheck:
         return check
     context = rclpy.Context()
     try:
-        context.init(["bringup", "--ros-args", "--params-file", str(params)])
+        context.init(["bringup", "--ros-args", "--params-file", str(params)], initialize_logging=False)
     except rclpy_implementation.RCLError as exc:
         return ParamsFileCheck([f"refused by rcl: {process.rcl_error_reason(exc)}"], check.warnings)
     context.try_shutdown()
@@ -311,7 +312,8 @@ def cli_main(argv: Sequence[str]) -> int:
         print("\n".join(f"cone-manipulator bringup: params file {params}: {problem}" for problem in check.problems),
               file=sys.stderr)
         return 2
-    backend = args.backend or node_parameters(params, "cone_driver").get("backend", "sim")
+    backend = args.backend or (node_parameters(load_document(params.read_text(encoding="utf-8")), "cone_driver")
+                               or {}).get("backend", "sim")
     if args.real_time_factor is not None and not (args.sim_time and backend == "sim"):
         print("cone-manipulator bringup: --real-time-factor needs --sim-time and the sim backend (in real time the "
               "rig runs at 1x)", file=sys.stderr)

@@ -6,28 +6,26 @@ on its defaults), and refuses a value of another type than the default's (``phi_
 only when the node declares it. :func:`params_file_problems` says all of that at once, per node, so
 that ``bringup`` can refuse the file (exit status 2) before it starts anything.
 
-The sections that apply to a node ``N`` of the root namespace are ``N``, ``/N`` and the wildcards
-``/**`` and ``/*`` (each ``{ros__parameters: {name: value}}``, nested names joined with dots); other
-sections are reported as applying to none of the nodes (a warning: a file may serve other nodes too).
+The file is read as rcl reads it (:mod:`cone_manipulator.core.params_file`: the sections that apply to a
+node, rcl's wildcards, floats such as ``6e-3``); sections that apply to none of the nodes are reported as
+such (a warning: a file may serve other nodes too).
 """
 
 from __future__ import annotations
 
 import difflib
 from pathlib import Path
-from typing import Any, Iterable, Mapping, NamedTuple, Sequence
+from typing import Any, Mapping, NamedTuple, Sequence
 
 import yaml
 
+from cone_manipulator.core.params_file import PARAMETERS_KEY, applies_to, flatten, is_wildcard, load_document
 from cone_manipulator.ros.parameters import ParameterSpec
 
 #: The parameters every rclpy node declares itself (name -> type of the value).
 STANDARD_PARAMETERS: dict[str, type] = {"use_sim_time": bool, "start_type_description_service": bool}
 #: Prefix of the QoS override parameters (declared by rclpy for publishers and subscriptions that allow them).
 QOS_OVERRIDES_PREFIX = "qos_overrides."
-#: Section keys that apply to every node of the root namespace.
-WILDCARDS = ("/**", "/*")
-_PARAMETERS_KEY = "ros__parameters"
 
 
 class ParamsFileCheck(NamedTuple):
@@ -59,52 +57,21 @@ def _type_problem(name: str, spec_default: Any, value: Any) -> str | None:
     return None
 
 
-def _flatten(parameters: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """``{a: {b: 1}}`` as ``{"a.b": 1}`` (how rcl names nested parameters)."""
-    flat: dict[str, Any] = {}
-    for name, value in parameters.items():
-        if isinstance(value, dict):
-            flat.update(_flatten(value, f"{prefix}{name}."))
-        else:
-            flat[f"{prefix}{name}"] = value
-    return flat
-
-
-def _targets(key: str, nodes: Iterable[str]) -> list[str]:
-    """The nodes (of the root namespace) a section key applies to."""
-    return list(nodes) if key in WILDCARDS else [node for node in nodes if key in (node, f"/{node}")]
-
-
-def node_parameters(path: str | Path, node: str) -> dict[str, Any]:
-    """The parameters a params file gives ``node``: the wildcard sections', overridden by the node's own.
-
-    For a file :func:`params_file_problems` passed (it reads the sections without checking them again).
-    """
-    with open(path, encoding="utf-8") as stream:
-        document = yaml.safe_load(stream)
-    found: dict[str, Any] = {}
-    for wildcard in (True, False):
-        for key, section in document.items():
-            if (str(key) in WILDCARDS) == wildcard and _targets(str(key), [node]):
-                found.update(_flatten(section[_PARAMETERS_KEY] or {}))
-    return found
-
-
 def _section_parameters(key: str, section: Any, problems: list[str]) -> dict[str, Any] | None:
     """The flattened parameters of one node section, or None (a problem noted) when it is malformed."""
-    if not isinstance(section, dict) or set(section) != {_PARAMETERS_KEY}:
-        problems.append(f"section {key!r} must hold exactly '{_PARAMETERS_KEY}:' with the parameters under it "
-                        f"({key}: {{{_PARAMETERS_KEY}: {{name: value, ...}}}}), got "
+    if not isinstance(section, dict) or set(section) != {PARAMETERS_KEY}:
+        problems.append(f"section {key!r} must hold exactly '{PARAMETERS_KEY}:' with the parameters under it "
+                        f"({key}: {{{PARAMETERS_KEY}: {{name: value, ...}}}}), got "
                         f"{sorted(section) if isinstance(section, dict) else repr(section)}")
         return None
-    parameters = section[_PARAMETERS_KEY]
+    parameters = section[PARAMETERS_KEY]
     if parameters is None:
         return {}
     if not isinstance(parameters, dict):
-        problems.append(f"section {key!r}: '{_PARAMETERS_KEY}' must be a mapping of names to values, "
+        problems.append(f"section {key!r}: '{PARAMETERS_KEY}' must be a mapping of names to values, "
                         f"got {parameters!r}")
         return None
-    return _flatten(parameters)
+    return flatten(parameters)
 
 
 def _name_problem(node: str, name: str, known: Mapping[str, Any]) -> str:
@@ -128,20 +95,20 @@ def params_file_problems(path: str | Path, nodes: Mapping[str, Sequence[Paramete
     except (OSError, UnicodeDecodeError) as exc:
         return ParamsFileCheck([f"cannot be read: {exc}"], [])
     try:
-        document = yaml.safe_load(text)
+        document = load_document(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
         return ParamsFileCheck([f"not valid YAML: {getattr(exc, 'problem', None) or exc}{where}"], [])
     if not isinstance(document, dict):
         return ParamsFileCheck([f"not a mapping of node names to sections ({next(iter(nodes))}: "
-                                f"{{{_PARAMETERS_KEY}: {{...}}}}) but {_type_name(document)}"
+                                f"{{{PARAMETERS_KEY}: {{...}}}}) but {_type_name(document)}"
                                 if document is not None else "empty: no node sections"], [])
     specs = {node: {spec.name: spec for spec in declared} for node, declared in nodes.items()}
     sections: dict[str, list[str]] = {node: [] for node in nodes}      # node -> keys of its sections
     for key, section in document.items():
         key = str(key)
-        targets = _targets(key, nodes)
+        targets = [node for node in nodes if applies_to(key, node)]
         if not targets:
             warnings.append(f"section {key!r} applies to none of the nodes {', '.join(nodes)}: it is not used")
             continue
@@ -160,12 +127,12 @@ def params_file_problems(path: str | Path, nodes: Mapping[str, Sequence[Paramete
                                     f"got {_type_name(value)} {value!r}")
             elif not declared:
                 known = {n: None for node in targets for n in specs[node]} | STANDARD_PARAMETERS
-                problems.append(_name_problem(key if key in WILDCARDS else targets[0], name, known))
+                problems.append(_name_problem(key if is_wildcard(key) else targets[0], name, known))
             else:
                 reasons = [_type_problem(name, spec.default, value) or spec.out_of_range(value) for spec in declared]
                 problems += [f"section {key!r}: {reason}" for reason in dict.fromkeys(reasons) if reason]
     for node, found in sections.items():
         if not found:
-            problems.append(f"no section for {node} ({node}: {{{_PARAMETERS_KEY}: {{...}}}}): it would run on "
-                            f"its defaults (an empty '{_PARAMETERS_KEY}: {{}}' says that on purpose)")
+            problems.append(f"no section for {node} ({node}: {{{PARAMETERS_KEY}: {{...}}}}): it would run on "
+                            f"its defaults (an empty '{PARAMETERS_KEY}: {{}}' says that on purpose)")
     return ParamsFileCheck(problems, warnings)
