@@ -41,6 +41,7 @@ def test_a_trajectory_of_knots_gives_back_the_profile(waypoints, holds, velocity
     assert np.max(np.abs(back.sample(t)[0] - trajectory.sample(t)[0])) < 1e-8
 
 
+@settings(deadline=None)
 @given(st.integers(-2**62, 2**62))
 def test_durations_are_whole_nanoseconds_with_a_non_negative_nanosec(nanoseconds):
     duration = conversions._duration(nanoseconds)

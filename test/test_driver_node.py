@@ -567,7 +567,7 @@ def test_ros2_control_backend_with_nan_positions_warns_and_draws_no_markers(ros_
     client.wait_ready(driver)
     relayed = client.last("joint_states")
     assert list(relayed.name) == ["hinge", "tilt"] and math.isnan(relayed.position[0]) and list(relayed.velocity) == []
-    values = client.wait_for(lambda: "no finite position for hinge" in client.last("diagnostics").status[0].message
+    client.wait_for(lambda: "no finite position for hinge" in client.last("diagnostics").status[0].message
                              and client.diagnostics(), 10.0, "a warning of the unknown position", driver)
     assert client.last("diagnostics").status[0].level == DiagnosticStatus.WARN
     assert client.received["markers"] == []
@@ -575,7 +575,8 @@ def test_ros2_control_backend_with_nan_positions_warns_and_draws_no_markers(ros_
     # Unknown, so not checked: a first point at time 0 anywhere goes to the controller, which starts from its state.
     client.trajectory_publisher.publish(trajectory([(0.0, (2.0, 0.1))]))
     client.wait_for(lambda: forwarded, 10.0, "the forwarded trajectory", driver)
-    assert values["trajectories_rejected"] == "0"
+    client.wait_diagnostic("trajectories_accepted", "1", driver)      # accepted (counted after it), not rejected
+    assert client.diagnostics()["trajectories_rejected"] == "0"
 
 
 def test_diagnostics_warn_when_the_physics_loop_stalls(client):

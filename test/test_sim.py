@@ -130,8 +130,9 @@ def test_with_edges_flush_on_both_palms_the_rest_state_is_the_pose_it_is_in():
         rig.step()
     observed = rig.observe()
     assert {c.palm for c in observed.contacts if c.vertex_index in (0, 1)} == {Palm.LEFT, Palm.RIGHT}
-    assert observed.at_rest and observed.state is not None and observed.state.matches(state.edge_normal_angle,
-                                                                                       state.palm)
+    twins = (state, mechanics.state_id(part, 0, Palm.LEFT))      # one pose: edge 0 flush on the left palm too
+    assert observed.at_rest and observed.state is not None
+    assert any(observed.state.matches(twin.edge_normal_angle, twin.palm) for twin in twins)
 
 
 def test_tilting_past_the_catch_limit_drops_the_part():

@@ -138,7 +138,7 @@ class PlanTrialSpec:
     part: Part
     mu: float
     palm_length: float
-    max_joint_speed: float
+    max_joint_speed: tuple[float, float]
     start: StateId
     goal: StateId
     waypoints: NDArray[np.float64]
@@ -190,7 +190,7 @@ class TransitionSpec:
     normalised_margin: float
     mu: float
     palm_length: float
-    max_joint_speed: float
+    max_joint_speed: tuple[float, float]
 
 
 @dataclass(frozen=True)
@@ -237,7 +237,7 @@ class VerificationResult:
 # ---------------------------------------------------------------------------------------------
 # Running trials.
 
-def _rig(part: Part, mu: float, palm_length: float, max_joint_speed: float) -> ConeRig:
+def _rig(part: Part, mu: float, palm_length: float, max_joint_speed: tuple[float, float]) -> ConeRig:
     return ConeRig(part, mu=mu, palm_length=palm_length, max_joint_speed=max_joint_speed)
 
 
@@ -421,7 +421,7 @@ def plan_trial_specs(planner: Planner, plan: Plan, mus: Iterable[float], trials:
     """Specs of ``trials`` runs of ``plan`` at each mu; the random starts are the same at every mu."""
     settings = planner.settings
     palm_length = settings.limits.palm_length
-    speed = float(max(settings.max_velocity))
+    speed = (float(settings.max_velocity[0]), float(settings.max_velocity[1]))     # the rig's limit per joint
     dt = ConeRig(planner.part, mu=0.0, palm_length=palm_length, max_joint_speed=speed).dt
     sampled = sampled_trajectory(plan, dt)
     rng = np.random.default_rng([int(seed), int(plan_key)])
@@ -601,7 +601,7 @@ def _transition_spec(planner: Planner, arc: TransitionArc, rng: np.random.Genera
         return None
     return TransitionSpec(planner.part, index, arc.source, arc.motion, approach, overshoot, result.target,
                           float(result.normalised_margin), float(mu), palm_length,
-                          float(max(planner.settings.max_velocity)))
+                          (float(planner.settings.max_velocity[0]), float(planner.settings.max_velocity[1])))
 
 
 def transition_specs(part_names: Sequence[str], count: int, seed: int, mu: float = 0.0,

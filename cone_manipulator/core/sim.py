@@ -184,13 +184,15 @@ def pose_state(part: Part, phi: float, beta: float, x: float, y: float, theta: f
     """The state whose model rest pose at (phi, beta) has the part's orientation ``theta`` and CG (x, y), if any.
 
     Within :data:`POSE_ANGLE_TOLERANCE` and :data:`POSE_DISTANCE_FRACTION` of the part's radius; the nearest
-    in orientation when several do.
+    in orientation when several do, the first in :func:`mechanics.all_states` order on a tie (two edges
+    flush on both palms: the two states are one pose).
     """
     nearest, nearest_error = None, POSE_ANGLE_TOLERANCE
     for state in mechanics.all_states(part):
         pose = mechanics.rest_pose(part, state, phi, beta)
         error = abs(math.remainder(theta - pose.theta, 2.0 * math.pi))
-        if error <= nearest_error and math.dist((x, y), pose.cg_world) <= POSE_DISTANCE_FRACTION * part.radius:
+        nearer = error < nearest_error or (nearest is None and error <= nearest_error)
+        if nearer and math.dist((x, y), pose.cg_world) <= POSE_DISTANCE_FRACTION * part.radius:
             nearest, nearest_error = state, error
     return nearest
 
@@ -250,7 +252,6 @@ class ConeRig:
 
     @joint_speed_limits.setter
     def joint_speed_limits(self, value: float | Sequence[float]) -> None:
-        # Plain Python: the driver sets the limits every control period.
         limits = (value, value) if np.ndim(value) == 0 else tuple(value)
         if len(limits) != 2 or not all(math.isfinite(v) and v > 0.0 for v in limits):
             raise ValueError(f"the joint speed limits must be one or two (hinge, tilt) finite positive numbers, "

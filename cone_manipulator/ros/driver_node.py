@@ -862,7 +862,7 @@ class ConeDriverNode(Node):
             self._reject(str(exc))
             return
         except Exception as exc:  # never crash on a message
-            self._reject(f"internal error reading the trajectory: {type(exc).__name__}: {exc}")
+            self._reject(f"internal error handling the trajectory: {type(exc).__name__}: {exc}")
             return
         self.trajectories_accepted += 1
         self._last_trajectory_rejected = False

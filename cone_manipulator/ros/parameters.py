@@ -38,7 +38,6 @@ class ParameterSpec:
                                                                       to_value=float(self.maximum))]
         return descriptor
 
-
     def out_of_range(self, value: Any) -> str | None:
         """Why ``value`` (a number, or every number of an array) is outside the range; None when inside or no range."""
         if self.minimum is None:
@@ -48,6 +47,7 @@ class ParameterSpec:
         if bad:
             return f"{self.name} values must lie in [{self.minimum:g}, {self.maximum:g}], got {bad[0]!r}"
         return None
+
 
 def resolve_topic(node: Any, parameter: str, topic: str) -> str:
     """``node.resolve_topic_name(topic)``, for a topic a parameter gives.

@@ -825,6 +825,8 @@ class ConePlannerNode(Node):
             # Between the joint states (some may be dropped) the model follows the plan's path, not a chord.
             self._tracker.expect(plan.trajectory, self._joints.measured)
             driver_count = self._driver_state.count if self._driver_state is not None else 0
+        if cancelled():     # (planning can take seconds)
+            return Outcome(_CODES.CANCELED, "canceled before execution")
         self._trajectory_publisher.publish(trajectory_to_msg(plan.trajectory, config.joint_names))
         self.get_logger().info(f"executing: {self._plan_summary(plan)}")
         outcome = self._follow(part, plan, config, driver_count, feedback, cancelled)
