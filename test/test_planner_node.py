@@ -352,6 +352,20 @@ def test_execute_while_executing_is_busy_and_planning_goes_on_then_timeout_witho
     assert "joint states" in timed_out.message
 
 
+def test_an_execution_with_only_unusable_joint_states_times_out_saying_why(client):
+    """Joint states with a NaN hinge (a broken encoder) are ignored: the answer said 'is the driver running?'."""
+    publisher = client.node.create_publisher(JointState, "/joint_states", 10)
+    timer = client.node.create_timer(0.05, lambda: publisher.publish(JointState(
+        name=["hinge", "tilt"], position=[math.nan, 0.0])))
+    try:
+        answer = client.call(reorient_request(execute=True))
+    finally:
+        client.node.destroy_timer(timer)
+        client.node.destroy_publisher(publisher)
+    assert (answer.success, answer.error_code) == (False, CODES.TIMEOUT)
+    assert "joint states came but were ignored, with NaN or infinite positions" in answer.message, answer.message
+
+
 #: An octagon not in the library: a graph and crossings to compute (a second or more), on a worker thread.
 OCTAGON = outline((0.03, 0.0), (0.0212, 0.0141), (0.0, 0.02), (-0.0212, 0.0141), (-0.03, 0.0), (-0.0212, -0.0141),
                   (0.0, -0.02), (0.0212, -0.0141))

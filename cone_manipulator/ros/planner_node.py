@@ -476,6 +476,7 @@ class ConePlannerNode(Node):
         self._inputs = threading.Condition()
         self._joints: JointSample | None = None
         self._driver_state: DriverStateSample | None = None
+        self._ignored_joint_states: tuple[float, str] = (-math.inf, "")     # when (monotonic) and why
         self._tracker: ModelTracker | None = None
         # A flat start lies on the catch boundary, where the model has no stable state (as in the planner's
         # replay): the tracker ignores the joints while they are within START_TOLERANCE of the plan's first point.
@@ -533,17 +534,27 @@ class ConePlannerNode(Node):
 
     # -- inputs (on the executor's thread)
 
+    def _ignore_joint_states(self, why: str) -> None:
+        """Log (throttled) and remember that joint states came but were unusable, for the TIMEOUT answers."""
+        self._ignored_joint_states = (time.monotonic(), why)
+        self.get_logger().warn(f"ignoring joint states {why}", throttle_duration_sec=5.0)
+
+    def _no_joint_states(self, what: str) -> str:
+        """``what`` (no usable joint states), with the reason of the ones ignored within ``driver_timeout``."""
+        when, why = self._ignored_joint_states
+        recent = time.monotonic() - when <= self.config.driver_timeout
+        return f"{what}: joint states came but were ignored, {why}" if recent else f"{what}: is the driver running?"
+
     def _on_joint_states(self, msg: JointState) -> None:
         names = list(msg.name)
         joint_names = self.config.joint_names
         if any(n not in names for n in joint_names) or len(msg.position) != len(names):
-            self.get_logger().warn(f"ignoring joint states without {list(joint_names)} (got {names} with "
-                                   f"{len(msg.position)} positions)", throttle_duration_sec=5.0)
+            self._ignore_joint_states(f"without {list(joint_names)} (got {names} with {len(msg.position)} positions)")
             return
         index = [names.index(n) for n in joint_names]
         positions = (float(msg.position[index[0]]), float(msg.position[index[1]]))
         if not all(map(math.isfinite, positions)):
-            self.get_logger().warn("ignoring joint states with NaN or infinite positions", throttle_duration_sec=5.0)
+            self._ignore_joint_states(f"with NaN or infinite positions {list(positions)}")
             return
         velocities = (float(msg.velocity[index[0]]), float(msg.velocity[index[1]])) \
             if len(msg.velocity) == len(names) else None
@@ -789,8 +800,8 @@ class ConePlannerNode(Node):
                 raise RequestError(_CODES.TIMEOUT, f"the joint states on {self.joint_states_topic} are stamped "
                                    f"{(since - joints.stamp_ns) * 1e-9 + JOINT_FRESHNESS:.2f} s before the request "
                                    f"came (node clock): is the driver's clock (use_sim_time) the node's?")
-            raise RequestError(_CODES.TIMEOUT, f"no joint states on {self.joint_states_topic} within {timeout:g} s: "
-                                               f"is the driver running?")
+            raise RequestError(_CODES.TIMEOUT, self._no_joint_states(
+                f"no joint states on {self.joint_states_topic} within {timeout:g} s"))
         measured = np.array(self._joints.positions)
         if request.start_configuration is not None and not request.flat_start:
             phi, beta = request.start_configuration
@@ -884,8 +895,9 @@ class ConePlannerNode(Node):
                 self._hold(joints.positions, config.joint_names)
                 return Outcome(_CODES.EXECUTION_FAILED, "the node is shutting down: palms held", observed)
             if now - joints.received > config.driver_timeout:
-                return Outcome(_CODES.TIMEOUT, f"the driver stopped answering: no joint states on "
-                                               f"{self.joint_states_topic} for {now - joints.received:.1f} s", observed)
+                return Outcome(_CODES.TIMEOUT, self._no_joint_states(
+                    f"the driver stopped answering: no joint states on {self.joint_states_topic} for "
+                    f"{now - joints.received:.1f} s"), observed)
             # Judged by when the joints were measured (sparse joint states may come seconds apart), and by the wall
             # clock too: a simulation running faster than real time passes driver_timeout of its time while the
             # trajectory is still on its way.
