@@ -23,7 +23,6 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 import rclpy
-import yaml
 from cone_manipulator_msgs.action import ReorientPart
 from cone_manipulator_msgs.msg import ObjectState
 from cone_manipulator_msgs.srv import Reorient, ResetSimulation
@@ -35,6 +34,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from cone_manipulator.core.params_file import load_document, node_parameters
 from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import Palm, angle_difference, flush_theta
 from cone_manipulator.core.part import load_parts_library
@@ -46,8 +46,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(110)]
 
 PARTS = load_parts_library()
 #: The simulated palms' friction (the driver's parameter; the paper's air table).
-FRICTION = yaml.safe_load((REPO_ROOT / "config" / "cone_manipulator.yaml").read_text())["cone_driver"][
-    "ros__parameters"]["friction"]
+FRICTION = node_parameters(load_document((REPO_ROOT / "config" / "cone_manipulator.yaml").read_text()),
+                           "cone_driver")["friction"]
 START_TIMEOUT = 40.0
 ANSWER_TIMEOUT = 60.0
 #: Friction bound of the plans (the paper's); the simulated palms have mu = 0.19.

@@ -1,5 +1,9 @@
 """The params file check bringup runs before it starts the nodes (:mod:`cone_manipulator.ros.params_file`)."""
 
+import re
+
+import pytest
+
 from cone_manipulator.core.params_file import load_document, node_parameters
 from cone_manipulator.core.planner import PlannerSettings
 from cone_manipulator.plan_command import default_params_file
@@ -68,3 +72,29 @@ def test_the_planner_settings_see_the_wildcard_sections_the_node_sees(tmp_path):
                     "    settle_time: 0.5\n")
     settings = PlannerSettings.from_params_file(path)
     assert settings.limits.palm_length == 0.3 and settings.settle_time == 0.5
+
+
+def test_sections_apply_in_the_files_order_and_only_on_a_full_match(tmp_path):
+    """As rclpy applies them: a later section overrides an earlier one (a /** after the node's own wins), and a
+    pattern with a trailing slash names no node (it made the node's section look present)."""
+    document = load_document("cone_planner:\n  ros__parameters:\n    palm_length: 0.2\n"
+                             "/**:\n  ros__parameters:\n    palm_length: 0.3\n"
+                             "cone_driver/:\n  ros__parameters: {}\n")
+    assert node_parameters(document, "cone_planner") == {"palm_length": 0.3}
+    assert node_parameters(document, "cone_driver") == {"palm_length": 0.3}      # the /** only
+    assert node_parameters(load_document("cone_driver/:\n  ros__parameters: {}\n"), "cone_driver") is None
+    assert "no section for cone_driver" in " ".join(check(tmp_path, "cone_planner:\n  ros__parameters: {}\n"
+                                                               "cone_driver/:\n  ros__parameters: {}\n").problems)
+
+
+def test_odd_files_are_refused_with_a_message(tmp_path):
+    path = tmp_path / "params.yaml"
+    for text, reason in (("cone_planner:\n", "must be {ros__parameters:"),          # rcl refuses it; not defaults
+                         ("cone_planner:\n  ros__parameters: 3\n", "must be {ros__parameters:"),
+                         ("cone_planner:\n  ros__parameters:\n    settle_time: ._\n", "settle_time"),
+                         ("cone_planner: [\n", "not valid YAML")):
+        path.write_text(text)
+        with pytest.raises(ValueError, match=re.escape(reason)):
+            PlannerSettings.from_params_file(path)
+    assert load_document("a: ._\nb: -.5\nc: 1.5e3\nd: 1\ne: 1e5\n") == {"a": "._", "b": -0.5, "c": 1500.0, "d": 1,
+                                                                       "e": 100000.0}

@@ -16,7 +16,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import rclpy
-import yaml
 from geometry_msgs.msg import Point32
 from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
@@ -27,6 +26,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 
+from cone_manipulator.core.params_file import load_document, node_parameters
 from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import Palm
 from cone_manipulator.core.graph import build_transition_graph
@@ -48,7 +48,7 @@ CONFIG = REPO_ROOT / "config" / "cone_manipulator.yaml"
 PLANNER = ["python", "-m", "cone_manipulator.ros.planner_node", "--ros-args", "--params-file", str(CONFIG)]
 DRIVER = ["python", "-m", "cone_manipulator.ros.driver_node", "--ros-args", "--params-file", str(CONFIG)]
 DRIVER_TIMEOUT = 2.0      # the module's planner: wait this long for joint states
-PARAMETERS = yaml.safe_load(CONFIG.read_text())["cone_planner"]["ros__parameters"]
+PARAMETERS = node_parameters(load_document(CONFIG.read_text()), "cone_planner")
 SETTINGS = PlannerSettings.from_params_file(CONFIG)
 PARTS = load_parts_library()
 START_TIMEOUT = 30.0

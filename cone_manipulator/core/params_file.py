@@ -1,11 +1,12 @@
-"""Reading a ROS params file as rcl reads it, without ROS: the sections that apply to a node, and its values.
+"""Reading a ROS params file as rcl and rclpy read it, without ROS: the sections for a node, and its values.
 
 A params file maps node-name patterns to ``{ros__parameters: {name: value}}`` (nested names joined
 with dots). A pattern applies to a node of the root namespace ``/N`` when it is ``N`` or ``/N``, or
 uses rcl's wildcards: ``*`` for one name token, ``**`` for any number of them (``/**``, ``/*``,
-``/**/N``). Floats are read as rcl reads them: ``6e-3`` is a float (PyYAML's YAML 1.1 rules read a
-number without a dot as a string). One reader for the planner's settings (the command line's
-``--params``) and for bringup's checks, so that both see what the nodes will.
+``/**/N``). The sections that apply are taken in the file's order, a later one overriding an earlier
+one, as rclpy does. Floats are typed as rcl types them where PyYAML's YAML 1.1 rules read a string: an
+exponent without a dot or without a sign (``6e-3``, ``1.5e3``) and ``-.5``. One reader for the
+planner's settings (the command line's ``--params``) and for bringup, so that both see what the nodes will.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any, Mapping
 import yaml
 
 PARAMETERS_KEY = "ros__parameters"
+_MISSING = object()
 
 
 class _RclLoader(yaml.SafeLoader):
@@ -24,17 +26,24 @@ class _RclLoader(yaml.SafeLoader):
 
 _RclLoader.add_implicit_resolver(
     "tag:yaml.org,2002:float",
-    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-                  |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-                  |[-+]?\.[0-9_]+(?:[eE][-+]?[0-9]+)?
-                  |[-+]?\.(?:inf|Inf|INF)
-                  |\.(?:nan|NaN|NAN))$""", re.X),
+    re.compile(r"""^[-+]?(?:[0-9]+\.[0-9]*(?:[eE][-+]?[0-9]+)?
+                  |[0-9]+[eE][-+]?[0-9]+
+                  |\.[0-9]+(?:[eE][-+]?[0-9]+)?)$""", re.X),
     list("-+0123456789."))
 
 
 def load_document(text: str) -> Any:
-    """The YAML document of a params file, numbers typed as rcl types them (raises ``yaml.YAMLError``)."""
-    return yaml.load(text, Loader=_RclLoader)  # noqa: S506 (a SafeLoader subclass)
+    """The YAML document of a params file, numbers typed as rcl types them.
+
+    Raises:
+        ValueError: not valid YAML (with the line and column).
+    """
+    try:
+        return yaml.load(text, Loader=_RclLoader)  # noqa: S506 (a SafeLoader subclass)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        raise ValueError(f"not valid YAML: {getattr(exc, 'problem', None) or exc}{where}") from None
 
 
 def is_wildcard(pattern: str) -> bool:
@@ -43,9 +52,10 @@ def is_wildcard(pattern: str) -> bool:
 
 
 def applies_to(pattern: str, node: str) -> bool:
-    """Whether the section ``pattern`` applies to the node ``node`` of the root namespace."""
+    """Whether the section ``pattern`` applies to the node ``node`` of the root namespace (a full match)."""
+    qualified = pattern if pattern.startswith("/") else f"/{pattern}"
     regex = "".join("(?:/[^/]+)*" if token == "**" else "/[^/]+" if token == "*" else "/" + re.escape(token)
-                    for token in pattern.strip("/").split("/"))
+                    for token in qualified[1:].split("/"))
     return re.fullmatch(regex, f"/{node}") is not None
 
 
@@ -61,13 +71,19 @@ def flatten(parameters: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def node_parameters(document: Mapping[str, Any], node: str) -> dict[str, Any] | None:
-    """The parameters the file gives ``node``: its wildcard sections', overridden by its own; None without any.
+    """The parameters the file gives ``node`` (the sections that apply, in order); None when none applies.
 
-    For a document whose sections are well formed (bringup checks them first).
+    Raises:
+        ValueError: a section that applies is not ``{ros__parameters: {name: value, ...}}`` (rcl refuses it).
     """
+    if not isinstance(document, Mapping):
+        raise ValueError(f"not a mapping of node names to sections but {type(document).__name__}")
     found: dict[str, Any] | None = None
-    for wildcard in (True, False):
-        for pattern, section in document.items():
-            if is_wildcard(str(pattern)) == wildcard and applies_to(str(pattern), node):
-                found = (found or {}) | flatten((section or {}).get(PARAMETERS_KEY) or {})
+    for pattern, section in document.items():
+        if not applies_to(str(pattern), node):
+            continue
+        parameters = section.get(PARAMETERS_KEY, _MISSING) if isinstance(section, Mapping) else _MISSING
+        if parameters is not None and not isinstance(parameters, Mapping):
+            raise ValueError(f"section {str(pattern)!r} must be {{{PARAMETERS_KEY}: {{name: value, ...}}}}")
+        found = (found or {}) | flatten(parameters or {})
     return found

@@ -62,7 +62,7 @@ import math
 import os
 import time
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Callable, Mapping, NamedTuple, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Mapping, NamedTuple, Sequence
 
 import networkx as nx
 import numpy as np
@@ -209,9 +209,16 @@ class PlannerSettings:
         unknown = set(values) - known
         if unknown:
             raise ValueError(f"unknown planner settings: {', '.join(sorted(unknown))}")
-        kwargs = {k: (tuple(float(x) for x in v) if k in ("max_velocity", "max_acceleration")
-                      else v if k == "require_friction_verified" else float(v))
-                  for k, v in values.items()}
+
+        def converted(name: str, value: Any) -> Any:
+            try:
+                return (tuple(float(x) for x in value) if name in ("max_velocity", "max_acceleration")
+                        else value if name == "require_friction_verified" else float(value))
+            except (TypeError, ValueError):
+                raise ValueError(f"{name} must be a number (two for the speed and acceleration limits), "
+                                 f"got {value!r}") from None
+
+        kwargs = {k: converted(k, v) for k, v in values.items()}
         settings = cls(limits=DeviceLimits.from_mapping(limit_keys), **kwargs)
         for name in ("settle_time", "clearance", "min_overshoot", "max_overshoot", "replay_step",
                      "sample_period", "flat_start_tilt", "flat_start_ramp_rate"):
@@ -244,8 +251,8 @@ class PlannerSettings:
             document = load_document(stream.read()) or {}
         try:
             params = node_parameters(document, node)
-        except (AttributeError, TypeError):      # not a mapping of sections to {ros__parameters: {...}}
-            params = None
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
         if params is None:
             raise ValueError(f"{path}: no '{node}: ros__parameters:' section")
         wanted = (set(cls.__dataclass_fields__) - {"limits"}) | set(DeviceLimits.__dataclass_fields__)

@@ -17,8 +17,6 @@ import difflib
 from pathlib import Path
 from typing import Any, Mapping, NamedTuple, Sequence
 
-import yaml
-
 from cone_manipulator.core.params_file import PARAMETERS_KEY, applies_to, flatten, is_wildcard, load_document
 from cone_manipulator.ros.parameters import ParameterSpec
 
@@ -96,10 +94,8 @@ def params_file_problems(path: str | Path, nodes: Mapping[str, Sequence[Paramete
         return ParamsFileCheck([f"cannot be read: {exc}"], [])
     try:
         document = load_document(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        return ParamsFileCheck([f"not valid YAML: {getattr(exc, 'problem', None) or exc}{where}"], [])
+    except ValueError as exc:
+        return ParamsFileCheck([str(exc)], [])
     if not isinstance(document, dict):
         return ParamsFileCheck([f"not a mapping of node names to sections ({next(iter(nodes))}: "
                                 f"{{{PARAMETERS_KEY}: {{...}}}}) but {_type_name(document)}"
