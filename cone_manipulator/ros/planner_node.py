@@ -534,27 +534,25 @@ class ConePlannerNode(Node):
 
     # -- inputs (on the executor's thread)
 
-    def _ignore_joint_states(self, why: str) -> None:
-        """Log (throttled) and remember that joint states came but were unusable, for the TIMEOUT answers."""
-        self._ignored_joint_states = (time.monotonic(), why)
-        self.get_logger().warn(f"ignoring joint states {why}", throttle_duration_sec=5.0)
-
-    def _no_joint_states(self, what: str) -> str:
-        """``what`` (no usable joint states), with the reason of the ones ignored within ``driver_timeout``."""
+    def _no_joint_states(self, what: str, otherwise: str) -> str:
+        """``what`` (no usable joint states) and why: those ignored within ``driver_timeout``, else ``otherwise``."""
         when, why = self._ignored_joint_states
         recent = time.monotonic() - when <= self.config.driver_timeout
-        return f"{what}: joint states came but were ignored, {why}" if recent else f"{what}: is the driver running?"
+        return f"{what}: joint states came but were ignored, {why}" if recent else f"{what}: {otherwise}"
 
     def _on_joint_states(self, msg: JointState) -> None:
         names = list(msg.name)
         joint_names = self.config.joint_names
         if any(n not in names for n in joint_names) or len(msg.position) != len(names):
-            self._ignore_joint_states(f"without {list(joint_names)} (got {names} with {len(msg.position)} positions)")
+            self._ignored_joint_states = (time.monotonic(), f"without {list(joint_names)} (got {names} with "
+                                                            f"{len(msg.position)} positions)")
+            self.get_logger().warn(f"ignoring joint states {self._ignored_joint_states[1]}", throttle_duration_sec=5.0)
             return
         index = [names.index(n) for n in joint_names]
         positions = (float(msg.position[index[0]]), float(msg.position[index[1]]))
         if not all(map(math.isfinite, positions)):
-            self._ignore_joint_states(f"with NaN or infinite positions {list(positions)}")
+            self._ignored_joint_states = (time.monotonic(), f"with NaN or infinite positions {list(positions)}")
+            self.get_logger().warn(f"ignoring joint states {self._ignored_joint_states[1]}", throttle_duration_sec=5.0)
             return
         velocities = (float(msg.velocity[index[0]]), float(msg.velocity[index[1]])) \
             if len(msg.velocity) == len(names) else None
@@ -801,7 +799,7 @@ class ConePlannerNode(Node):
                                    f"{(since - joints.stamp_ns) * 1e-9 + JOINT_FRESHNESS:.2f} s before the request "
                                    f"came (node clock): is the driver's clock (use_sim_time) the node's?")
             raise RequestError(_CODES.TIMEOUT, self._no_joint_states(
-                f"no joint states on {self.joint_states_topic} within {timeout:g} s"))
+                f"no usable joint states on {self.joint_states_topic} within {timeout:g} s", "is the driver running?"))
         measured = np.array(self._joints.positions)
         if request.start_configuration is not None and not request.flat_start:
             phi, beta = request.start_configuration
@@ -828,6 +826,8 @@ class ConePlannerNode(Node):
                 return Outcome(_CODES.CANCELED, "canceled before execution")
             raise RequestError(_CODES.TIMEOUT, f"nobody subscribes to {self.trajectory_topic} within {timeout:g} s: "
                                                f"is the driver running?")
+        if cancelled():     # (planning can take seconds)
+            return Outcome(_CODES.CANCELED, "canceled before execution")
         with self._inputs:
             self._tracker = ModelTracker(part, request.start, config.settings.limits.palm_length)
             self._flat_start = start if request.flat_start else None
@@ -836,8 +836,6 @@ class ConePlannerNode(Node):
             # Between the joint states (some may be dropped) the model follows the plan's path, not a chord.
             self._tracker.expect(plan.trajectory, self._joints.measured)
             driver_count = self._driver_state.count if self._driver_state is not None else 0
-        if cancelled():     # (planning can take seconds)
-            return Outcome(_CODES.CANCELED, "canceled before execution")
         self._trajectory_publisher.publish(trajectory_to_msg(plan.trajectory, config.joint_names))
         self.get_logger().info(f"executing: {self._plan_summary(plan)}")
         outcome = self._follow(part, plan, config, driver_count, feedback, cancelled)
@@ -896,8 +894,8 @@ class ConePlannerNode(Node):
                 return Outcome(_CODES.EXECUTION_FAILED, "the node is shutting down: palms held", observed)
             if now - joints.received > config.driver_timeout:
                 return Outcome(_CODES.TIMEOUT, self._no_joint_states(
-                    f"the driver stopped answering: no joint states on {self.joint_states_topic} for "
-                    f"{now - joints.received:.1f} s"), observed)
+                    f"no usable joint states on {self.joint_states_topic} for {now - joints.received:.1f} s",
+                    "the driver stopped answering"), observed)
             # Judged by when the joints were measured (sparse joint states may come seconds apart), and by the wall
             # clock too: a simulation running faster than real time passes driver_timeout of its time while the
             # trajectory is still on its way.
