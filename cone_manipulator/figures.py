@@ -72,6 +72,9 @@ KIND_COLOURS = {
 MOTION_COLOURS = {Motion.TILT_UP: "#d62728", Motion.TILT_DOWN: "#1f77b4", Motion.OPEN: "#2ca02c",
                   Motion.CLOSE: "#ff7f0e"}
 MOTION_LABELS = {Motion.TILT_UP: "tilt+", Motion.TILT_DOWN: "tilt-", Motion.OPEN: "open", Motion.CLOSE: "close"}
+#: Markers of the motions in (phi, beta) plots: a triangle pointing the way the joint moves (beta up, phi right),
+#: so that a motion is told from a state's shadow of a similar colour.
+MOTION_MARKERS = {Motion.TILT_UP: "^", Motion.TILT_DOWN: "v", Motion.OPEN: ">", Motion.CLOSE: "<"}
 #: The transition graph's arrows of several motions, and of arcs removed by device limits (dashed).
 SEVERAL_MOTIONS_COLOUR, REMOVED_COLOUR = "#333333", "#999999"
 
