@@ -12,8 +12,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 from cone_manipulator.core import mechanics  # noqa: E402
 from cone_manipulator.core.graph import Motion  # noqa: E402
 from cone_manipulator.core.planner import Plan, Planner  # noqa: E402
-from cone_manipulator.figures import (DPI, MOTION_COLOURS, MOTION_LABELS, MOTION_MARKERS, draw_part_in_cone,  # noqa: E402
-                                      draw_shadow, draw_limits, shadow_axes, state_colours)
+from cone_manipulator.figures import (DPI, MOTION_COLOURS, MOTION_LABELS, MOTION_MARKERS,  # noqa: E402
+                                      draw_part_in_cone, draw_shadow, draw_limits, shadow_axes, state_colours)
 
 #: Width of the figure, inches; the height follows from the number of snapshots.
 PLAN_FIGURE_WIDTH = 15.0
@@ -49,8 +49,7 @@ def plan_figure(planner: Planner, plan: Plan) -> plt.Figure:
     ax.plot(*path[-1], "k*", ms=14, zorder=6)
     for step in plan.transitions:
         ax.plot(*step.configuration, MOTION_MARKERS[step.motion], ms=10, mec="k", color=MOTION_COLOURS[step.motion],
-                zorder=7,
-                label=f"{MOTION_LABELS[step.motion]}: {step.from_state.label} -> {step.to_state.label} "
+                zorder=7, label=f"{MOTION_LABELS[step.motion]}: {step.from_state.label} -> {step.to_state.label} "
                       f"(margin {1e3 * step.energy_margin:+.1f} mm)")
     for state in dict.fromkeys(visited):
         ax.plot([], [], "s", color=colours[state], alpha=0.6, ms=10, label=f"shadow of {state.label}")

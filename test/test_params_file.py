@@ -89,8 +89,8 @@ def test_sections_apply_in_the_files_order_and_only_on_a_full_match(tmp_path):
 
 def test_odd_files_are_refused_with_a_message(tmp_path):
     path = tmp_path / "params.yaml"
-    for text, reason in (("cone_planner:\n", "must be {ros__parameters:"),          # rcl refuses it; not defaults
-                         ("cone_planner:\n  ros__parameters: 3\n", "must be {ros__parameters:"),
+    for text, reason in (("cone_planner:\n", "must hold exactly 'ros__parameters:'"),   # rcl refuses it; not defaults
+                         ("cone_planner:\n  ros__parameters: 3\n", "'ros__parameters' must be a mapping"),
                          ("cone_planner:\n  ros__parameters:\n    settle_time: ._\n", "settle_time"),
                          ("cone_planner: [\n", "not valid YAML")):
         path.write_text(text)

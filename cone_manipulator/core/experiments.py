@@ -421,7 +421,7 @@ def plan_trial_specs(planner: Planner, plan: Plan, mus: Iterable[float], trials:
     """Specs of ``trials`` runs of ``plan`` at each mu; the random starts are the same at every mu."""
     settings = planner.settings
     palm_length = settings.limits.palm_length
-    speed = (float(settings.max_velocity[0]), float(settings.max_velocity[1]))     # the rig's limit per joint
+    speed = settings.max_velocity       # the rig's limit per joint
     dt = ConeRig(planner.part, mu=0.0, palm_length=palm_length, max_joint_speed=speed).dt
     sampled = sampled_trajectory(plan, dt)
     rng = np.random.default_rng([int(seed), int(plan_key)])
@@ -601,7 +601,7 @@ def _transition_spec(planner: Planner, arc: TransitionArc, rng: np.random.Genera
         return None
     return TransitionSpec(planner.part, index, arc.source, arc.motion, approach, overshoot, result.target,
                           float(result.normalised_margin), float(mu), palm_length,
-                          (float(planner.settings.max_velocity[0]), float(planner.settings.max_velocity[1])))
+                          planner.settings.max_velocity)
 
 
 def transition_specs(part_names: Sequence[str], count: int, seed: int, mu: float = 0.0,

@@ -17,7 +17,6 @@ from typing import Any, Mapping
 import yaml
 
 PARAMETERS_KEY = "ros__parameters"
-_MISSING = object()
 
 
 class _RclLoader(yaml.SafeLoader):
@@ -70,20 +69,33 @@ def flatten(parameters: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return flat
 
 
+def section_parameters(pattern: str, section: Any) -> dict[str, Any]:
+    """The flattened parameters of one section, which must be ``{ros__parameters: {name: value, ...}}``.
+
+    Raises:
+        ValueError: the section is not of that form (rcl refuses it), saying what it holds.
+    """
+    if not isinstance(section, Mapping) or set(section) != {PARAMETERS_KEY}:
+        raise ValueError(f"section {pattern!r} must hold exactly '{PARAMETERS_KEY}:' with the parameters under it "
+                         f"({pattern}: {{{PARAMETERS_KEY}: {{name: value, ...}}}}), got "
+                         f"{sorted(section) if isinstance(section, Mapping) else repr(section)}")
+    parameters = section[PARAMETERS_KEY]
+    if parameters is not None and not isinstance(parameters, Mapping):
+        raise ValueError(f"section {pattern!r}: '{PARAMETERS_KEY}' must be a mapping of names to values, "
+                         f"got {parameters!r}")
+    return flatten(parameters or {})
+
+
 def node_parameters(document: Mapping[str, Any], node: str) -> dict[str, Any] | None:
     """The parameters the file gives ``node`` (the sections that apply, in order); None when none applies.
 
     Raises:
-        ValueError: a section that applies is not ``{ros__parameters: {name: value, ...}}`` (rcl refuses it).
+        ValueError: a section that applies is malformed (:func:`section_parameters`).
     """
     if not isinstance(document, Mapping):
         raise ValueError(f"not a mapping of node names to sections but {type(document).__name__}")
     found: dict[str, Any] | None = None
     for pattern, section in document.items():
-        if not applies_to(str(pattern), node):
-            continue
-        parameters = section.get(PARAMETERS_KEY, _MISSING) if isinstance(section, Mapping) else _MISSING
-        if parameters is not None and not isinstance(parameters, Mapping):
-            raise ValueError(f"section {str(pattern)!r} must be {{{PARAMETERS_KEY}: {{name: value, ...}}}}")
-        found = (found or {}) | flatten(parameters or {})
+        if applies_to(str(pattern), node):
+            found = (found or {}) | section_parameters(str(pattern), section)
     return found

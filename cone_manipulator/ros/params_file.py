@@ -17,7 +17,8 @@ import difflib
 from pathlib import Path
 from typing import Any, Mapping, NamedTuple, Sequence
 
-from cone_manipulator.core.params_file import PARAMETERS_KEY, applies_to, flatten, is_wildcard, load_document
+from cone_manipulator.core.params_file import (PARAMETERS_KEY, applies_to, is_wildcard, load_document,
+                                               section_parameters)
 from cone_manipulator.ros.parameters import ParameterSpec
 
 #: The parameters every rclpy node declares itself (name -> type of the value).
@@ -53,23 +54,6 @@ def _type_problem(name: str, spec_default: Any, value: Any) -> str | None:
         hint = " (write 1.0, not 1)" if type(spec_default) is float and type(value) is int else ""
         return f"{name} must be {_type_name(spec_default)}, got {_type_name(value)} {value!r}{hint}"
     return None
-
-
-def _section_parameters(key: str, section: Any, problems: list[str]) -> dict[str, Any] | None:
-    """The flattened parameters of one node section, or None (a problem noted) when it is malformed."""
-    if not isinstance(section, dict) or set(section) != {PARAMETERS_KEY}:
-        problems.append(f"section {key!r} must hold exactly '{PARAMETERS_KEY}:' with the parameters under it "
-                        f"({key}: {{{PARAMETERS_KEY}: {{name: value, ...}}}}), got "
-                        f"{sorted(section) if isinstance(section, dict) else repr(section)}")
-        return None
-    parameters = section[PARAMETERS_KEY]
-    if parameters is None:
-        return {}
-    if not isinstance(parameters, dict):
-        problems.append(f"section {key!r}: '{PARAMETERS_KEY}' must be a mapping of names to values, "
-                        f"got {parameters!r}")
-        return None
-    return flatten(parameters)
 
 
 def _name_problem(node: str, name: str, known: Mapping[str, Any]) -> str:
@@ -108,10 +92,12 @@ def params_file_problems(path: str | Path, nodes: Mapping[str, Sequence[Paramete
         if not targets:
             warnings.append(f"section {key!r} applies to none of the nodes {', '.join(nodes)}: it is not used")
             continue
-        parameters = _section_parameters(key, section, problems)
         for node in targets:
             sections[node].append(key)
-        if parameters is None:
+        try:
+            parameters = section_parameters(key, section)
+        except ValueError as exc:
+            problems.append(str(exc))
             continue
         for name, value in parameters.items():
             if name.startswith(QOS_OVERRIDES_PREFIX):
