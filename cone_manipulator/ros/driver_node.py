@@ -76,7 +76,6 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -953,13 +952,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     A signal ends the spin loop (:mod:`cone_manipulator.ros.process`); then the backend stops and the
     executor, node and context go.
     """
-    try:
-        stop = process.init(argv)
-        node = ConeDriverNode()
-    except (ValueError, ParameterException) as exc:
-        print(f"{NODE_NAME}: cannot start: {exc}", file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
+    started = process.start_node(argv, NODE_NAME, ConeDriverNode)
+    if started is None:
         return 1
+    stop, node = started
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:

@@ -86,7 +86,6 @@ import rclpy
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -966,13 +965,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     A signal ends the spin loop (:mod:`cone_manipulator.ros.process`), then every wait ends, the
     requests being served get their answers, and only then the executor, node and context go.
     """
-    try:
-        stop = process.init(argv)
-        node = ConePlannerNode()
-    except (ValueError, ParameterException) as exc:
-        print(f"{NODE_NAME}: cannot start: {exc}", file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
+    started = process.start_node(argv, NODE_NAME, ConePlannerNode)
+    if started is None:
         return 1
+    stop, node = started
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:

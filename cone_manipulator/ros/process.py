@@ -22,10 +22,13 @@ import re
 import signal
 import sys
 import threading
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence, TypeVar
 
 if TYPE_CHECKING:
     from rclpy.executors import Executor
+    from rclpy.node import Node
+
+NodeT = TypeVar("NodeT", bound="Node")
 
 #: How often :func:`spin_until` checks the stop event while nothing arrives, s.
 STOP_POLL_PERIOD = 0.05
@@ -71,6 +74,24 @@ def init(argv: Sequence[str] | None = None) -> threading.Event:
     except rclpy_implementation.RCLError as exc:   # e.g. a params file rcl cannot parse: say so, no traceback
         raise ValueError(f"bad ROS arguments: {rcl_error_reason(exc)}") from None
     return stop
+
+
+def start_node(argv: Sequence[str] | None, name: str, make_node: Callable[[], NodeT]
+               ) -> tuple[threading.Event, NodeT] | None:
+    """:func:`init`, then ``make_node()``: the stop event and the node, or None (said on stderr) if either fails.
+
+    A node that cannot start (bad ROS arguments, a parameter the node refuses) says why in one line, without a
+    traceback, and leaves rclpy shut down.
+    """
+    from rclpy.exceptions import ParameterException
+    try:
+        stop = init(argv)
+        return stop, make_node()
+    except (ValueError, ParameterException) as exc:
+        print(f"{name}: cannot start: {exc}", file=sys.stderr, flush=True)
+        import rclpy
+        rclpy.try_shutdown()
+        return None
 
 
 def rcl_error_reason(error: Exception) -> str:
