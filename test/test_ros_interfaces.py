@@ -85,6 +85,33 @@ def test_action_goal_mirrors_service_request():
     assert set(ConeConfiguration.get_fields_and_field_types()) == {"phi", "beta"}
 
 
+def _field_comments(path, section: int = 0) -> dict[str, str]:
+    """The comment block above each field of a section (0: the request or goal) of an interface file."""
+    comments, block = {}, []
+    for line in (conftest.REPO_ROOT / "msg_defs" / path).read_text().split("---\n")[section].splitlines():
+        line = line.strip()
+        if line.startswith("#"):
+            block.append(line)
+        elif not line:
+            block = []
+        elif "=" not in line.split("#")[0]:     # a field, not a constant
+            comments[line.split()[1]] = "\n".join(block)
+            block = []
+    return comments
+
+
+def test_action_goal_fields_say_what_the_request_fields_say():
+    """A goal field means what the request field means: the action's start_configuration said only 'Cone
+    configuration at the start', not that (0, 0) is the measured joints nor that a given one must be where the
+    device is; start_flat_position did not say that the plan does not depend on it."""
+    request, goal = _field_comments("srv/Reorient.srv"), _field_comments("action/ReorientPart.action")
+    assert set(goal) == set(request) - {"execute"}
+    for name, comment in goal.items():
+        assert comment == request[name], name
+    assert "Executing: the plan starts at the measured joints" in goal["start_configuration"]
+    assert "the plan does not depend on it" in goal["start_flat_position"]
+
+
 def _spin_until(node, predicate, timeout: float) -> bool:
     deadline = time.monotonic() + timeout
     while not predicate():
