@@ -47,10 +47,11 @@ cone_planner:
     driver_timeout: 2.0
     graph_cache_size: 16
     estimate_rate: 10.0
-    # Topics of the driver (read-only parameters).
-    driver_trajectory_topic: /cone_driver/joint_trajectory
-    driver_object_state_topic: /cone_driver/object_state
-    joint_states_topic: /joint_states
+    # Topics of the driver (read-only parameters); relative names are in the node's
+    # namespace, where the driver's are (run both with the same __ns).
+    driver_trajectory_topic: cone_driver/joint_trajectory
+    driver_object_state_topic: cone_driver/object_state
+    joint_states_topic: joint_states
 cone_driver:
   ros__parameters:
     # sim (the pymunk rig) or ros2_control (a joint_trajectory_controller).

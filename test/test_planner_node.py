@@ -547,6 +547,24 @@ def test_end_to_end_a_trajectory_the_driver_rejects_fails_the_execution_at_once(
     assert "trajectory rejected" in process_output(process)
 
 
+def test_planner_and_driver_in_a_namespace_find_each_other(client, ros_process):
+    """Both nodes with ``__ns`` (two cones on one network): the planner's default driver topics were absolute
+    (/joint_states, /cone_driver/...), so it never heard the namespaced driver and every execution was a TIMEOUT."""
+    namespace = f"/cone_ns_{os.getpid()}"
+    remap = ["-r", f"__ns:={namespace}"]
+    planner = ros_process([*PLANNER, *remap, "-p", "driver_timeout:=5.0"])
+    ros_process([*DRIVER, *remap])
+    reorient = client.node.create_client(Reorient, f"{namespace}/cone_planner/reorient")
+    try:
+        if not reorient.wait_for_service(timeout_sec=START_TIMEOUT):
+            pytest.fail(f"the namespaced planner's service did not appear:\n{process_output(planner)}")
+        response = client.wait(reorient.call_async(reorient_request(execute=True)), "the namespaced execution", 60.0)
+    finally:
+        client.node.destroy_client(reorient)
+    assert response.success and response.error_code == CODES.OK, response.message
+    assert response.executed and response.observed_final_state.source == ObjectState.SOURCE_SIMULATION
+
+
 # ---------------------------------------------------------------- the model estimate when joint states are dropped
 
 #: The stand-in driver's joint states during the motion: one every GAP_TIME of its (simulated) time, as a depth-10

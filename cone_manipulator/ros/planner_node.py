@@ -37,7 +37,10 @@ Interface (names relative to the node, node name ``cone_planner``):
   told apart by velocities and order only).
 - parameters: :data:`PARAMETERS` (``cone_planner`` section of
   ``config/cone_manipulator.yaml``), validated as a whole whenever one changes;
-  a change of limits, speeds or margins empties the planner cache.
+  a change of limits, speeds or margins empties the planner cache. The driver's
+  topics are relative names (``cone_driver/joint_trajectory``,
+  ``cone_driver/object_state``, ``joint_states``): both nodes run in one namespace
+  (``__ns``) and find each other there, as the driver's own names are resolved.
 
 Request conventions: ``start_configuration`` (0, 0) means not given (phi = 0
 is no cone): plan-only, the planner picks a point well inside the start
@@ -206,11 +209,13 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "subscription) before an execution times out, s", 0.0, 60.0),
     ParameterSpec("graph_cache_size", 16, "planners (transition graphs) kept, least recently used dropped", 1, 10_000),
     ParameterSpec("estimate_rate", 10.0, "rate of ~/object_state_estimate, Hz", 0.0, 1000.0),
-    ParameterSpec("driver_trajectory_topic", "/cone_driver/joint_trajectory",
-                  "where executed trajectories go (the driver's ~/joint_trajectory)", read_only=True),
-    ParameterSpec("driver_object_state_topic", "/cone_driver/object_state",
-                  "the driver's observed object state", read_only=True),
-    ParameterSpec("joint_states_topic", "/joint_states", "measured joint states", read_only=True),
+    ParameterSpec("driver_trajectory_topic", "cone_driver/joint_trajectory",
+                  "where executed trajectories go (the driver's ~/joint_trajectory); relative: in the node's namespace",
+                  read_only=True),
+    ParameterSpec("driver_object_state_topic", "cone_driver/object_state",
+                  "the driver's observed object state; relative: in the node's namespace", read_only=True),
+    ParameterSpec("joint_states_topic", "joint_states", "measured joint states; relative: in the node's namespace",
+                  read_only=True),
 )
 _SPECS = {spec.name: spec for spec in PARAMETERS}
 
