@@ -31,6 +31,7 @@ from cone_manipulator.core.conventions import Palm, flat_palm_beta
 from cone_manipulator.core.part import load_parts_library
 from cone_manipulator.core.trajectory import time_parameterise
 from cone_manipulator.ros.conversions import joint_trajectory_from_msg, trajectory_from_msg, trajectory_to_msg
+from cone_manipulator.ros import driver_node
 from cone_manipulator.ros.driver_node import DIAGNOSTICS_PERIOD, ActiveTrajectory, JointLimits, Placement, place_part
 from cone_manipulator_msgs.msg import ObjectState, RestState
 from cone_manipulator_msgs.srv import ResetSimulation
@@ -376,6 +377,25 @@ class TestOneDriver:
 
 
 # ---------------------------------------------------------------- reset, clock, start-up, ros2_control
+
+#: Ends of declared ranges the driver refuses on account of another parameter (checked together).
+DRIVER_TOGETHER = {("phi_min", "maximum"), ("phi_max", "minimum"), ("beta_min", "maximum"), ("beta_max", "minimum"),
+                   ("control_rate", "maximum"), ("publish_rate", "maximum"), ("marker_rate", "maximum"),
+                   ("initial_phi", "minimum"), ("initial_phi", "maximum")}
+
+
+@pytest.mark.parametrize("spec", [s for s in driver_node.PARAMETERS if s.minimum is not None], ids=lambda s: s.name)
+def test_each_end_of_a_declared_range_is_a_value_the_driver_accepts(spec):
+    """The declared range is what the driver takes: it declared initial_flat_position from 0 and the hinge limits
+    from 0 to pi, and refused 0 (and pi) at its start, after bringup's check had passed them."""
+    defaults = {s.name: s.default for s in driver_node.PARAMETERS}
+    for end in ("minimum", "maximum"):
+        if (spec.name, end) in DRIVER_TOGETHER:
+            continue
+        value = getattr(spec, end)
+        value = [float(value)] * 2 if isinstance(spec.default, list) else type(spec.default)(value)
+        assert driver_node.parameter_problems({spec.name: value}, defaults) == [], (spec.name, end)
+
 
 def test_reset_places_the_part_and_refuses_bad_requests(ros_process, client):
     driver = start_driver(ros_process)

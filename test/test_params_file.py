@@ -41,7 +41,7 @@ def test_every_problem_is_named_with_its_section(tmp_path):
         "/**: unknown parameter 'bogus', which the node would ignore; known: " + ", ".join(sorted(
             {s.name for s in PLANNER + DRIVER} | {"use_sim_time", "start_type_description_service"})),
         "section '/**': use_sim_time must be a boolean, got an integer 1",
-        "section 'cone_planner': settle_time values must lie in [0, 60], got 100.0",
+        "section 'cone_planner': settle_time values must lie in [0.001, 60], got 100.0",
         "section 'cone_planner': joint_names must be a non-empty list of strings, got ['hinge', 2]",
     ]
     assert warnings == ["section 'cone_drvier' applies to none of the nodes cone_planner, cone_driver: it is not used"]

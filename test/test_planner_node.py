@@ -270,6 +270,25 @@ def test_invalid_parameters_are_rejected_with_a_reason(client):
     assert_good_plan_is_served(client)
 
 
+#: Ends of declared ranges the node refuses on their own account of another parameter (checked together).
+PLANNER_TOGETHER = {("phi_min", "maximum"), ("phi_max", "minimum"), ("beta_min", "maximum"), ("beta_max", "minimum"),
+                    ("min_overshoot", "maximum"), ("max_overshoot", "minimum")}
+
+
+@pytest.mark.parametrize("spec", [s for s in planner_node.PARAMETERS if s.minimum is not None], ids=lambda s: s.name)
+def test_each_end_of_a_declared_range_is_a_value_the_planner_accepts(spec):
+    """The declared range (``ros2 param describe``, bringup's check of a params file) is what the node takes: it
+    declared 0 valid for settle_time, clearance, the overshoots, the timeouts and estimate_rate, and 0 and pi for the
+    hinge limits, and refused them ('must be a positive number'); bringup passed them and the node exited."""
+    defaults = {s.name: s.default for s in planner_node.PARAMETERS}
+    for end in ("minimum", "maximum"):
+        if (spec.name, end) in PLANNER_TOGETHER:
+            continue
+        value = getattr(spec, end)
+        value = [float(value)] * 2 if isinstance(spec.default, list) else type(spec.default)(value)
+        planner_node.PlannerNodeConfig.from_values(defaults | {spec.name: value})   # raises if refused
+
+
 @pytest.mark.parametrize("parameter, topic, reason", [
     ("driver_trajectory_topic", "9x", "topic name token must not start with a number"),
     ("joint_states_topic", "a//b", "topic name must not contain repeated '/'"),

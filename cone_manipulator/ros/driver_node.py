@@ -96,7 +96,7 @@ from cone_manipulator.core.part import InvalidPartError, Part, load_parts_librar
 from cone_manipulator.core.planner import MAX_MU, SPEED_LIMIT_RANGE
 from cone_manipulator.core.sim import DEFAULT_DT, ConeRig
 from cone_manipulator.ros import process
-from cone_manipulator.ros.parameters import ParameterSpec, resolve_topic
+from cone_manipulator.ros.parameters import MIN_LENGTH, PHI_RANGE, ParameterSpec, resolve_topic
 from cone_manipulator.ros.conversions import (MessageError, observation_to_object_state, part_from_msg,
                                               require_finite, rig_markers, state_from_msg, trajectory_from_msg,
                                               TrajectoryArrays)
@@ -152,10 +152,8 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "ros2_control: trajectories go to <controller_name>/joint_trajectory", read_only=True),
     ParameterSpec("controller_joint_states_topic", "joint_state_broadcaster/joint_states",
                   "ros2_control: joint states relayed to joint_states (must be another topic)", read_only=True),
-    ParameterSpec("phi_min", _DEFAULT_LIMITS.phi_min, "lower limit of the hinge opening phi, rad",
-                  minimum=0.0, maximum=math.pi),
-    ParameterSpec("phi_max", _DEFAULT_LIMITS.phi_max, "upper limit of the hinge opening phi, rad",
-                  minimum=0.0, maximum=math.pi),
+    ParameterSpec("phi_min", _DEFAULT_LIMITS.phi_min, "lower limit of the hinge opening phi, rad", *PHI_RANGE),
+    ParameterSpec("phi_max", _DEFAULT_LIMITS.phi_max, "upper limit of the hinge opening phi, rad", *PHI_RANGE),
     ParameterSpec("beta_min", _DEFAULT_LIMITS.beta_min, "lower limit of the tilt beta, rad",
                   minimum=-math.pi, maximum=math.pi),
     ParameterSpec("beta_max", _DEFAULT_LIMITS.beta_max, "upper limit of the tilt beta, rad",
@@ -172,7 +170,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("initial_beta", 0.0, "sim: initial tilt, rad (placement 'flat': ignored)",
                   minimum=-math.pi, maximum=math.pi, read_only=True),
     ParameterSpec("initial_flat_position", 0.1, "sim, placement 'flat': palm coordinate of the CG, m",
-                  minimum=0.0, maximum=10.0, read_only=True),
+                  minimum=MIN_LENGTH, maximum=10.0, read_only=True),
 )
 
 

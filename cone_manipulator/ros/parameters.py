@@ -8,12 +8,20 @@ with :meth:`ParameterSpec.out_of_range` before it starts them.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
 from cone_manipulator.ros.process import rcl_error_reason
+
+#: Lower ends of the declared ranges of values that must be positive: times (s), rates (Hz), angles (rad), lengths
+#: (m). A range includes its ends, so one from 0 declared 0 valid (``ros2 param describe``, bringup's check of a
+#: params file) though the node refuses it.
+MIN_TIME, MIN_RATE, MIN_ANGLE, MIN_LENGTH = 1e-3, 1e-3, 1e-4, 1e-4
+#: Declared range of the hinge limits: the opening must stay inside (0, pi).
+PHI_RANGE = (MIN_ANGLE, math.pi - MIN_ANGLE)
 
 
 @dataclass(frozen=True)

@@ -109,7 +109,8 @@ from cone_manipulator.core.planner import (ACCELERATION_LIMIT_RANGE, MAX_MU, MIN
 from cone_manipulator.core.tracker import ModelTracker
 from cone_manipulator.core.trajectory import JointTrajectory
 from cone_manipulator.ros import process
-from cone_manipulator.ros.parameters import ParameterSpec, resolve_topic
+from cone_manipulator.ros.parameters import (MIN_ANGLE, MIN_RATE, MIN_TIME, PHI_RANGE, ParameterSpec,
+                                            resolve_topic)
 from cone_manipulator.ros.conversions import (MessageError, RequestError, fill_plan_response, limits_from_msg,
                                               nonfinite_fields, object_state_from_msg, object_state_msg,
                                               part_from_msg, plan_request_from_msg, state_to_msg, trajectory_to_msg,
@@ -166,8 +167,8 @@ _DEFAULT_LIMITS = _DEFAULT_SETTINGS.limits
 #: The node's parameters; defaults of the planner settings are the core's.
 PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("parts_library", "", "parts library YAML file; empty: the package's config/parts.yaml"),
-    ParameterSpec("phi_min", _DEFAULT_LIMITS.phi_min, "lower limit of the hinge opening phi, rad", 0.0, math.pi),
-    ParameterSpec("phi_max", _DEFAULT_LIMITS.phi_max, "upper limit of the hinge opening phi, rad", 0.0, math.pi),
+    ParameterSpec("phi_min", _DEFAULT_LIMITS.phi_min, "lower limit of the hinge opening phi, rad", *PHI_RANGE),
+    ParameterSpec("phi_max", _DEFAULT_LIMITS.phi_max, "upper limit of the hinge opening phi, rad", *PHI_RANGE),
     ParameterSpec("beta_min", _DEFAULT_LIMITS.beta_min, "lower limit of the tilt beta, rad",
                   -0.5 * math.pi, 0.5 * math.pi),
     ParameterSpec("beta_max", _DEFAULT_LIMITS.beta_max, "upper limit of the tilt beta, rad",
@@ -180,13 +181,13 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("max_acceleration", list(_DEFAULT_SETTINGS.max_acceleration),
                   "acceleration limits [hinge, tilt], rad/s^2", *ACCELERATION_LIMIT_RANGE),
     ParameterSpec("settle_time", _DEFAULT_SETTINGS.settle_time, "hold after each fall while the part settles, s",
-                  0.0, 60.0),
+                  MIN_TIME, 60.0),
     ParameterSpec("clearance", _DEFAULT_SETTINGS.clearance,
-                  "wanted tilt clearance of stable moves from shadow boundaries, rad", 0.0, 1.0),
+                  "wanted tilt clearance of stable moves from shadow boundaries, rad", MIN_ANGLE, 1.0),
     ParameterSpec("min_overshoot", _DEFAULT_SETTINGS.min_overshoot, "smallest overshoot past a boundary, rad",
-                  0.0, 1.0),
+                  MIN_ANGLE, 1.0),
     ParameterSpec("max_overshoot", _DEFAULT_SETTINGS.max_overshoot, "largest overshoot past a boundary, rad",
-                  0.0, 1.0),
+                  MIN_ANGLE, 1.0),
     ParameterSpec("flat_start_tilt", _DEFAULT_SETTINGS.flat_start_tilt,
                   "with a flat start, tilt past flat (rad) at which the palms hold while the part slides to the hinge",
                   MIN_FLAT_START_TILT, 0.5),
@@ -204,11 +205,11 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("default_mu_max", 0.0, "friction bound of requests with mu_max 0", 0.0, MAX_MU),
     ParameterSpec("joint_names", list(JOINT_NAMES), "names of the hinge (phi) and tilt (beta) joints, in that order"),
     ParameterSpec("execution_timeout", 60.0, "longest execution, from sending the trajectory to rest, s",
-                  0.0, 3600.0),
+                  MIN_TIME, 3600.0),
     ParameterSpec("driver_timeout", 2.0, "longest wait for joint states (and the driver's trajectory "
-                  "subscription) before an execution times out, s", 0.0, 60.0),
+                  "subscription) before an execution times out, s", MIN_TIME, 60.0),
     ParameterSpec("graph_cache_size", 16, "planners (transition graphs) kept, least recently used dropped", 1, 10_000),
-    ParameterSpec("estimate_rate", 10.0, "rate of ~/object_state_estimate, Hz", 0.0, 1000.0),
+    ParameterSpec("estimate_rate", 10.0, "rate of ~/object_state_estimate, Hz", MIN_RATE, 1000.0),
     ParameterSpec("driver_trajectory_topic", "cone_driver/joint_trajectory",
                   "where executed trajectories go (the driver's ~/joint_trajectory); relative: in the node's namespace",
                   read_only=True),
