@@ -13,15 +13,10 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from cone_manipulator.core.conventions import Palm, StateId
+from cone_manipulator.core.conventions import EDGE_SELECT_TOLERANCE, Palm, StateId
 from cone_manipulator.core.part import InvalidPartError, Part, load_parts_library, parse_polygon, resolve_part
 from cone_manipulator.core.planner import (MAX_MU, Objective, Plan, Planner, PlannerSettings, PlanningError,
                                            PlanRequest)
-
-
-#: How near an ``n=`` angle must be to an edge's normal, rad: the 4 decimals states are printed with
-#: (``e0/left (n=-1.5708)``) can be typed back.
-NORMAL_TOLERANCE = 1e-4
 
 
 def parse_state(text: str, part: Part) -> StateId:
@@ -37,7 +32,7 @@ def parse_state(text: str, part: Part) -> StateId:
     edge_text = edge_text.strip()
     if edge_text.startswith("n="):
         try:
-            index = part.edge_index(float(edge_text[2:]), NORMAL_TOLERANCE)
+            index = part.edge_index(float(edge_text[2:]), EDGE_SELECT_TOLERANCE)
         except (KeyError, ValueError) as exc:
             raise ValueError(f"state {text!r}: {exc.args[0] if exc.args else exc}") from None
     else:

@@ -253,6 +253,21 @@ def test_bad_request_gets_its_code_and_a_message_and_the_node_serves_on(client, 
     assert_good_plan_is_served(client)
 
 
+def test_states_selected_by_their_normals_as_the_node_prints_them_are_planned(client):
+    """``e1/left (n=-0.3081)``, as the node prints a state, typed back as edge_normal_angle: it was refused (no edge
+    within 1e-6 rad of -0.3081: the edge's normal is -0.308053), while ``plan --from n=-0.3081/left`` took it."""
+    part = PARTS["example"]
+    request = reorient_request()
+    for state, edge in ((request.start, 0), (request.goal, 1)):
+        state.edge_index, state.edge_normal_angle = RestState.EDGE_BY_NORMAL, round(part.edges[edge].normal_angle, 4)
+    response = client.call(request)
+    assert response.success and response.error_code == CODES.OK, response.message
+    final = response.predicted_final_state
+    assert (final.edge_index, final.edge_normal_angle) == (1, part.edges[1].normal_angle)
+    assert (response.steps[0].from_state.edge_index, response.steps[0].from_state.edge_normal_angle) == (
+        0, part.edges[0].normal_angle)
+
+
 def test_invalid_parameters_are_rejected_with_a_reason(client):
     results = client.set_parameters(phi_min=2.7)
     assert not results[0].successful and "phi_min" in results[0].reason

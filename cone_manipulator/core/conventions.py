@@ -27,6 +27,10 @@ GRAVITY = 9.81
 
 #: Tolerance for comparing edge identities (normal angles), rad.
 EDGE_ANGLE_TOLERANCE = 1e-6
+#: How near a normal angle given to select an edge (``n=`` on the command line, ``RestState.edge_normal_angle``
+#: with ``EDGE_BY_NORMAL`` in a request) must be to the edge's, rad: the 4 decimals states are printed with
+#: (``e0/left (n=-1.5708)``) can be typed back. Hull edges' normals are far further apart.
+EDGE_SELECT_TOLERANCE = 1e-4
 
 
 class Palm(enum.IntEnum):

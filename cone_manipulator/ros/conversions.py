@@ -24,8 +24,8 @@ from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 from trajectory_msgs.msg import JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
-from cone_manipulator.core.conventions import (JOINT_NAMES, Palm, StateId, flush_psis, palm_direction, rotation,
-                                                wrap_angle)
+from cone_manipulator.core.conventions import (EDGE_SELECT_TOLERANCE, JOINT_NAMES, Palm, StateId, flush_psis,
+                                                palm_direction, rotation, wrap_angle)
 from cone_manipulator.core.graph import DeviceLimits, Motion, TransitionGraph
 from cone_manipulator.core.part import InvalidPartError, Part, make_part, resolve_part
 from cone_manipulator.core.planner import MAX_MU, Objective, Plan, PlanRequest, PlanStep
@@ -78,7 +78,11 @@ def part_to_msg(part: Part, by_name: bool = True) -> PartGeometry:
 
 
 def state_from_msg(msg: RestState, part: Part, what: str = "state") -> StateId:
-    """The state a ``RestState`` names: by ``edge_index`` (>= 0) or by ``edge_normal_angle`` (index -1)."""
+    """The state a ``RestState`` names: by ``edge_index`` (>= 0) or by ``edge_normal_angle`` (index -1).
+
+    By normal angle, the edge whose normal is within :data:`EDGE_SELECT_TOLERANCE` (the state's normal is then the
+    edge's own).
+    """
     if msg.palm not in (RestState.LEFT, RestState.RIGHT):
         raise MessageError(f"{what}.palm must be LEFT (0) or RIGHT (1), got {msg.palm}")
     palm = Palm(msg.palm)
@@ -90,7 +94,7 @@ def state_from_msg(msg: RestState, part: Part, what: str = "state") -> StateId:
     elif msg.edge_index == RestState.EDGE_BY_NORMAL:
         require_finite(**{f"{what}.edge_normal_angle": msg.edge_normal_angle})
         try:
-            edge = part.edges[part.edge_index(msg.edge_normal_angle)]
+            edge = part.edges[part.edge_index(msg.edge_normal_angle, EDGE_SELECT_TOLERANCE)]
         except KeyError as exc:
             raise MessageError(f"{what}: {exc.args[0]}") from None
     else:

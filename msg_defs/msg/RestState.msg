@@ -10,7 +10,8 @@ uint8 RIGHT=1
 # (counter-clockwise from the vertex with the lowest x, then y).
 # In requests: edge_index >= 0 selects the edge by index (edge_normal_angle
 # is then ignored); edge_index = -1 (EDGE_BY_NORMAL) selects it by
-# edge_normal_angle. In answers both are filled in.
+# edge_normal_angle, the edge whose normal is within 1e-4 rad of it (as the
+# nodes print states: e1/left (n=-0.3081)). In answers both are filled in.
 int32 EDGE_BY_NORMAL=-1
 int32 edge_index
 
