@@ -58,6 +58,8 @@ cone_driver:
     backend: sim
     joint_names: [hinge, tilt]
     # Setpoint streaming rate, Hz; rate of joint_states and ~/object_state; of ~/markers (0: none).
+    # sim: a whole number of 600 Hz physics steps a control period and of periods between
+    # publications, the nearest (warned at start when a rate comes out otherwise).
     control_rate: 100.0
     publish_rate: 50.0
     marker_rate: 10.0

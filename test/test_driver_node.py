@@ -470,6 +470,19 @@ def test_use_sim_time_publishes_clock_faster_than_real_time(ros_process, client)
     assert all(m.header.stamp.sec < 1000 for m in during())  # sim time starts at 0; wall time is ~1.8e9 s
 
 
+def test_rates_the_sim_cannot_run_as_given_are_warned_with_the_rates_it_runs(ros_process, client):
+    """A control period is a whole number of physics steps and publications come every n-th period: 250 Hz ran at
+    300 Hz and a publish_rate of 40 Hz at 37.5 Hz with nothing said but the diagnostics' effective rates."""
+    driver = start_driver(ros_process, "control_rate:=250.0", "publish_rate:=40.0")
+    client.wait_ready(driver)
+    client.wait_diagnostic("control_rate_effective", "300", driver)
+    assert (client.diagnostics()["publish_rate_effective"], client.diagnostics()["marker_rate_effective"]) == (
+        "37.5", "10")
+    assert "control_rate 250 Hz runs at 300 Hz; publish_rate 40 Hz runs at 37.5 Hz: the nearest whole number of " \
+           "600 Hz physics steps a control period" in process_output(driver), process_output(driver)
+    assert "marker_rate" not in process_output(driver)
+
+
 def test_without_a_params_file_the_driver_accepts_the_limits_the_planner_plans_within(ros_process, client):
     """Both nodes run bare (``ros2 run`` without parameters): the driver's limits are the planner's defaults (its
     default phi_max was 2.6 against the planner's pi - 0.2: 16 of the example part's plans were rejected)."""

@@ -32,7 +32,9 @@ Interface (names relative to the node's namespace, node name ``cone_driver``):
   ``real_time_factor`` may change at run time, the others are read-only.
 
 Stepping (sim backend): one dedicated thread owns the rig and runs control
-periods of ``k = round(physics_rate / control_rate)`` physics steps. At the
+periods of ``k = round(physics_rate / control_rate)`` physics steps, and
+publishes every n-th period, the nearest to ``publish_rate`` and ``marker_rate``
+(rates that come out otherwise are warned at start; ``/diagnostics`` has them). At the
 start of each period it applies what the ROS callbacks queued (new
 trajectories, resets), then streams one setpoint: the trajectory's position
 at the period's end, reached by a straight joint move over the period
@@ -133,12 +135,14 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   read_only=True),
     ParameterSpec("joint_names", list(JOINT_NAMES), "names of the hinge (phi) and tilt (beta) joints, in that order",
                   read_only=True),
-    ParameterSpec("control_rate", 100.0, "setpoint streaming rate, Hz (sim: at most the physics rate, 600 Hz)",
+    ParameterSpec("control_rate", 100.0, "setpoint streaming rate, Hz (sim: at most the physics rate, 600 Hz; the "
+                  "nearest whole number of physics steps a period, warned at start when that differs)",
                   minimum=1.0, maximum=1000.0, read_only=True),
-    ParameterSpec("publish_rate", 50.0, "rate of joint_states and ~/object_state (sim), Hz; at most control_rate",
+    ParameterSpec("publish_rate", 50.0, "rate of joint_states and ~/object_state (sim), Hz; at most control_rate "
+                  "(sim: every n-th control period, the nearest; warned at start when that differs)",
                   minimum=0.1, maximum=1000.0, read_only=True),
-    ParameterSpec("marker_rate", 10.0, "rate of ~/markers, Hz; 0: no markers", minimum=0.0, maximum=1000.0,
-                  read_only=True),
+    ParameterSpec("marker_rate", 10.0, "rate of ~/markers, Hz; 0: no markers (sim: rounded as publish_rate)",
+                  minimum=0.0, maximum=1000.0, read_only=True),
     ParameterSpec("parts_library", "", "parts library YAML file; empty: the package's config/parts.yaml",
                   read_only=True),
     ParameterSpec("part", "example", "sim: library name of the part at start-up (~/reset changes it)", read_only=True),
@@ -496,6 +500,15 @@ class SimBackend:
                 Clock, "/clock", QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
         self._object_publisher = node.create_publisher(ObjectState, "~/object_state", 10)
 
+    def effective_rates(self) -> dict[str, float]:
+        """The rates the loop runs, Hz, by parameter (marker_rate 0: no markers).
+
+        Whole numbers of physics steps a control period and of control periods between publications, the nearest
+        to the parameters.
+        """
+        return {"control_rate": 1.0 / self.period, "publish_rate": 1.0 / (self.period * self.publish_every),
+                "marker_rate": 1.0 / (self.period * self.markers_every) if self.markers_every else 0.0}
+
     # -- from the ROS callbacks; the physics thread runs the queued commands in order
 
     def current_joints(self) -> tuple[float, float]:
@@ -627,10 +640,12 @@ class SimBackend:
         elapsed = max(wall - last_wall, 1e-9)
         rate = (periods - last_periods) / elapsed
         rig = self.rig
+        effective = self.effective_rates()
         values = [
-            ("control_rate_effective", f"{1.0 / self.period:g}"),
+            ("control_rate_effective", f"{effective['control_rate']:g}"),
             ("control_rate_measured", f"{rate:.1f}"),
-            ("publish_rate_effective", f"{1.0 / (self.period * self.publish_every):g}"),
+            ("publish_rate_effective", f"{effective['publish_rate']:g}"),
+            ("marker_rate_effective", f"{effective['marker_rate']:g}"),
             ("physics_rate", f"{1.0 / self.dt:g}"),
             ("real_time_factor_measured", f"{(steps - last_steps) * self.dt / elapsed:.2f}"),
             ("clock_source", str(self.lock_step).lower()),
@@ -779,6 +794,12 @@ class ConeDriverNode(Node):
                 self.get_logger().warn("real_time_factor applies only with use_sim_time; running in real time")
             self.get_logger().info(f"sim backend: part {rig.part.name!r}{note}, "
                                    f"{'lock step with /clock' if self.backend.lock_step else 'real time'}")
+            rounded = [f"{name} {getattr(self, name):g} Hz runs at {rate:g} Hz"
+                       for name, rate in self.backend.effective_rates().items()
+                       if abs(rate - getattr(self, name)) > 1e-9 * getattr(self, name)]
+            if rounded:
+                self.get_logger().warn(f"{'; '.join(rounded)}: the nearest whole number of {1.0 / rig.dt:g} Hz "
+                                       "physics steps a control period, and of control periods between publications")
         else:
             self.backend = ControllerBackend(self)
             self.get_logger().info(f"ros2_control backend: trajectories to {self.backend.trajectory_topic}, "
