@@ -28,7 +28,7 @@ from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 
 from cone_manipulator.core.params_file import load_document, node_parameters
 from cone_manipulator.core import mechanics
-from cone_manipulator.core.conventions import Palm
+from cone_manipulator.core.conventions import Palm, flat_palm_beta
 from cone_manipulator.core.graph import build_transition_graph
 from cone_manipulator.core.part import load_parts_library
 from cone_manipulator.core.planner import Planner, PlannerSettings, PlanRequest
@@ -266,6 +266,20 @@ def test_states_selected_by_their_normals_as_the_node_prints_them_are_planned(cl
     assert (final.edge_index, final.edge_normal_angle) == (1, part.edges[1].normal_angle)
     assert (response.steps[0].from_state.edge_index, response.steps[0].from_state.edge_normal_angle) == (
         0, part.edges[0].normal_angle)
+
+
+def test_a_flat_start_lies_on_the_start_states_palm_with_its_edge(client):
+    """Reorient.srv said ``start`` is ignored with start_flat; it names the edge on the flat palm and the palm."""
+    part = PARTS["example"]
+    for edge, palm in ((0, RestState.LEFT), (2, RestState.RIGHT)):
+        request = reorient_request(start=edge, goal=1)
+        request.start.palm, request.start_flat = palm, True
+        response = client.call(request)
+        assert response.success, response.message
+        phi, beta = response.trajectory.points[0].positions
+        assert beta == pytest.approx(float(flat_palm_beta(phi, Palm(palm))))
+        first = response.steps[0].from_state
+        assert (first.edge_index, first.palm, first.edge_normal_angle) == (edge, palm, part.edges[edge].normal_angle)
 
 
 def test_invalid_parameters_are_rejected_with_a_reason(client):
@@ -556,6 +570,7 @@ def test_end_to_end_cancel_holds_the_palms_with_the_sim_driver(client, driver, p
     client.wait(handle.cancel_goal_async(), "cancel answer")
     result = client.wait(handle.get_result_async(), "action result").result
     assert (result.success, result.error_code) == (False, ReorientPart.Result.CANCELED), result.message
+    assert result.executed      # the trajectory was sent (Reorient.srv: executed)
     time.sleep(0.5)
     held = np.array(client.joint_states[-1].position)
     time.sleep(0.5)

@@ -12,7 +12,8 @@ uint8 SOURCE_SENSOR=2
 # One of the SOURCE_* constants.
 uint8 source
 
-# Position of the part's centre of gravity in the world frame, metres.
+# Position of the part's centre of gravity in the world frame (origin at the
+# hinge), metres.
 float64 x
 float64 y
 
@@ -28,7 +29,10 @@ bool right_palm_contact
 # True when the part is at rest (not moving).
 bool at_rest
 
-# True when rest_state holds the rest state the part is in.
+# True when rest_state holds the rest state the part is in. The model
+# (SOURCE_MODEL) reports the state it tracks also while the palms move (then
+# at_rest is false); the simulation (SOURCE_SIMULATION) reports one only while
+# the part is at rest.
 bool has_rest_state
 
 # The rest state the part is in; valid only when has_rest_state is true.

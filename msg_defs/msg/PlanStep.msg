@@ -26,7 +26,8 @@ uint8 motion
 ConeConfiguration configuration
 
 # Energy margin of the fall, metres of centre-of-gravity height (positive:
-# the part cannot roll past the target state even without dissipation).
+# the part cannot roll past the target state even without dissipation);
+# 0 for a STABLE_MOVE (no fall).
 float64 energy_margin
 
 # Time from the start of the trajectory at which the step begins, s.
