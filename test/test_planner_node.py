@@ -370,6 +370,12 @@ def test_get_transition_graph_refuses_bad_limits_and_parts(client):
     request.part.name = "no_such_part"
     response = client.get_graph(request)
     assert response.error_code == codes.INVALID_PART and "unknown part" in response.message
+    # Limits left as constructed (use_defaults is false by default): say how to get the configured ones.
+    request = GetTransitionGraph.Request()
+    request.part.name = "example"
+    response = client.get_graph(request)
+    assert response.error_code == codes.OUT_OF_LIMITS and "set limits.use_defaults" in response.message, \
+        response.message
 
 
 # ---------------------------------------------------------------- the estimate, execution without a driver

@@ -517,7 +517,9 @@ def limits_from_msg(msg: DeviceLimitsMsg, defaults: DeviceLimits) -> DeviceLimit
     try:
         return DeviceLimits(**values, forbid_hinge_crossing=bool(msg.forbid_hinge_crossing))
     except ValueError as exc:
-        raise MessageError(str(exc)) from None
+        unset = not any(values.values())     # a DeviceLimits left as constructed: use_defaults is false
+        hint = " (limits left unset: set limits.use_defaults for the configured ones)" if unset else ""
+        raise MessageError(f"{exc}{hint}") from None
 
 
 def _or_nan(value: float | None) -> float:

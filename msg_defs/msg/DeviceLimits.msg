@@ -2,6 +2,7 @@
 # Interface version 1. SI units, radians.
 
 # True: ignore the other fields and use the device's configured limits.
+# False by default: limits left unset (all 0) are refused (OUT_OF_LIMITS).
 bool use_defaults
 
 # Range of the hinge opening phi (joint "hinge"), rad.
