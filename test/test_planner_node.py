@@ -9,6 +9,8 @@ file (``END TO END``) also start the real ``cone_driver`` (sim backend).
 
 import math
 import os
+import subprocess
+import sys
 import threading
 import time
 from dataclasses import replace
@@ -40,7 +42,7 @@ from cone_manipulator.ros.planner_node import CachedPlanner
 from cone_manipulator_msgs.action import ReorientPart
 from cone_manipulator_msgs.msg import ObjectState, PlanStep, RestState
 from cone_manipulator_msgs.srv import GetTransitionGraph, Reorient
-from conftest import REPO_ROOT, process_output, start_ros_process, stop_process
+from conftest import REPO_ROOT, ROS_ENV, process_output, start_ros_process, stop_process
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(90)]
 
@@ -618,6 +620,11 @@ def test_planner_and_driver_in_a_namespace_find_each_other(client, ros_process):
         client.node.destroy_client(reorient)
     assert response.success and response.error_code == CODES.OK, response.message
     assert response.executed and response.observed_final_state.source == ObjectState.SOURCE_SIMULATION
+    # The command-line client reaches them with --namespace (it called /cone_planner/reorient only).
+    command = subprocess.run([sys.executable, "-m", "cone_manipulator.cli", "reorient", "--namespace", namespace,
+                              "--part", "example", "--from", "0/left", "--to", "1/left", "--timeout", "20"],
+                             env=ROS_ENV, capture_output=True, text=True, timeout=60.0)
+    assert command.returncode == 0 and "ok: plan:" in command.stdout, command.stdout + command.stderr
 
 
 # ---------------------------------------------------------------- the model estimate when joint states are dropped

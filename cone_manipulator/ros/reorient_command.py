@@ -12,7 +12,8 @@ the command line; 3 when the service does not appear within ``--timeout``
 seconds or the node goes away before it answers; 130 when interrupted (Ctrl-C).
 
 It uses the ROS environment as it is: run it with the same ``ROS_DOMAIN_ID``
-(and ``ROS_AUTOMATIC_DISCOVERY_RANGE``) as the nodes.
+(and ``ROS_AUTOMATIC_DISCOVERY_RANGE``) as the nodes, and with ``--namespace``
+the nodes' namespace when they run in one (``NS/cone_planner/reorient``).
 """
 
 from __future__ import annotations
@@ -37,8 +38,8 @@ from cone_manipulator.plan_command import (add_part_arguments, add_state_argumen
 from cone_manipulator.ros.conversions import object_state_from_msg, part_to_msg, plan_from_response, \
     plan_request_to_msg
 
-#: The planner's service.
-SERVICE = "/cone_planner/reorient"
+#: The planner's service, relative: in the namespace ``--namespace`` gives (the root namespace by default).
+SERVICE = "cone_planner/reorient"
 #: Exit statuses.
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_UNAVAILABLE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 #: Queue depth of a ``~/reorient`` client's answers. Every client of a DDS service receives every client's answers
@@ -58,6 +59,9 @@ def _parser() -> argparse.ArgumentParser:
                                 "be flat now)")
     parser.add_argument("--execute", action="store_true",
                         help="run the plan on the device (or simulator) and report the observed final state")
+    parser.add_argument("--namespace", default="/", metavar="NS",
+                        help="the nodes' namespace (their --ros-args -r __ns:=NS), default the root: the service "
+                             "is NS/cone_planner/reorient")
     parser.add_argument("--goal-theta", type=float, help="exact world orientation at the goal, rad")
     parser.add_argument("--objective", default=None, choices=[o.name.lower() for o in Objective],
                         help="what the plan optimises (default: the node's default_objective)")
@@ -104,14 +108,15 @@ def describe_observed(observed) -> str:
 
 
 def call_reorient(node, msg, timeout: float, execute: bool):
-    """Call ``SERVICE`` from ``node`` (spun here); the response, or a string saying why there is none."""
+    """Call ``SERVICE`` (in the node's namespace) from ``node`` (spun here); the response, or why there is none."""
     # A DDS service's answers reach every client of it: a deep queue, so that other clients' answers arriving
     # at the same time do not push this one's out.
     client = node.create_client(Reorient, SERVICE, qos_profile=QoSProfile(depth=RESPONSE_QUEUE_DEPTH))
+    service = node.resolve_service_name(SERVICE)
     try:
         if not client.wait_for_service(timeout_sec=timeout):
-            return (f"the service {SERVICE} is not available after {timeout:g} s: is the planner running "
-                    f"(cone-manipulator bringup) with the same ROS_DOMAIN_ID?")
+            return (f"the service {service} is not available after {timeout:g} s: is the planner running "
+                    f"(cone-manipulator bringup) with the same ROS_DOMAIN_ID (and namespace)?")
         future = client.call_async(msg)
         deadline = time.monotonic() + timeout
         next_check = time.monotonic() + ALIVE_PERIOD
@@ -119,11 +124,11 @@ def call_reorient(node, msg, timeout: float, execute: bool):
             rclpy.spin_once(node, timeout_sec=0.05)
             now = time.monotonic()
             if not execute and now > deadline:
-                return f"no answer from {SERVICE} within {timeout:g} s"
+                return f"no answer from {service} within {timeout:g} s"
             if now > next_check:   # executing, the node's own execution_timeout bounds the wait
                 next_check = now + ALIVE_PERIOD
                 if not client.service_is_ready():
-                    return f"the service {SERVICE} went away before answering (did the planner stop?)"
+                    return f"the service {service} went away before answering (did the planner stop?)"
         return future.result()
     finally:
         node.destroy_client(client)
@@ -165,14 +170,15 @@ def cli_main(argv: Sequence[str]) -> int:
 
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     try:
-        node = rclpy.create_node(f"cone_manipulator_reorient_{os.getpid()}", start_parameter_services=False)
+        node = rclpy.create_node(f"cone_manipulator_reorient_{os.getpid()}", namespace=args.namespace,
+                                 start_parameter_services=False)
         try:
             answer = call_reorient(node, msg, args.timeout, args.execute)
         finally:
             node.destroy_node()
     except KeyboardInterrupt:
-        print(f"{prog}: interrupted" + (" (an execution goes on in the planner; the action "
-                                        "/cone_planner/reorient_part can be canceled)" if args.execute else ""),
+        print(f"{prog}: interrupted" + (" (an execution goes on in the planner; its action "
+                                        "cone_planner/reorient_part can be canceled)" if args.execute else ""),
               file=sys.stderr)
         return EXIT_INTERRUPTED
     finally:
