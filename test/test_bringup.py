@@ -137,6 +137,14 @@ def test_reorient_without_a_planner_says_the_service_is_not_available(ros_env):
     assert "/cone_planner/reorient is not available after 1 s" in result.stderr
 
 
+def test_reorient_refuses_a_bad_namespace_before_calling(ros_env):
+    result = subprocess.run([sys.executable, "-m", "cone_manipulator.cli", "reorient", "--namespace", "a b",
+                             "--part", "example", "--from", "0/left", "--to", "1/left", "--timeout", "1"],
+                            capture_output=True, text=True, timeout=60, env=ros_env)
+    assert result.returncode == 2, result.stderr
+    assert "--namespace: Invalid namespace" in result.stderr and "Traceback" not in result.stderr
+
+
 PLANNER_SECTION = "cone_planner:\n  ros__parameters:\n    settle_time: 0.8\n"
 DRIVER_SECTION = "cone_driver:\n  ros__parameters:\n    friction: 0.19\n"
 

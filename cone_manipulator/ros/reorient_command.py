@@ -28,8 +28,10 @@ from typing import Any, Sequence
 import rclpy
 from cone_manipulator_msgs.msg import ObjectState
 from cone_manipulator_msgs.srv import Reorient
+from rclpy.exceptions import InvalidNamespaceException
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
+from rclpy.validate_namespace import validate_namespace
 
 from cone_manipulator.core.part import InvalidPartError, Part
 from cone_manipulator.core.planner import Objective, PlanRequest
@@ -160,6 +162,11 @@ def cli_main(argv: Sequence[str]) -> int:
     prog = "cone-manipulator reorient"
     if not args.timeout > 0:
         print(f"{prog}: --timeout must be a positive number of seconds, got {args.timeout}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        validate_namespace(args.namespace if args.namespace.startswith("/") else f"/{args.namespace}")
+    except InvalidNamespaceException as exc:
+        print(f"{prog}: --namespace: {exc}", file=sys.stderr)
         return EXIT_USAGE
     try:
         part = part_from_arguments(args)
