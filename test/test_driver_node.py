@@ -619,10 +619,11 @@ def test_diagnostics_warn_when_the_physics_loop_stalls(client):
 
     context = rclpy.Context()
     rclpy.init(context=context)
-    node = ConeDriverNode(f"stall_test_driver_{os.getpid()}", context=context)
+    node = ConeDriverNode(f"stall_test_driver_{os.getpid()}", namespace=f"/stall_ns_{os.getpid()}", context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    name = f"{node.get_name()}: driver"
+    # Named by the node's full name: two drivers in two namespaces must not publish one status name.
+    name = f"stall_ns_{os.getpid()}/stall_test_driver_{os.getpid()}: driver"
 
     def status():
         arrays = [a for a in client.received["diagnostics"] if a.status and a.status[0].name == name]

@@ -22,10 +22,10 @@ Interface (names relative to the node's namespace, node name ``cone_driver``):
   ``~/object_state`` (``cone_manipulator_msgs/ObjectState``, sim only: the
   rig's true state, source SIMULATION), ``~/markers``
   (``visualization_msgs/MarkerArray``: the palms and the part, frame ``world``),
-  ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``; WARN after a rejected
-  trajectory, a dropped part, or, sim in real time, a physics loop running under
-  half its control rate) and, with the sim
-  backend and ``use_sim_time``, ``/clock`` (``rosgraph_msgs/Clock``).
+  ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``, status
+  ``<namespace/>cone_driver: driver``; WARN after a rejected trajectory, a
+  dropped part, or, sim in real time, a physics loop running under half its
+  control rate) and, with the sim backend and ``use_sim_time``, ``/clock`` (``rosgraph_msgs/Clock``).
 - serves ``~/reset`` (``cone_manipulator_msgs/ResetSimulation``, sim only).
 - parameters: :data:`PARAMETERS` (see also the ``cone_driver`` section of
   ``config/cone_manipulator.yaml``); the joint limits, ``max_velocity`` and
@@ -943,7 +943,9 @@ class ConeDriverNode(Node):
     def publish_diagnostics(self) -> None:
         """Publish the driver's status on ``/diagnostics``."""
         backend_values, warning = self.backend.diagnostics()
-        status = DiagnosticStatus(name=f"{self.get_name()}: driver", hardware_id=self.backend_name)
+        # The node's full name without the leading slash: drivers in two namespaces publish apart.
+        status = DiagnosticStatus(name=f"{self.get_fully_qualified_name().lstrip('/')}: driver",
+                                  hardware_id=self.backend_name)
         if self._last_trajectory_rejected:
             status.level, status.message = DiagnosticStatus.WARN, f"last trajectory rejected: {self.last_rejection}"
         elif warning:
