@@ -341,7 +341,7 @@ def write_animation(recording: Recording, part: Part, planner: Planner, plan: Pl
 
 def _flat_reset_request(part: Part, state: StateId, phi: float) -> ResetSimulation.Request:
     """Place ``part`` lying on ``state``'s edge on its palm made flat at opening ``phi``."""
-    request = ResetSimulation.Request(flat=True, flat_position=FLAT_POSITION, friction=-1.0)
+    request = ResetSimulation.Request(flat=True, flat_position=FLAT_POSITION)    # friction kept
     request.part = part_to_msg(part)
     request.state = state_to_msg(state)
     request.configuration.phi = float(phi)

@@ -400,7 +400,8 @@ def test_each_end_of_a_declared_range_is_a_value_the_driver_accepts(spec):
 def test_reset_places_the_part_and_refuses_bad_requests(ros_process, client):
     driver = start_driver(ros_process)
     client.wait_ready(driver)
-    request = ResetSimulation.Request(friction=-1.0)
+    client.wait_diagnostic("friction", "0.19", driver)        # the params file's
+    request = ResetSimulation.Request()      # friction not given: kept (a default of 0 made the part frictionless)
     request.part.name = "rectangle_2to1"
     request.state = RestState(edge_index=0, palm=RestState.RIGHT)
     request.configuration.phi, request.configuration.beta = 1.2, 0.05  # at pi/2 the rectangle fills the corner
@@ -412,8 +413,9 @@ def test_reset_places_the_part_and_refuses_bad_requests(ros_process, client):
                            MOVE_TIMEOUT, "the part at rest after the reset", driver)
     assert rest_state_of(rest) == (0, Palm.RIGHT)
     client.wait_diagnostic("part", "rectangle_2to1", driver)
+    assert client.diagnostics()["friction"] == "0.19"
 
-    bad = ResetSimulation.Request(friction=-1.0)
+    bad = ResetSimulation.Request()
     bad.state = RestState(edge_index=7, palm=RestState.LEFT)
     bad.configuration.phi = PHI0
     answer = client.call(ResetSimulation, PREFIX + "/reset", bad, driver)
