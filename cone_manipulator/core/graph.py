@@ -32,7 +32,8 @@ evaluated in the fall call of the event probes, a later event pass searches only
 has not searched before, a pass that added no samples updates no reach. A library part's graph
 takes 5 to 16 vectorised fall calls over 1,400 to 4,300 release points, 5 to 8 rounds of event
 root search per pass (the kink slopes jump at the support switches of kinks in reach: those
-brackets are k-sectioned) and 11 for the squeeze arcs' middles; what remains is the
+brackets are k-sectioned) and 5 or 6 for the squeeze arcs' middles (a smooth search: the secant pair and the
+k-section points every round, the guard shrinking with the secant's convergence); what remains is the
 falls' cost per release point (a large batch evaluates U only in a window of kinks about each
 start, :data:`mechanics.FALL_WINDOW`, and a part with many edges finds those kinks without placing
 all of them, ``mechanics.palm_kinks``; so does :func:`_kinks_in_reach`), the slopes of the kinks in
@@ -468,7 +469,7 @@ SECANT_GUARD = 0.01
 
 
 def _section_roots(func: Callable[[NDArray, NDArray], NDArray], low: NDArray, high: NDArray, f_low: NDArray,
-                   f_high: NDArray, tolerance: float) -> NDArray[np.float64]:
+                   f_high: NDArray, tolerance: float, smooth: bool = False) -> NDArray[np.float64]:
     """Roots of a family of functions, one per bracket [low[k], high[k]] over which it changes sign (vectorised).
 
     ``func(x, index)`` gives the functions of brackets ``index`` at ``x``; ``f_low``,
@@ -482,12 +483,20 @@ def _section_roots(func: Callable[[NDArray, NDArray], NDArray], low: NDArray, hi
     function's at a support switch, or a kink) is k-sectioned from then on
     (:data:`ROOT_SECTIONS` points). Every round is one vectorised evaluation of all
     brackets, so the rounds are what counts.
+
+    ``smooth`` (the functions have no jumps, e.g. a boundary curve's beta): every round
+    evaluates both the secant pair and the k-section points of every bracket, and the guard
+    shrinks with the secant's convergence (the estimate's error is taken as
+    :data:`SECANT_SAFETY` times the last correction scaled by the bracket's shrinking squared):
+    the bracket narrows at least 16-fold a round, and about quadratically once the secant holds.
     """
     a, b = np.array(low, dtype=float), np.array(high, dtype=float)
     fa, fb = np.array(f_low, dtype=float), np.array(f_high, dtype=float)
     sign = np.sign(fa)
     sectioned = np.zeros(a.size, dtype=bool)
     sections = np.arange(1, ROOT_SECTIONS + 1) / (ROOT_SECTIONS + 1)
+    if smooth:
+        return _smooth_roots(func, a, b, fa, fb, sign, sections, tolerance)
     while True:
         live = np.flatnonzero(b - a > tolerance)
         if live.size == 0:
@@ -526,6 +535,44 @@ def _section_roots(func: Callable[[NDArray, NDArray], NDArray], low: NDArray, hi
             b[group] = np.where(found, x[rows, first], b[group])
             fb[group] = np.where(found, value[rows, first], fb[group])
             sectioned[group] |= b[group] - a[group] > width / 8.0
+
+
+#: Safety factor on the estimated error of a secant estimate in :func:`_section_roots` with ``smooth``.
+SECANT_SAFETY = 10.0
+
+
+def _smooth_roots(func: Callable[[NDArray, NDArray], NDArray], a: NDArray, b: NDArray, fa: NDArray, fb: NDArray,
+                  sign: NDArray, sections: NDArray, tolerance: float) -> NDArray[np.float64]:
+    """:func:`_section_roots` of smooth functions (``smooth``): secant pair and k-section points every round."""
+    estimate, estimated_width = np.full(a.size, np.nan), np.full(a.size, np.nan)
+    while True:
+        live = np.flatnonzero(b - a > tolerance)
+        if live.size == 0:
+            return 0.5 * (a + b)
+        low, high = a[live], b[live]
+        width = high - low
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c = low - fa[live] * width / (fb[live] - fa[live])
+        c = np.where(np.isfinite(c), c, low + 0.5 * width)
+        # The last estimate's error is about its distance from this one; this one's smaller by the squared ratio
+        # of the brackets it was made from (the secant's error grows with the bracket's width squared).
+        error = SECANT_SAFETY * np.abs(c - estimate[live]) * (width / estimated_width[live]) ** 2
+        guard = np.maximum(0.25 * tolerance, np.fmin(SECANT_GUARD * width, error))
+        estimate[live], estimated_width[live] = c, width
+        c = np.clip(c, low + guard, high - guard)
+        x = np.sort(np.concatenate([np.stack([c - guard, c + guard], 1), low[:, None] + width[:, None] * sections],
+                                   axis=1), axis=1)
+        value = func(x.ravel(), np.repeat(live, x.shape[1])).reshape(x.shape)
+        change = np.sign(value) != sign[live, None]
+        first = np.argmax(change, axis=1)
+        rows = np.arange(live.size)
+        found = change[rows, first]
+        before = np.maximum(first - 1, 0)
+        moves = ~found | (first > 0)
+        a[live] = np.where(found, np.where(first > 0, x[rows, before], low), x[:, -1])
+        fa[live] = np.where(moves, np.where(found, value[rows, before], value[:, -1]), fa[live])
+        b[live] = np.where(found, x[rows, first], high)
+        fb[live] = np.where(found, value[rows, first], fb[live])
 
 
 def _monotone_pieces(curves: list[BoundaryCurve]) -> list[list[tuple[float, float, bool]]]:
@@ -1470,7 +1517,7 @@ def _path_arcs(boundary: list[BoundaryPath], limits: DeviceLimits, overshoot: fl
         on, level = run_path[squeeze], 0.5 * (other[squeeze, 0] + other[squeeze, 1])
         f_start, f_end = ends[0][1][squeeze] - level, ends[1][1][squeeze] - level
         u_middle[squeeze] = _section_roots(lambda x, k: paths.curves.betas(on[k], x) - level[k], u_start[squeeze],
-                                           u_end[squeeze], f_start, f_end, ROOT_TOLERANCE)
+                                           u_end[squeeze], f_start, f_end, ROOT_TOLERANCE, smooth=True)
     middle_phi, middle_beta = paths.boundary_points(run_path, u_middle)
     moved = np.where(tilt, middle_beta, middle_phi)
     release_phi, release_beta = paths.past(run_path, middle_phi, middle_beta)
