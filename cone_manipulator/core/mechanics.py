@@ -525,16 +525,20 @@ def cg_position(part: Part, phi: ArrayLike, psi: ArrayLike) -> NDArray[np.float6
     Solves ``n_P . t = d_P = max_i (-n_P) . R(psi) v_i`` for both palms (d_P: the CG's distance
     from palm line P); vectorised (broadcast) over phi and psi.
     """
-    v = _geometry(part).vertices
+    geo = _geometry(part)
+    v = geo.vertices
     angle_left, angle_right = _touching_normal_angles(phi, psi)
-    left, right = support_vertices(part, phi, psi)
+    left, right = geo.support_offsets(angle_left - geo.alpha0), geo.support_offsets(angle_right - geo.alpha0)
     d_left = v[left, 0] * np.cos(angle_left) + v[left, 1] * np.sin(angle_left)
     d_right = v[right, 0] * np.cos(angle_right) + v[right, 1] * np.sin(angle_right)
-    n_left, n_right = palm_normal(phi, Palm.LEFT), palm_normal(phi, Palm.RIGHT)
-    det = n_left[..., 0] * n_right[..., 1] - n_left[..., 1] * n_right[..., 0]
+    # The palms' inward normals (palm_normal): n_L = (cos(phi/2), sin(phi/2)), n_R = (-cos(phi/2), sin(phi/2)).
+    half = 0.5 * np.asarray(phi, dtype=float)
+    cos_half, sin_half = np.cos(half), np.sin(half)
+    minus_cos = -cos_half
+    det = cos_half * sin_half - sin_half * minus_cos
     # Cramer's rule for the 2x2 system.
-    return np.stack([(d_left * n_right[..., 1] - d_right * n_left[..., 1]) / det,
-                     (d_right * n_left[..., 0] - d_left * n_right[..., 0]) / det], -1)
+    return np.stack([(d_left * sin_half - d_right * sin_half) / det,
+                     (d_right * cos_half - d_left * minus_cos) / det], -1)
 
 
 def potential_energy(part: Part, phi: ArrayLike, beta: ArrayLike, psi: ArrayLike) -> NDArray[np.float64]:
@@ -825,10 +829,13 @@ def _unsupported(part: Part, phi: NDArray, psi: NDArray, palm_length: float) -> 
     x = t[:, 0, None] + cos_psi * vx - sin_psi * vy
     y = t[:, 1, None] + sin_psi * vx + cos_psi * vy
     tol = TOUCH_TOLERANCE * geo.radius
-    for palm in (Palm.LEFT, Palm.RIGHT):
-        normal, direction = palm_normal(phi, palm), palm_direction(phi, palm)
-        touching = x * normal[:, 0, None] + y * normal[:, 1, None] <= tol
-        s = x * direction[:, 0, None] + y * direction[:, 1, None]
+    # The palms' inward normals and directions (palm_normal, palm_direction): n_L = (c, s), n_R = (-c, s),
+    # d_L = (-s, c), d_R = (s, c) with c, s = cos(phi/2), sin(phi/2).
+    half = 0.5 * phi
+    cos_half, sin_half = np.cos(half)[:, None], np.sin(half)[:, None]
+    for normal_x, direction_x in ((cos_half, -sin_half), (-cos_half, sin_half)):
+        touching = x * normal_x + y * sin_half <= tol
+        s = x * direction_x + y * cos_half
         beyond[rows] |= np.any(touching & (s > palm_length), axis=1)
     return beyond
 
