@@ -79,7 +79,7 @@ from . import mechanics
 from .conventions import Palm, StateId, catch_limit, flush_psi, flush_psis
 from .part import Part
 from .regions import (BETA_DOMAIN, CURVE_KIND_CODES, PHI_DOMAIN, ROOT_TOLERANCE, BoundaryCurve, BoundaryKind,
-                      PhiBoundary, Shadow, Side, compute_shadows_in_boxes, concatenated_grids, curve_betas,
+                      CurveTable, PhiBoundary, Shadow, Side, compute_shadows_in_boxes, concatenated_grids,
                       solve_brackets, states_palm_limit_openings, support_switch_openings)
 
 #: How far past a boundary (rad of the moving joint) an arc is evaluated. Small enough that
@@ -614,7 +614,10 @@ def _monotone_pieces(curves: list[BoundaryCurve]) -> list[list[tuple[float, floa
 
 
 class _Curves:
-    """Boundary curves as arrays, evaluated together (None stands for a vertical boundary: not evaluated)."""
+    """Boundary curves as arrays, evaluated together from their constants (:class:`regions.CurveTable`, made once).
+
+    None stands for a vertical boundary (not evaluated).
+    """
 
     def __init__(self, curves: list[BoundaryCurve | None]) -> None:
         known = next(c for c in curves if c is not None) if any(c is not None for c in curves) else None
@@ -626,11 +629,12 @@ class _Curves:
         self.span = np.array([(0.0, math.pi) if c is None else c.span for c in curves]).reshape(-1, 2)
         self.level = np.array([0.0 if c is None else c.level for c in curves])
         self.other_vertex = np.array([0 if c is None else c.other_vertex for c in curves], dtype=np.intp)
+        self.table = CurveTable.of(self.part, self.state, self.kind, self.upper, self.span[:, 0], self.span[:, 1],
+                                   self.other_vertex, self.level) if known is not None else None
 
     def betas(self, index: NDArray, phi: NDArray) -> NDArray:
         """Curves ``index``'s beta at ``phi`` (elementwise; see :meth:`BoundaryCurve.beta`)."""
-        return curve_betas(self.part, self.state[index], self.kind[index], self.upper[index], phi,
-                           self.span[index, 0], self.span[index, 1], self.other_vertex[index], self.level[index])
+        return self.table.select(index).betas(phi)
 
 
 #: Runs of one outcome narrower than this (rad of the path parameter) are slivers at a

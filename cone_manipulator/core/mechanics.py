@@ -566,23 +566,46 @@ def flush_slopes(part: Part, edge_index: int, palm: Palm | str,
     return _flush(geo, cand, np.asarray(phi, dtype=float)).slopes
 
 
-def flush_slope_levels(part: Part, index: ArrayLike, phi: ArrayLike, right: ArrayLike,
-                       other_vertex: ArrayLike) -> NDArray[np.float64]:
-    """``atan(-b/a)`` of the left (or, where ``right``, the right) flush slope of :func:`state_slopes` at phi.
+class SlopeLevelTable(NamedTuple):
+    """The phi-independent constants of :func:`slope_levels` for some (state, side, other contact), as arrays.
 
-    The beta at which that slope vanishes: a bound of condition 2 (regions.slope_bounds), for
-    states ``index`` (indices into :func:`all_states`). The other palm's contact is given, hull
-    vertex ``other_vertex`` (constant over a smooth span of phi, where it is what
-    :func:`flush_slopes` finds), instead of being searched for. Vectorised (broadcast) over
-    index, phi, right and other_vertex.
+    ``x`` is the flush edge's vertex that stays in contact on that side, ``x_other`` and
+    ``y_other`` the other palm's contact, ``sign`` the palm's sign (as in :func:`flush_slopes`).
+    """
+
+    x: NDArray
+    x_other: NDArray
+    y_other: NDArray
+    sign: NDArray
+
+    def select(self, rows: NDArray) -> "SlopeLevelTable":
+        """The entries ``rows`` (of a one-dimensional table)."""
+        return SlopeLevelTable(*(column[rows] for column in self))
+
+
+def slope_level_table(part: Part, index: ArrayLike, right: ArrayLike, other_vertex: ArrayLike) -> SlopeLevelTable:
+    """The constants of :func:`slope_levels` of states ``index``, left slopes (right ones where ``right``).
+
+    ``index`` indexes :func:`all_states`; the other palm's contact is given, hull vertex
+    ``other_vertex`` (constant over a smooth span of phi, where it is what :func:`flush_slopes`
+    finds), instead of being searched for. Broadcast over the arguments.
     """
     geo = _geometry(part)
     cand = np.asarray(index, dtype=np.intp)
     flat = geo.row_offset[cand] + np.asarray(other_vertex, dtype=np.intp)
+    return SlopeLevelTable(np.where(right, geo.x_first[cand], geo.x_second[cand]), geo.x_flat[flat], geo.y_flat[flat],
+                           geo.sign[cand])
+
+
+def slope_levels(table: SlopeLevelTable, phi: ArrayLike) -> NDArray[np.float64]:
+    """``atan(-b/a)`` of the flush slopes (:func:`state_slopes`) of ``table`` at ``phi`` (broadcast).
+
+    The beta at which that slope vanishes: a bound of condition 2 (regions.slope_bounds). The
+    table (:func:`slope_level_table`) is made once for many evaluations, as a boundary curve's.
+    """
     cos_phi, sin_phi, two_cos, two_sin = _trig(np.asarray(phi, dtype=float))
-    along_other = geo.x_flat[flat] * cos_phi + geo.y_flat[flat] * sin_phi
-    a, b = _one_sided_slope(np.where(right, geo.x_first[cand], geo.x_second[cand]), along_other, geo.sign[cand],
-                            two_cos, two_sin)
+    along_other = table.x_other * cos_phi + table.y_other * sin_phi
+    a, b = _one_sided_slope(table.x, along_other, table.sign, two_cos, two_sin)
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.arctan(-b / a)
 

@@ -42,7 +42,7 @@ import math
 import weakref
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Callable, Mapping
+from typing import Callable, Mapping, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -270,14 +270,45 @@ def curve_betas(part: Part, state_index: ArrayLike, kind: ArrayLike, upper: Arra
     constant ``level[k]`` for a DEVICE_LIMIT curve. A slope curve is where its one-sided
     slope vanishes (see :func:`slope_bounds`).
     """
-    phi = np.asarray(phi, dtype=float)
-    kind = np.asarray(kind)
-    inside = np.clip(phi, np.asarray(span_low) + SPAN_INSET, np.asarray(span_high) - SPAN_INSET)
-    slope_zero = mechanics.flush_slope_levels(part, state_index, inside,
-                                              kind == CURVE_KIND_CODES[BoundaryKind.RIGHT_SLOPE], other_vertex)
-    catch = np.asarray(catch_limit(phi), dtype=float)
-    return np.where(kind == CURVE_KIND_CODES[BoundaryKind.CATCH], np.where(upper, catch, -catch),
-                    np.where(kind == CURVE_KIND_CODES[BoundaryKind.DEVICE_LIMIT], level, slope_zero))
+    return CurveTable.of(part, state_index, kind, upper, span_low, span_high, other_vertex, level).betas(phi)
+
+
+class CurveTable(NamedTuple):
+    """The phi-independent constants of :func:`curve_betas` for many curves, to evaluate them at many phi.
+
+    ``low`` and ``high`` are the span's ends moved SPAN_INSET inside, ``catch`` and ``limit`` mark
+    CATCH and DEVICE_LIMIT curves, ``slopes`` the constants of their slope closed form.
+    """
+
+    low: NDArray
+    high: NDArray
+    catch: NDArray[np.bool_]
+    limit: NDArray[np.bool_]
+    upper: NDArray[np.bool_]
+    level: NDArray
+    slopes: mechanics.SlopeLevelTable
+
+    @classmethod
+    def of(cls, part: Part, state_index: ArrayLike, kind: ArrayLike, upper: ArrayLike, span_low: ArrayLike,
+           span_high: ArrayLike, other_vertex: ArrayLike, level: ArrayLike) -> "CurveTable":
+        """The table of the curves :func:`curve_betas` takes (broadcast over the arguments)."""
+        kind = np.asarray(kind)
+        return cls(np.asarray(span_low) + SPAN_INSET, np.asarray(span_high) - SPAN_INSET,
+                   kind == CURVE_KIND_CODES[BoundaryKind.CATCH], kind == CURVE_KIND_CODES[BoundaryKind.DEVICE_LIMIT],
+                   np.asarray(upper), np.asarray(level),
+                   mechanics.slope_level_table(part, state_index, kind == CURVE_KIND_CODES[BoundaryKind.RIGHT_SLOPE],
+                                               other_vertex))
+
+    def select(self, rows: NDArray) -> "CurveTable":
+        """The curves ``rows`` (of a one-dimensional table)."""
+        return CurveTable(*(column[rows] for column in self[:-1]), self.slopes.select(rows))
+
+    def betas(self, phi: ArrayLike) -> NDArray[np.float64]:
+        """The curves' beta at ``phi`` (broadcast; :func:`curve_betas`)."""
+        phi = np.asarray(phi, dtype=float)
+        slope_zero = mechanics.slope_levels(self.slopes, np.clip(phi, self.low, self.high))
+        catch = np.asarray(catch_limit(phi), dtype=float)
+        return np.where(self.catch, np.where(self.upper, catch, -catch), np.where(self.limit, self.level, slope_zero))
 
 
 # ----------------------------------------------------------------------------------------------
