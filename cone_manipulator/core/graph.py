@@ -493,10 +493,10 @@ def _section_roots(func: Callable[[NDArray, NDArray], NDArray], low: NDArray, hi
     a, b = np.array(low, dtype=float), np.array(high, dtype=float)
     fa, fb = np.array(f_low, dtype=float), np.array(f_high, dtype=float)
     sign = np.sign(fa)
-    sectioned = np.zeros(a.size, dtype=bool)
     sections = np.arange(1, ROOT_SECTIONS + 1) / (ROOT_SECTIONS + 1)
     if smooth:
         return _smooth_roots(func, a, b, fa, fb, sign, sections, tolerance)
+    sectioned = np.zeros(a.size, dtype=bool)
     while True:
         live = np.flatnonzero(b - a > tolerance)
         if live.size == 0:
@@ -620,17 +620,18 @@ class _Curves:
     """
 
     def __init__(self, curves: list[BoundaryCurve | None]) -> None:
-        known = next(c for c in curves if c is not None) if any(c is not None for c in curves) else None
-        self.part = known.part if known is not None else None
-        states = {s: k for k, s in enumerate(mechanics.all_states(self.part))} if known is not None else {}
-        self.state = np.array([0 if c is None else states[c.state] for c in curves], dtype=np.intp)
-        self.kind = np.array([0 if c is None else CURVE_KIND_CODES[c.kind] for c in curves], dtype=np.intp)
-        self.upper = np.array([c is not None and c.side is Side.UPPER for c in curves])
-        self.span = np.array([(0.0, math.pi) if c is None else c.span for c in curves]).reshape(-1, 2)
-        self.level = np.array([0.0 if c is None else c.level for c in curves])
-        self.other_vertex = np.array([0 if c is None else c.other_vertex for c in curves], dtype=np.intp)
-        self.table = CurveTable.of(self.part, self.state, self.kind, self.upper, self.span[:, 0], self.span[:, 1],
-                                   self.other_vertex, self.level) if known is not None else None
+        known = next((c for c in curves if c is not None), None)
+        self.table: CurveTable | None = None
+        if known is None:
+            return
+        states = {s: k for k, s in enumerate(mechanics.all_states(known.part))}
+        span = np.array([(0.0, math.pi) if c is None else c.span for c in curves]).reshape(-1, 2)
+        self.table = CurveTable.of(
+            known.part, np.array([0 if c is None else states[c.state] for c in curves], dtype=np.intp),
+            np.array([0 if c is None else CURVE_KIND_CODES[c.kind] for c in curves], dtype=np.intp),
+            np.array([c is not None and c.side is Side.UPPER for c in curves]), span[:, 0], span[:, 1],
+            np.array([0 if c is None else c.other_vertex for c in curves], dtype=np.intp),
+            np.array([0.0 if c is None else c.level for c in curves]))
 
     def betas(self, index: NDArray, phi: NDArray) -> NDArray:
         """Curves ``index``'s beta at ``phi`` (elementwise; see :meth:`BoundaryCurve.beta`)."""
