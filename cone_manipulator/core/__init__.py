@@ -4,8 +4,8 @@ Modules (all angles in radians, lengths in metres; see ``docs/cone-model.md``):
 
 - :mod:`.conventions`: frames and identities shared by everything: :class:`Palm`,
   :class:`StateId` (an edge, by its outward normal angle, on a palm), ``wrap_angle``,
-  ``palm_direction``/``palm_normal``, ``gravity_weights``, ``catch_limit``/``is_caught``,
-  ``flush_psi``/``flush_psis``/``flush_theta``.
+  ``palm_direction``/``palm_normal`` (both palms' components: ``palm_frames``), ``gravity_weights``,
+  ``catch_limit``/``is_caught``, ``flush_psi``/``flush_psis``/``flush_theta``.
 - :mod:`.part`: :func:`make_part` validates an outline into a :class:`Part` (convex hull in
   canonical counter-clockwise order, CG, hull edges); :func:`load_parts_library`,
   :func:`resolve_part`.

@@ -86,16 +86,27 @@ def rotation(angle: ArrayLike) -> NDArray[np.float64]:
 
 def palm_direction(phi: ArrayLike, palm: Palm) -> NDArray[np.float64]:
     """Unit vector from the hinge along a palm, cone frame."""
-    half = 0.5 * np.asarray(phi, dtype=float)
-    sign = -1.0 if palm is Palm.LEFT else 1.0
-    return np.stack([sign * np.sin(half), np.cos(half)], -1)
+    return np.stack(palm_frames(phi)[palm][0], -1)
 
 
 def palm_normal(phi: ArrayLike, palm: Palm) -> NDArray[np.float64]:
     """Inward unit normal of a palm (pointing into the cone), cone frame."""
+    return np.stack(palm_frames(phi)[palm][1], -1)
+
+
+Components = tuple[NDArray[np.float64], NDArray[np.float64]]
+
+
+def palm_frames(phi: ArrayLike) -> tuple[tuple[Components, Components], tuple[Components, Components]]:
+    """Per palm (indexed by :class:`Palm`): its direction and its inward normal as (x, y) components, arrays over phi.
+
+    :func:`palm_direction` and :func:`palm_normal` of both palms from one sine and cosine of phi/2, unstacked
+    (callers that work on components save numpy's per-call overhead on small arrays).
+    """
     half = 0.5 * np.asarray(phi, dtype=float)
-    sign = 1.0 if palm is Palm.LEFT else -1.0
-    return np.stack([sign * np.cos(half), np.sin(half)], -1)
+    sin_half, cos_half = np.sin(half), np.cos(half)
+    return (((-1.0 * sin_half, cos_half), (1.0 * cos_half, sin_half)),
+            ((1.0 * sin_half, cos_half), (-1.0 * cos_half, sin_half)))
 
 
 def world_up_in_cone(beta: ArrayLike) -> NDArray[np.float64]:

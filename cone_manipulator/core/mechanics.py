@@ -619,7 +619,11 @@ def state_placements(part: Part, index: ArrayLike, phi: ArrayLike) -> FlushPlace
     """:func:`flush_placements` of states ``index`` (indices into :func:`all_states`), elementwise over both."""
     geo = _geometry(part)
     cand = np.asarray(index)
-    flush = _flush(geo, cand, np.asarray(phi, dtype=float))
+    return _placement(geo, cand, _flush(geo, cand, np.asarray(phi, dtype=float)))
+
+
+def _placement(geo: _Geometry, cand: ArrayLike, flush: _Flush) -> FlushPlacement:
+    """The :class:`FlushPlacement` of candidates ``cand`` from their flush placement."""
     return FlushPlacement(flush.s_cg, flush.height, flush.s_first, flush.s_second, flush.s_other,
                           (geo.edge[cand] + 1) % geo.count, flush.other_vertex, flush.s_other_below,
                           flush.other_below)
@@ -636,7 +640,20 @@ def flush_sliding_rates(part: Part, state: StateId, phi: ArrayLike) -> tuple[NDA
     placement in the cone frame depends on phi alone.
     """
     phi = np.asarray(phi, dtype=float)
-    flush = _flush(_geometry(part), _resolve(part, state), phi)
+    return _sliding_rates(_flush(_geometry(part), _resolve(part, state), phi), phi)
+
+
+def flush_placements_and_rates(part: Part, state: StateId,
+                               phi: ArrayLike) -> tuple[FlushPlacement, tuple[NDArray, NDArray]]:
+    """:func:`flush_placements` and :func:`flush_sliding_rates` at once (one flush placement computed, not two)."""
+    geo, phi = _geometry(part), np.asarray(phi, dtype=float)
+    cand = _resolve(part, state)
+    flush = _flush(geo, cand, phi)
+    return _placement(geo, cand, flush), _sliding_rates(flush, phi)
+
+
+def _sliding_rates(flush: _Flush, phi: NDArray) -> tuple[NDArray, NDArray]:
+    """:func:`flush_sliding_rates` from the flush placement at ``phi``."""
     edge = -flush.depth_other / np.sin(phi) ** 2
     return edge, edge * np.cos(phi)
 

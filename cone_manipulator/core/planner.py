@@ -56,21 +56,22 @@ Choices, and why:
 from __future__ import annotations
 
 import enum
+import functools
 import heapq
 import itertools
 import math
 import os
 import time
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any, Callable, Mapping, NamedTuple, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Mapping, NamedTuple, Sequence
 
 import networkx as nx
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import mechanics
-from .conventions import (GRAVITY, Palm, StateId, catch_limit, flat_palm_beta, flush_psi, palm_direction, palm_normal,
-                          rotation, world_up_in_cone, wrap_angle)
+from .conventions import (GRAVITY, Palm, StateId, catch_limit, flat_palm_beta, flush_psi, palm_direction, palm_frames,
+                          palm_normal, rotation, world_up_in_cone, wrap_angle)
 from .graph import DeviceLimits, Motion, TransitionArc, TransitionGraph, build_transition_graph
 from .part import Part
 from .regions import Shadow
@@ -404,8 +405,18 @@ def _segment_samples(starts: Sequence[Point], ends: Sequence[Point], step: float
     Each segment has ``max(2, ceil(length / step) + 1)`` evenly spaced samples, its ends
     included (``np.linspace`` of the parameter, computed the same way for all segments at
     once); returned are those after its start (and before its end unless ``with_ends``),
-    concatenated segment after segment, and how many each segment gave.
+    concatenated segment after segment, and how many each segment gave. One segment (the most common
+    call) takes a shorter way to the same values.
     """
+    if len(starts) == 1:
+        count = max(2, int(math.ceil(math.dist(starts[0], ends[0]) / step)) + 1)
+        kept = count - (1 if with_ends else 2)
+        t = np.arange(1, kept + 1) * (1.0 / (count - 1))
+        if with_ends:
+            t[-1] = 1.0
+        t = t[:, None]
+        return ((1.0 - t) * np.asarray(starts[0], dtype=float) + t * np.asarray(ends[0], dtype=float),
+                np.array([kept], dtype=np.intp))
     lengths = [math.dist(p, q) for p, q in zip(starts, ends)]
     counts = np.array([max(2, int(math.ceil(length / step)) + 1) for length in lengths], dtype=np.intp)
     kept = counts - (1 if with_ends else 2)
@@ -593,8 +604,17 @@ def _friction_can_hold(part: Part, phi: NDArray, beta: NDArray, psi: NDArray, mu
 
 
 def _friction_grid(mu: float) -> NDArray[np.float64]:
-    """The friction values checked up to ``mu``: every ``_MU_STEP`` and ``mu`` itself."""
-    return np.unique(np.round(np.append(np.arange(_MU_STEP, mu, _MU_STEP), mu), 9))
+    """The friction values checked up to ``mu``: every ``_MU_STEP`` and ``mu`` itself (read-only, memoised)."""
+    return _friction_grid_of(float(mu).hex())
+
+
+@functools.lru_cache(maxsize=64)
+def _friction_grid_of(mu: str) -> NDArray[np.float64]:
+    """:func:`_friction_grid` of the float ``mu`` given by its hex form (0.0 and -0.0 give different grids)."""
+    value = float.fromhex(mu)
+    grid = np.unique(np.round(np.append(np.arange(_MU_STEP, value, _MU_STEP), value), 9))
+    grid.setflags(write=False)
+    return grid
 
 
 def _squeeze_lifts_contact(part: Part, state: StateId, phi: NDArray, beta: NDArray, opening: bool,
@@ -615,21 +635,23 @@ def _squeeze_lifts_contact(part: Part, state: StateId, phi: NDArray, beta: NDArr
     three-by-three systems are solved in closed form (:func:`_balance_weights`).
     """
     phi, beta = np.broadcast_arrays(np.asarray(phi, dtype=float), np.asarray(beta, dtype=float))
-    placement = mechanics.flush_placements(part, state, phi)
-    rates = mechanics.flush_sliding_rates(part, state, phi)
-    along = [palm_direction(phi, state.palm), palm_direction(phi, state.palm.other)]
-    normal = [palm_normal(phi, state.palm), palm_normal(phi, state.palm.other)]
-    cg = placement.s_cg[..., None] * along[0] + placement.height[..., None] * normal[0]
+    placement, rates = mechanics.flush_placements_and_rates(part, state, phi)
+    frames = palm_frames(phi)
+    (along_x, along_y), (normal_x, normal_y) = frames[state.palm]
+    cg_x = placement.s_cg * along_x + placement.height * normal_x
+    cg_y = placement.s_cg * along_y + placement.height * normal_y
+    mu = np.asarray(mu, dtype=float)
+    palm_forces = []          # per palm: its direction and the contact force of a contact on it
+    for ((along_x, along_y), (normal_x, normal_y)), rate in zip((frames[state.palm], frames[state.palm.other]), rates):
+        friction = mu * np.where(np.abs(rate) > 1e-12, np.sign(rate) * (1.0 if opening else -1.0), 0.0)
+        palm_forces.append((along_x, along_y, normal_x - friction * along_x, normal_y - friction * along_y))
     columns = []
-    for s_contact, palm, rate in ((placement.s_first, 0, rates[0]), (placement.s_second, 0, rates[0]),
-                                  (placement.s_other, 1, rates[1])):
-        sliding = np.where(np.abs(rate) > 1e-12, np.sign(rate) * (1.0 if opening else -1.0), 0.0)
-        friction = np.asarray(mu, dtype=float) * sliding
-        force = (normal[palm][..., 0] - friction * along[palm][..., 0],
-                 normal[palm][..., 1] - friction * along[palm][..., 1])
-        lever = s_contact[..., None] * along[palm] - cg
-        torque = (lever[..., 0] * force[1] - lever[..., 1] * force[0]) / part.radius
-        columns.append((*force, torque))
+    # The two vertices of the flush edge slide together: one friction force for both, their levers differ.
+    for s_contact, (along_x, along_y, force_x, force_y) in ((placement.s_first, palm_forces[0]),
+                                                            (placement.s_second, palm_forces[0]),
+                                                            (placement.s_other, palm_forces[1])):
+        torque = ((s_contact * along_x - cg_x) * force_y - (s_contact * along_y - cg_y) * force_x) / part.radius
+        columns.append((force_x, force_y, torque))
     up = world_up_in_cone(beta)
     determinant, forces = _balance_weights(*columns, up[..., 0], up[..., 1])
     return ~(np.abs(determinant) > 1e-12) | (forces[0] < 0.0) | (forces[1] < 0.0) | (forces[2] < 0.0)
@@ -648,11 +670,12 @@ def _balance_weights(a: Wrench, b: Wrench, c: Wrench, up_x: NDArray,
     determinant is 0 (callers mask by the determinant).
     """
     (ax, ay, at), (bx, by, bt), (cx, cy, ct) = a, b, c
-    determinant = ax * (by * ct - bt * cy) + bx * (cy * at - ct * ay) + cx * (ay * bt - at * by)
+    minors = (by * ct - bt * cy, cy * at - ct * ay, ay * bt - at * by)      # each used twice
+    determinant = ax * minors[0] + bx * minors[1] + cx * minors[2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        weights = ((up_x * (by * ct - bt * cy) + up_y * (bt * cx - bx * ct)) / determinant,
-                   (up_x * (cy * at - ct * ay) + up_y * (ct * ax - cx * at)) / determinant,
-                   (up_x * (ay * bt - at * by) + up_y * (at * bx - ax * bt)) / determinant)
+        weights = ((up_x * minors[0] + up_y * (bt * cx - bx * ct)) / determinant,
+                   (up_x * minors[1] + up_y * (ct * ax - cx * at)) / determinant,
+                   (up_x * minors[2] + up_y * (at * bx - ax * bt)) / determinant)
     return determinant, weights
 
 
@@ -828,11 +851,24 @@ class Planner:
         the next segment memoised from any state (a plan from a new start configuration replays
         only its first leg: the legs after it recur).
         """
+        transitions, state = [], request.start
+        for piece, offset in self._replay_pieces(request, waypoints):
+            transitions += [replace(t, index=t.index + offset) for t in piece.transitions]
+            state = piece.final_state
+        return ReplayResult(tuple(transitions), state)
+
+    def _replay_pieces(self, request: PlanRequest,
+                       waypoints: NDArray[np.float64]) -> Iterator[tuple[ReplayResult, int]]:
+        """The memoised replay pieces (:meth:`_replay_path`) of the path's segments in turn, each with its offset.
+
+        The offset is the index of the segment's first sample in the whole path, from which a piece's transitions are
+        indexed; the pieces end where the part is lost.
+        """
         points = [tuple(map(float, w)) for w in waypoints]
         segments = list(zip(points[:-1], points[1:]))
         if not request.flat_start:
             segments.insert(0, (points[0], points[0]))     # a zero-length segment: the first sample alone
-        state, offset, transitions = request.start, 0, []
+        state, offset = request.start, 0
         for k, segment in enumerate(segments):
             if state is None:
                 break
@@ -840,9 +876,8 @@ class Planner:
                 known = (j for j in range(k + 1, len(segments)) if segments[j] in self._replays)
                 self._replay_segments(state, segments[k:next(known, len(segments))])
             piece, count = self._replays[segment][state]
-            transitions += [replace(t, index=t.index + offset) for t in piece.transitions]
+            yield piece, offset
             state, offset = piece.final_state, offset + count
-        return ReplayResult(tuple(transitions), state)
 
     def _replay_segments(self, state: StateId, segments: Sequence[tuple[Point, Point]]) -> None:
         """Replay ``segments`` from ``state`` in one :func:`tracker.replay` and memoise each segment's piece.
@@ -977,10 +1012,11 @@ class Planner:
             wanted = max(wanted, self._friction_start_depth(mu_max) + self.settings.clearance)
         score = np.minimum(width, wanted) - 1e-3 * np.abs(phis - phis[touches].mean())
         best = int(np.argmax(score))
-        others = np.unique(np.flatnonzero(touches)[np.linspace(0, touches.sum() - 1,
-                                                              _FLAT_START_OPENINGS - 1).astype(int)])
-        indices = [best] + ([int(i) for i in others[np.argsort(-score[others])] if i != best]
-                            if phi is None and mu_max > 0 else [])
+        indices = [best]
+        if phi is None and mu_max > 0:
+            others = np.unique(np.flatnonzero(touches)[np.linspace(0, touches.sum() - 1,
+                                                                  _FLAT_START_OPENINGS - 1).astype(int)])
+            indices += [int(i) for i in others[np.argsort(-score[others])] if i != best]
         into = -1.0 if state.palm is Palm.LEFT else 1.0      # the tilt direction from flat into the shadow
         starts = []
         for index in indices:
@@ -1384,10 +1420,12 @@ class Planner:
             holds.append(self.settings.settle_time)
             steps.append(PlanStep(state, crossing.target, crossing.motion, crossing.overshoot, crossing.margin))
             state, point = crossing.target, crossing.overshoot
-        result = self._replay_path(request, np.array(waypoints))
-        predicted = [(t.from_state, t.to_state) for t in result.transitions]
+        predicted, final_state = [], request.start       # the replay's transitions (their indices are not needed)
+        for piece, _ in self._replay_pieces(request, np.array(waypoints)):
+            predicted += [(t.from_state, t.to_state) for t in piece.transitions]
+            final_state = piece.final_state
         planned = [(s.from_state, s.to_state) for s in steps if s.is_transition]
-        if predicted != planned or result.final_state != request.goal:
+        if predicted != planned or final_state != request.goal:
             # The first transition the model does not confirm breaks its leg.
             raise _BrokenLeg(next((i for i, (p, q) in enumerate(zip(predicted, planned)) if p != q),
                                   max(len(planned) - 1, 0)))
@@ -1494,12 +1532,8 @@ class Planner:
 
     def _timed(self, steps: list[PlanStep], trajectory: JointTrajectory) -> list[PlanStep]:
         """Steps with start and end times read off the trajectory."""
-        timed, t = [], 0.0
-        for step in steps:
-            end = _time_at(trajectory, step.configuration, after=t)
-            timed.append(replace(step, start_time=t, end_time=end))
-            t = end
-        return timed
+        ends = _times_at(trajectory, [step.configuration for step in steps])
+        return [replace(step, start_time=start, end_time=end) for step, start, end in zip(steps, [0.0] + ends, ends)]
 
     def _unreachable_reason(self, request: PlanRequest) -> str:
         reachable = nx.descendants(self.graph.graph, request.start) | {request.start}
@@ -1558,15 +1592,26 @@ def _shortest_path(edges: Callable[[int], Sequence[tuple[int, float]]],
     return None
 
 
-def _time_at(trajectory: JointTrajectory, point: Point, after: float) -> float:
-    """First trajectory time >= ``after`` at which the joints are at ``point`` and at rest.
+def _times_at(trajectory: JointTrajectory, points: Sequence[Point]) -> list[float]:
+    """For each of ``points`` in turn: the first trajectory time at which the joints are there, from the previous on.
 
-    Only the points from ``after`` on are looked at (a plan's steps are timed one after the other).
+    From time 0 for the first point; where a point is not reached, the trajectory's duration (a plan's
+    steps are timed one after the other). The distances of all points from all trajectory points are
+    computed at once.
     """
-    first = int(np.searchsorted(trajectory.times, after - 1e-12))
-    distance = np.linalg.norm(trajectory.positions[first:] - np.asarray(point), axis=1)
-    candidates = np.flatnonzero(distance < 1e-9)
-    return float(trajectory.times[first + candidates[0]]) if candidates.size else float(trajectory.duration)
+    times, positions = trajectory.times, trajectory.positions
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    # The Euclidean distance as np.linalg.norm computes it (x * x + y * y), by components: a reduction over an
+    # axis of two is slow.
+    dx, dy = positions[:, 0] - points[:, :1], positions[:, 1] - points[:, 1:]
+    near = np.sqrt(dx * dx + dy * dy) < 1e-9
+    found, after = [], 0.0
+    for row in near:
+        first = int(np.searchsorted(times, after - 1e-12))
+        candidates = np.flatnonzero(row[first:])
+        after = float(times[first + candidates[0]]) if candidates.size else float(trajectory.duration)
+        found.append(after)
+    return found
 
 
 class _BrokenLeg(Exception):
