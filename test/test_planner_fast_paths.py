@@ -149,3 +149,19 @@ def test_step_times_are_those_of_one_search_per_step() -> None:
         assert [s.end_time for s in plan.steps] == expected
         checked += len(expected)
     assert checked >= 6
+
+
+@pytest.mark.parametrize("name", ["example", "pentagon", "l_bracket"])
+def test_shadow_bounds_are_elementwise_so_evaluations_can_be_merged(name: str) -> None:
+    """A shadow's bounds at many points are those at each few alone (stable_path merges two evaluations)."""
+    planner = Planner(LIBRARY[name], PlannerSettings())
+    rng = np.random.default_rng(2)
+    phi, beta = rng.uniform(0.3, 2.8, 200), rng.uniform(-1.3, 1.3, 200)
+    for shadow in planner.graph.shadows.values():
+        together = shadow.clearances(phi, beta)
+        assert together[0].tobytes() == shadow.tilt_clearance(phi, beta).tobytes()
+        assert together[1].tobytes() == shadow.interior_tilt_clearance(phi, beta).tobytes()
+        for k, count in ((1, 16), (3, 200), (64, 200)):
+            alone = [shadow.clearances(phi[i:i + k], beta[i:i + k]) for i in range(0, count, k)]
+            for which in (0, 1):
+                assert np.concatenate([a[which] for a in alone]).tobytes() == together[which][:count].tobytes()

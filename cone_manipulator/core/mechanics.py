@@ -490,7 +490,8 @@ def _resolve(part: Part, state: StateId) -> int:
     if 0 <= state.edge_index < geo.count:
         cand = geo.candidate(state.edge_index, state.palm)
         known = geo.states[cand]
-        if known is state or known.matches(state.edge_normal_angle, state.palm):     # mostly the part's own
+        # Mostly the part's own state, or one equal to it (a request's, read from a message).
+        if known is state or known == state or known.matches(state.edge_normal_angle, state.palm):
             return cand
     return geo.candidate(part.edge_index(state.edge_normal_angle), state.palm)  # KeyError lists the edges
 

@@ -464,8 +464,24 @@ def _points_at_openings(p: Point, ends: Sequence[Point],
     return (1.0 - t) * np.asarray(p, dtype=float) + t * q[segment], segment, column
 
 
+#: Largest joint step between the samples :func:`_segments_inside` tests, rad.
+_INSIDE_STEP = 0.004
+
+
+def _test_points(shadow: Shadow, p: Point, ends: Sequence[Point], step: float) -> tuple[NDArray, NDArray[np.intp]]:
+    """The points :func:`_segments_inside` tests on the segments p-q (q of ``ends``), and the index of each's segment.
+
+    The samples at most ``step`` apart without the segments' ends, then the points at the openings where two
+    boundary curves meet: there the bound has a corner that can reach between two samples.
+    """
+    samples, counts = _segment_samples([p] * len(ends), ends, step, with_ends=False)
+    corners, segment_at, _ = _points_at_openings(p, ends, shadow.curve_openings)
+    return (np.concatenate([samples, corners]),
+            np.concatenate([np.repeat(np.arange(len(ends)), counts), segment_at]))
+
+
 def _segments_inside(shadow: Shadow, p: Point, ends: Sequence[Point], threshold: float,
-                     step: float = 0.004) -> NDArray[np.bool_]:
+                     step: float = _INSIDE_STEP) -> NDArray[np.bool_]:
     """For each q of ``ends``: True when every sample of p-q but its endpoints is inside with clearance.
 
     And when p-q meets none of the shadow's vertical boundaries (:func:`_crosses_vertical_boundary`) and its
@@ -475,12 +491,7 @@ def _segments_inside(shadow: Shadow, p: Point, ends: Sequence[Point], threshold:
     with many samples, first every ``_COARSE_STRIDE``-th one (a segment failing there is out,
     as most are when the search looks far), then the remaining segments' samples.
     """
-    samples, counts = _segment_samples([p] * len(ends), ends, step, with_ends=False)
-    # Where two boundary curves meet the bound has a corner that can reach between two samples: the segments'
-    # points at the corners' openings are samples too.
-    corners, segment_at, _ = _points_at_openings(p, ends, shadow.curve_openings)
-    samples = np.concatenate([samples, corners])
-    segment = np.concatenate([np.repeat(np.arange(len(ends)), counts), segment_at])
+    samples, segment = _test_points(shadow, p, ends, step)
     inside = ~_crosses_vertical_boundary(shadow, p, ends)
     if len(samples) > _COARSE_FIRST:
         coarse = np.arange(0, len(samples), _COARSE_STRIDE)
@@ -501,11 +512,17 @@ def stable_path(shadow: Shadow, start: Point, end: Point, clearance: float) -> l
     sees; candidates are tested in blocks of doubling size, farthest first). None
     when no such path exists (the points are not connected).
     """
-    ends = shadow.tilt_clearance(np.array([start[0], end[0]]), np.array([start[1], end[1]]))
-    threshold = min(clearance, 0.5 * float(ends[0]), 0.5 * float(ends[1]))
+    samples, _ = _test_points(shadow, start, [end], _INSIDE_STEP)
+    few = len(samples) <= _COARSE_FIRST
+    # The ends' clearances and (unless there are many) the straight segment's test points' in one evaluation of
+    # the shadow: the same values as evaluated apart (elementwise), for one call's overhead less.
+    points = np.concatenate([[start, end], samples]) if few else np.array([start, end])
+    clearances, interior = shadow.clearances(points[:, 0], points[:, 1])
+    threshold = min(clearance, 0.5 * float(clearances[0]), 0.5 * float(clearances[1]))
     if threshold <= 0.0:
         return None
-    if _segments_inside(shadow, start, [end], threshold)[0]:
+    if (not _crosses_vertical_boundary(shadow, start, [end])[0] and bool(np.all(interior[2:] >= threshold)) if few
+            else _segments_inside(shadow, start, [end], threshold)[0]):
         return [end]
     phis = np.linspace(start[0], end[0], max(3, int(math.ceil(abs(end[0] - start[0]) / 0.02)) + 1))
     lower, upper = shadow.beta_bounds(phis)

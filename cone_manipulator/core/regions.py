@@ -491,10 +491,14 @@ class Shadow:
         So ``interior_tilt_clearance(phi, beta) >= t`` is
         ``contains(phi, beta) & (tilt_clearance(phi, beta) >= t)`` for any t >= 0.
         """
+        return self.clearances(phi, beta)[1]
+
+    def clearances(self, phi: ArrayLike, beta: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`tilt_clearance` and :meth:`interior_tilt_clearance` at once (the bounds evaluated once)."""
         phi, beta = np.broadcast_arrays(np.asarray(phi, dtype=float), np.asarray(beta, dtype=float))
         lower, upper = self.beta_bounds(phi)
-        return np.where(self._strictly_inside(phi, beta, lower, upper), np.minimum(beta - lower, upper - beta),
-                        -np.inf)
+        clearance = np.minimum(beta - lower, upper - beta)
+        return clearance, np.where(self._strictly_inside(phi, beta, lower, upper), clearance, -np.inf)
 
     @cached_property
     def _outline_segments(self) -> NDArray[np.float64]:

@@ -8,6 +8,7 @@ that says what is wrong, which the nodes put in their answers.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import TYPE_CHECKING, Mapping, NamedTuple, Sequence
 
@@ -353,7 +354,7 @@ def nonfinite_fields(msg, prefix: str = "") -> list[str]:
             if not math.isfinite(value):
                 found.append(path)
         elif hasattr(value, "get_fields_and_field_types"):
-            for name in value.get_fields_and_field_types():
+            for name in _field_names(type(value)):
                 visit(getattr(value, name), f"{path}.{name}" if path else name)
         elif not isinstance(value, (str, bytes)) and hasattr(value, "__len__"):
             for i, item in enumerate(value):
@@ -361,6 +362,12 @@ def nonfinite_fields(msg, prefix: str = "") -> list[str]:
 
     visit(msg, prefix)
     return found
+
+
+@functools.cache
+def _field_names(message_type: type) -> tuple[str, ...]:
+    """The field names of a message type, once per type (``get_fields_and_field_types`` copies a dict per call)."""
+    return tuple(message_type.get_fields_and_field_types())
 
 
 def configuration_from_msg(msg: ConeConfiguration) -> tuple[float, float] | None:
