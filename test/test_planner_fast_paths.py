@@ -116,7 +116,7 @@ def test_friction_grid_is_memoised_by_the_exact_float() -> None:
 
 
 def test_one_segment_samples_are_those_of_the_batch() -> None:
-    """A segment sampled alone (the short way) gives its samples among many segments bit for bit."""
+    """One segment or a few, sampled the short way, give their samples among many segments bit for bit."""
     rng = np.random.default_rng(11)
     starts = [tuple(p) for p in rng.uniform(0.0, 2.0, (30, 2))]
     ends = [tuple(q) for q in rng.uniform(0.0, 2.0, (30, 2))]
@@ -129,6 +129,11 @@ def test_one_segment_samples_are_those_of_the_batch() -> None:
             for p, q, piece, count in zip(starts, ends, pieces, counts.tolist()):
                 alone, alone_count = _segment_samples([p], [q], step, with_ends)
                 assert alone_count.tolist() == [count] and np.array_equal(alone, piece)
+            for first in range(0, 24, 4):      # a few segments (sampled one by one) as in the batch
+                for k in (2, 3, 4):
+                    few, few_counts = _segment_samples(starts[first:first + k], ends[first:first + k], step, with_ends)
+                    assert few_counts.tolist() == counts[first:first + k].tolist()
+                    assert np.array_equal(few, np.concatenate(pieces[first:first + k]))
 
 
 def test_step_times_are_those_of_one_search_per_step() -> None:

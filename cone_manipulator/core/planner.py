@@ -406,7 +406,7 @@ def _segment_samples(starts: Sequence[Point], ends: Sequence[Point], step: float
     included (``np.linspace`` of the parameter, computed the same way for all segments at
     once); returned are those after its start (and before its end unless ``with_ends``),
     concatenated segment after segment, and how many each segment gave. One segment (the most common
-    call) takes a shorter way to the same values.
+    call) and a few segments (a replay's) take a shorter way to the same values.
     """
     if len(starts) == 1:
         count = max(2, int(math.ceil(math.dist(starts[0], ends[0]) / step)) + 1)
@@ -417,6 +417,9 @@ def _segment_samples(starts: Sequence[Point], ends: Sequence[Point], step: float
         t = t[:, None]
         return ((1.0 - t) * np.asarray(starts[0], dtype=float) + t * np.asarray(ends[0], dtype=float),
                 np.array([kept], dtype=np.intp))
+    if 1 < len(starts) <= _FEW_SEGMENTS:
+        pieces = [_segment_samples([p], [q], step, with_ends) for p, q in zip(starts, ends)]
+        return np.concatenate([samples for samples, _ in pieces]), np.concatenate([count for _, count in pieces])
     lengths = [math.dist(p, q) for p, q in zip(starts, ends)]
     counts = np.array([max(2, int(math.ceil(length / step)) + 1) for length in lengths], dtype=np.intp)
     kept = counts - (1 if with_ends else 2)
@@ -429,6 +432,9 @@ def _segment_samples(starts: Sequence[Point], ends: Sequence[Point], step: float
     starts_, ends_ = np.asarray(starts, dtype=float).reshape(-1, 2), np.asarray(ends, dtype=float).reshape(-1, 2)
     return (1.0 - t) * starts_[segment] + t * ends_[segment], kept
 
+
+#: Up to this many segments, :func:`_segment_samples` samples them one by one (numpy's per-call overhead).
+_FEW_SEGMENTS = 4
 
 #: :func:`_segments_inside` first tests every ``_COARSE_STRIDE``-th sample when it has more than this many.
 _COARSE_FIRST = 1000
@@ -521,8 +527,11 @@ def stable_path(shadow: Shadow, start: Point, end: Point, clearance: float) -> l
     threshold = min(clearance, 0.5 * float(clearances[0]), 0.5 * float(clearances[1]))
     if threshold <= 0.0:
         return None
-    if (not _crosses_vertical_boundary(shadow, start, [end])[0] and bool(np.all(interior[2:] >= threshold)) if few
-            else _segments_inside(shadow, start, [end], threshold)[0]):
+    if few:
+        straight = not _crosses_vertical_boundary(shadow, start, [end])[0] and bool(np.all(interior[2:] >= threshold))
+    else:
+        straight = bool(_segments_inside(shadow, start, [end], threshold)[0])
+    if straight:
         return [end]
     phis = np.linspace(start[0], end[0], max(3, int(math.ceil(abs(end[0] - start[0]) / 0.02)) + 1))
     lower, upper = shadow.beta_bounds(phis)
