@@ -170,3 +170,19 @@ def test_shadow_bounds_are_elementwise_so_evaluations_can_be_merged(name: str) -
             alone = [shadow.clearances(phi[i:i + k], beta[i:i + k]) for i in range(0, count, k)]
             for which in (0, 1):
                 assert np.concatenate([a[which] for a in alone]).tobytes() == together[which][:count].tobytes()
+
+
+def test_unverified_crossings_are_memoised_per_crossing_list() -> None:
+    """The memoised set of unverified crossings names the steps a fresh set names, for each friction bound."""
+    planner = Planner(LIBRARY["pentagon"], PlannerSettings())
+    states = mechanics.all_states(planner.part)
+    named = 0
+    for mu in (0.1, 0.25, 0.25):
+        for goal in states[1:6]:
+            plan = planner.plan(PlanRequest(start=states[0], goal=goal, mu_max=mu))
+            fresh = {(c.source, c.target, c.overshoot) for c in planner.crossings(mu) if c.score <= -5.0}
+            expected = tuple(s for s in plan.steps if s.is_transition
+                             and (s.from_state, s.to_state, s.configuration) in fresh)
+            assert planner.unverified_transitions(plan) == expected
+            named += len(expected)
+    assert named > 0 and planner._unverified.keys() == {0.1, 0.25}

@@ -764,6 +764,7 @@ class Planner:
         self.settings = settings or PlannerSettings()
         self.graph = graph if graph is not None else build_transition_graph(part, self.settings.limits)
         self._crossings: dict[float, list[Crossing]] = {}
+        self._unverified: dict[float, set[tuple[StateId, StateId, Point]]] = {}     # per crossing list, as its key
         self._candidate_lists: dict[tuple[float, bool], _Candidates] = {}
         self._edges: dict[tuple[float, bool, Objective], list[_Edges | None]] = {}
         self._paths: dict[tuple[StateId, Point, Point], tuple[Point, ...] | None] = {}
@@ -936,7 +937,11 @@ class Planner:
         """The falls among ``steps`` whose crossings are not friction-verified for ``mu_max``."""
         if mu_max <= 0:
             return ()
-        unverified = {(c.source, c.target, c.overshoot) for c in self.crossings(mu_max) if not is_friction_verified(c)}
+        key = round(float(mu_max), 6)            # that of crossings(mu_max): one set per crossing list
+        if key not in self._unverified:
+            self._unverified[key] = {(c.source, c.target, c.overshoot) for c in self.crossings(mu_max)
+                                     if not is_friction_verified(c)}
+        unverified = self._unverified[key]
         return tuple(s for s in steps if s.is_transition and (s.from_state, s.to_state, s.configuration) in unverified)
 
     def verify_by_simulation(self, plan: Plan, seed: int = 0) -> "VerificationResult | None":
