@@ -71,6 +71,25 @@ def test_fewest_transitions_is_no_longer_than_others() -> None:
         assert counts[Objective.FEWEST_TRANSITIONS] == min(counts.values())
 
 
+def _searched_motion(planner: Planner, plan) -> float:
+    """The motion SHORTEST_MOTION minimises: straight lines from the start through the crossings to the goal."""
+    crossings = {(c.source, c.target, c.overshoot): c for c in planner.crossings(plan.request.mu_max)}
+    points = [tuple(plan.waypoints[0])]
+    for step in plan.transitions:
+        crossing = crossings[step.from_state, step.to_state, step.configuration]
+        points += [crossing.approach, crossing.overshoot]
+    return sum(math.dist(p, q) for p, q in zip(points, points[1:] + [plan.final_configuration]))
+
+
+def test_shortest_motion_is_no_longer_than_the_other_objectives_plans() -> None:
+    """By the measure its search minimises (its last leg once cost a negative amount, which Dijkstra cannot take)."""
+    planner = Planner(LIBRARY["example"], SETTINGS)
+    for start, goal in itertools.permutations(planner.graph.states, 2):
+        motion = {o: _searched_motion(planner, planner.plan(PlanRequest(start=start, goal=goal, objective=o)))
+                  for o in Objective}
+        assert motion[Objective.SHORTEST_MOTION] <= min(motion.values()) + 1e-9, (start.label, goal.label, motion)
+
+
 def test_goal_theta_and_goal_configuration_are_met() -> None:
     planner = Planner(LIBRARY["example"], SETTINGS)
     start, goal = planner.graph.states[0], planner.graph.states[2]

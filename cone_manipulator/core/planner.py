@@ -85,7 +85,14 @@ Point = tuple[float, float]
 
 
 class Objective(enum.IntEnum):
-    """What a plan optimises; values match ``srv/Reorient`` (0 there means the default)."""
+    """What a plan optimises; values match ``srv/Reorient`` (0 there means the default).
+
+    Among the crossing sequences whose legs can be realised: MOST_ROBUST weighs each fall by its
+    score (margin and clearances) and the motion a little; FEWEST_TRANSITIONS counts falls, ties broken
+    by the motion; SHORTEST_MOTION the motion, measured along straight lines from the start through
+    each crossing's approach and overshoot points to the goal (the detours of the paths inside the
+    shadows are not counted, so another objective's plan can move the joints a little less).
+    """
 
     MOST_ROBUST = 1
     FEWEST_TRANSITIONS = 2
@@ -1345,7 +1352,10 @@ class Planner:
         entry = start_points[-1]
 
         def goal_cost(point: Point) -> float:
-            return self._cost(request.objective, _NO_CROSSING, math.dist(point, goal_point)) - 1.0
+            # The last leg's motion, without what a crossing costs: >= 0, as Dijkstra needs (SHORTEST_MOTION's
+            # cost has no 1 per crossing to take off).
+            no_motion = self._cost(request.objective, _NO_CROSSING, 0.0)
+            return self._cost(request.objective, _NO_CROSSING, math.dist(point, goal_point)) - no_motion
 
         start_edges = [(_GOAL_NODE, goal_cost(entry))] if request.start == request.goal else []
         start_edges += [(i, self._cost(request.objective, crossings[i], math.dist(entry, crossings[i].approach)
