@@ -90,6 +90,24 @@ def test_shortest_motion_is_no_longer_than_the_other_objectives_plans() -> None:
         assert motion[Objective.SHORTEST_MOTION] <= min(motion.values()) + 1e-9, (start.label, goal.label, motion)
 
 
+def test_a_goal_shadow_in_parts_that_do_not_connect_is_reached_in_the_part_the_part_lands_in() -> None:
+    """The l bracket's e3/left, e1/right and e3/right shadows are each two parts (a gap, or at phi = pi/2 disjoint)."""
+    planner = Planner(LIBRARY["l_bracket"], SETTINGS)
+    states = {s.label: s for s in planner.graph.states}
+    for label, phi in (("e3/left", 0.7), ("e1/right", 0.55), ("e3/right", 1.45)):
+        state, shadow = states[label], planner.shadow(states[label])
+        lower, upper = shadow.beta_bounds(phi)
+        start = (phi, float(0.5 * (lower + upper)))
+        assert shadow.connected_extent(*start) != shadow.connected_extent(*planner._interior(shadow))
+        plan = planner.plan(PlanRequest(start=state, goal=state, start_configuration=start))    # UNREACHABLE or falls
+        assert not plan.transitions
+        _check_plan(planner, plan)
+    # Reached from e1/right with mu_max 0.25 only in the part below phi = pi/2 (UNREACHABLE).
+    plan = planner.plan(PlanRequest(start=states["e1/right"], goal=states["e3/right"], mu_max=0.25))
+    assert plan.final_configuration[0] < math.pi / 2
+    _check_plan(planner, plan)
+
+
 def test_goal_theta_and_goal_configuration_are_met() -> None:
     planner = Planner(LIBRARY["example"], SETTINGS)
     start, goal = planner.graph.states[0], planner.graph.states[2]

@@ -43,6 +43,9 @@ Choices, and why:
   its friction angle and arrives slowly. Such a start is friction-verified only
   if the shadow has room for the ramp and the part cannot tip over while it
   slides (:meth:`Planner._flat_start_friction_problem`).
+- A goal without a configuration or theta ends at a point well inside the goal's shadow; where that
+  shadow is in parts that do not connect (:meth:`Shadow.connected_extent`), inside the part the plan
+  enters the goal state in (no path inside the shadow leads from one part to the other).
 - Inside a shadow, paths keep ``clearance`` (rad of tilt) from its boundary
   where the shadow is wide enough, else half its local width. With ``mu_max`` >
   0 a squeeze (phi changing) slides the contacts along the palms against
@@ -776,7 +779,7 @@ class Planner:
         self._edges: dict[tuple[float, bool, Objective], list[_Edges | None]] = {}
         self._paths: dict[tuple[StateId, Point, Point], tuple[Point, ...] | None] = {}
         self._replays: dict[tuple[Point, Point], dict[StateId, tuple[ReplayResult, int]]] = {}
-        self._interiors: dict[StateId, Point] = {}
+        self._interiors: dict[tuple[StateId, tuple[float, float] | None], Point] = {}
 
     # -- public API -----------------------------------------------------------------------------
 
@@ -1108,15 +1111,32 @@ class Planner:
                     f"tips over its downhill vertex ({ahead / placement.height:.2f} CG heights ahead of the CG)")
         return None
 
-    def _interior(self, shadow: Shadow) -> Point:
-        """A point well inside ``shadow`` (the default start or goal; cached per state)."""
-        if shadow.state not in self._interiors:
-            extent = shadow.phi_extent
-            point = _best_interior_point(shadow, np.linspace(extent[0], extent[1], 61), self.settings.clearance)
+    def _interior(self, shadow: Shadow, extent: tuple[float, float] | None = None) -> Point:
+        """A point well inside ``shadow`` over phi in ``extent`` (None: all of it): a default start or goal; cached."""
+        key = (shadow.state, extent)
+        if key not in self._interiors:
+            low, high = shadow.phi_extent if extent is None else extent
+            point = _best_interior_point(shadow, np.linspace(low, high, 61), self.settings.clearance)
             if point is None:
                 raise PlanningError(PlanError.INVALID_GOAL, f"state {shadow.state} has an empty shadow")
-            self._interiors[shadow.state] = point
-        return self._interiors[shadow.state]
+            self._interiors[key] = point
+        return self._interiors[key]
+
+    def _goal_point_after(self, request: PlanRequest, goal_point: Point, landing: Point) -> Point:
+        """Where a plan ends whose part enters the goal state at ``landing`` (a fall's overshoot, or the start).
+
+        ``goal_point``, unless the request fixes neither the goal configuration nor theta and the goal's
+        shadow is in parts that do not connect (:meth:`Shadow.connected_extent`; the l bracket's e3/right),
+        the landing in another part than ``goal_point``: no path inside the shadow leads there, so the plan
+        ends at the point well inside the landing's part.
+        """
+        if request.goal_configuration is not None or request.goal_theta is not None:
+            return goal_point
+        shadow = self.shadow(request.goal)
+        extent = shadow.connected_extent(*landing)
+        if extent is None or extent == shadow.connected_extent(*goal_point):
+            return goal_point
+        return self._interior(shadow, extent)
 
     def _goal_point(self, request: PlanRequest) -> Point:
         shadow = self._endpoint_shadow(request.goal, "goal", PlanError.INVALID_GOAL)
@@ -1355,7 +1375,8 @@ class Planner:
             # The last leg's motion, without what a crossing costs: >= 0, as Dijkstra needs (SHORTEST_MOTION's
             # cost has no 1 per crossing to take off).
             no_motion = self._cost(request.objective, _NO_CROSSING, 0.0)
-            return self._cost(request.objective, _NO_CROSSING, math.dist(point, goal_point)) - no_motion
+            end = self._goal_point_after(request, goal_point, point)
+            return self._cost(request.objective, _NO_CROSSING, math.dist(point, end)) - no_motion
 
         start_edges = [(_GOAL_NODE, goal_cost(entry))] if request.start == request.goal else []
         start_edges += [(i, self._cost(request.objective, crossings[i], math.dist(entry, crossings[i].approach)
@@ -1437,7 +1458,8 @@ class Planner:
                 excess = abs(start_points[2][1] - start_points[0][1]) - math.atan(request.mu_max)
                 holds[2] = self._flat_slide_time(max(excess, first_tilt))
             steps.append(PlanStep(state, state, Motion.STABLE_MOVE, point, 0.0))
-        legs = [(c.approach, c) for c in chosen] + [(goal_point, None)]
+        end = self._goal_point_after(request, goal_point, chosen[-1].overshoot if chosen else start_points[-1])
+        legs = [(c.approach, c) for c in chosen] + [(end, None)]
         for leg, (target_point, crossing) in enumerate(legs):
             found = self._stable_path(state, point, target_point, request.mu_max)
             if found is None:

@@ -444,6 +444,33 @@ class Shadow:
         lower, upper = cells.bounds(phi.ravel())
         return lower.reshape(phi.shape), upper.reshape(phi.shape)
 
+    def connected_extent(self, phi: float, beta: float) -> tuple[float, float] | None:
+        """The phi extent of the connected part of the shadow that holds (phi, beta); None when it is outside.
+
+        Neighbouring pieces connect where they touch and their beta intervals there overlap (the l
+        bracket's e3/right is two parts at phi = pi/2: where the support switches, the intervals are
+        disjoint).
+        """
+        holding = [k for k, piece in enumerate(self.pieces)
+                   if piece.phi_start <= phi <= piece.phi_end and piece.bounds(phi)[0] < beta < piece.bounds(phi)[1]]
+        if not holding:
+            return None
+
+        def joined(k: int) -> bool:
+            """Pieces k and k + 1 touch with overlapping beta intervals."""
+            left, right = self.pieces[k], self.pieces[k + 1]
+            if right.phi_start > left.phi_end:
+                return False
+            (low_left, high_left), (low_right, high_right) = left.bounds(left.phi_end), right.bounds(left.phi_end)
+            return bool(max(low_left, low_right) < min(high_left, high_right))
+
+        first = last = holding[0]
+        while first > 0 and joined(first - 1):
+            first -= 1
+        while last < len(self.pieces) - 1 and joined(last):
+            last += 1
+        return self.pieces[first].phi_start, self.pieces[last].phi_end
+
     @cached_property
     def _cells(self) -> "_ShadowCells | None":
         """The pieces and curves as arrays (None when the shadow is empty)."""
