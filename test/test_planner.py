@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -323,6 +324,20 @@ def test_limits_that_cut_the_graph_make_goals_unreachable() -> None:
             outcomes.add(exc.code)
             assert exc.reason
     assert outcomes - {PlanError.OK}, "tight limits should leave some goals unreachable or never stable"
+
+
+def test_a_goal_out_of_reach_for_want_of_crossings_at_mu_max_says_so() -> None:
+    """At mu_max 0.25 the l bracket's arcs e4/left -> e4/right have no crossing (at phi 2.5 to 2.9 the catch limit
+    leaves less tilt than the 0.27 rad overshoot past the friction angle): the search could not take them."""
+    planner = Planner(LIBRARY["l_bracket"], SETTINGS)
+    states = {s.label: s for s in planner.graph.states}
+    request = PlanRequest(start=states["e4/left"], goal=states["e4/right"], mu_max=0.25)
+    assert planner.plan(replace(request, mu_max=0.0)).transitions
+    with pytest.raises(PlanningError) as info:
+        planner.plan(request)
+    assert info.value.code is PlanError.UNREACHABLE
+    assert "not with mu_max=0.25" in info.value.reason and "e4/left -> e4/right" in info.value.reason
+    assert "realised inside the shadows" not in info.value.reason
 
 
 def test_settings_from_params_file_and_errors(tmp_path) -> None:

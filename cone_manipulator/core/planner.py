@@ -1605,6 +1605,19 @@ class Planner:
             hint = f" ({len(removed)} arcs into it were removed by device limits)" if removed else ""
             return (f"goal state {request.goal} cannot be reached from {request.start}: no sequence of "
                     f"transitions within the device limits leads there{hint}")
+        crossings = nx.DiGraph([(c.source, c.target) for c in self.crossings(request.mu_max)])
+        crossings.add_node(request.start)
+        crossed = nx.descendants(crossings, request.start) | {request.start}
+        if request.goal not in crossed:
+            # The search takes only arcs with a crossing (_crossing_at, _friction_crossing_at): none left the set.
+            names = ", ".join(dict.fromkeys(f"{a.source.label} -> {a.target.label}" for a in self.graph.arcs
+                                            if a.source in crossed and a.target not in crossed))
+            why = ("none is friction-verified, and no overshoot of min_overshoot plus the friction angle"
+                   if request.mu_max > 0 else "no overshoot from min_overshoot to max_overshoot")
+            return (f"goal state {request.goal} is in the graph's reach from {request.start}, but not with "
+                    f"mu_max={request.mu_max:g}: the arcs out of the states reachable from the start ({names}) have no "
+                    f"crossing ({why} past their boundary lands the part in the target's shadow within the device "
+                    f"limits with every point on the way releasing it into the target)")
         return (f"goal state {request.goal} is in the graph's reach from {request.start}, but no sequence of "
                 f"transitions could be realised inside the shadows with a verified replay")
 
