@@ -276,6 +276,19 @@ def test_palm_limit_openings_are_where_a_contact_reaches_the_palm_end():
     assert palm_limit_openings(part, mechanics.all_states(part)[0], math.inf).size == 0
 
 
+@pytest.mark.parametrize("palm_length", [0.005, 0.02, 0.03])
+def test_a_palm_shorter_than_a_flush_edge_leaves_no_shadow_where_the_edge_overhangs(palm_length):
+    """With a vertex in the hinge the other contact's depth is 0 or -1e-18: the latter once kept every shadow whose
+    flush edge runs from the hinge past the palm's end (condition 3 failing everywhere) as it was."""
+    phi, beta = np.meshgrid(np.linspace(0.52, 2.9, 60), np.linspace(-1.3, 1.3, 61))
+    for name in ("example", "pentagon", "rectangle_2to1", "right_triangle", "l_bracket"):
+        part = LIBRARY[name]
+        shadows = compute_shadows(part, palm_length)
+        for state, shadow in shadows.items():
+            stable = mechanics.stable_along(part, state, phi, beta, palm_length)
+            assert np.array_equal(shadow.contains(phi, beta), stable), (name, state.label)
+
+
 def test_infinite_palm_shadow_reaches_the_narrow_end_of_the_domain():
     part = LIBRARY["example"]
     shadows = compute_shadows(part)

@@ -635,7 +635,9 @@ def _on_palm_interval(start: float, end: float, placement: tuple[float, float, f
         return (start, end), kinds
     middle = 0.5 * (start + end)
     first, second, other = placement
-    depth = other * math.sin(middle)                      # s_other = D / sin(phi)
+    # s_other = D / sin(phi), D >= 0: a vertex in the hinge gives D = 0 (or -1e-18 by rounding, which would turn
+    # the atan2 below from pi to -pi: a flush contact beyond a short palm's end then seemed on it at every phi)
+    depth = max(0.0, other * math.sin(middle))
     if depth > palm_length:
         return None, kinds
     cot = math.cos(middle) / math.sin(middle)
