@@ -288,9 +288,13 @@ def test_flat_start_at_the_devices_opening() -> None:
     plan = planner.plan(PlanRequest(start=start, goal=goal, flat_start=True, start_configuration=(phi0 - 0.1, 0.0)))
     assert math.isclose(plan.waypoints[0][0], phi0 - 0.1)
     _check_plan(planner, plan)
+    # An opening outside the device limits is out of limits (it said the shadow did not reach the flat palm there).
     with pytest.raises(PlanningError) as info:
         planner.plan(PlanRequest(start=start, goal=goal, flat_start=True, start_configuration=(0.3, 0.0)))
-    assert info.value.code is PlanError.INVALID_START and "phi=0.3000" in info.value.reason
+    assert info.value.code is PlanError.OUT_OF_LIMITS and "phi=0.3000" in info.value.reason
+    with pytest.raises(PlanningError) as info:
+        planner.plan(PlanRequest(start=start, goal=goal, flat_start=True, start_configuration=(math.nan, 0.0)))
+    assert info.value.code is PlanError.INVALID_START and "finite" in info.value.reason
 
 
 def test_bad_requests_say_what_is_wrong() -> None:

@@ -1002,8 +1002,12 @@ class Planner:
         """
         shadow = self._endpoint_shadow(request.start, "start", PlanError.INVALID_START)
         if request.flat_start:
-            return self._flat_starts(request.start, shadow, None if request.start_configuration is None
-                                     else request.start_configuration[0], request.mu_max)
+            phi = None
+            if request.start_configuration is not None:     # the device's opening: its flat palm within the limits
+                phi = float(request.start_configuration[0])
+                self._requested_point((phi, float(flat_palm_beta(phi, request.start.palm))), "flat start",
+                                      PlanError.INVALID_START)
+            return self._flat_starts(request.start, shadow, phi, request.mu_max)
         if request.start_configuration is None:
             point = self._interior(shadow)
             return [[point]]
