@@ -315,6 +315,17 @@ def test_bad_requests_say_what_is_wrong() -> None:
     assert info.value.code is PlanError.INVALID_REQUEST and "mu_max" in info.value.reason
 
 
+def test_a_state_of_another_part_is_an_invalid_start_or_goal() -> None:
+    planner = Planner(LIBRARY["example"], SETTINGS)
+    state = planner.graph.states[0]
+    for other in (StateId(9, 0.0, Palm.LEFT), StateId(state.edge_index, state.edge_normal_angle + 0.1, state.palm)):
+        for request, code in ((PlanRequest(start=other, goal=state), PlanError.INVALID_START),
+                              (PlanRequest(start=state, goal=other), PlanError.INVALID_GOAL)):
+            with pytest.raises(PlanningError) as info:          # was a KeyError
+                planner.plan(request)
+            assert info.value.code is code and "is not a state of part 'example'" in info.value.reason
+
+
 def test_limits_that_cut_the_graph_make_goals_unreachable() -> None:
     part = LIBRARY["example"]
     tight = PlannerSettings.from_mapping({"phi_min": 1.2, "phi_max": 1.3, "beta_min": -0.1, "beta_max": 0.1})

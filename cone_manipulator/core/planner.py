@@ -976,7 +976,10 @@ class Planner:
         return limits.phi_min <= point[0] <= limits.phi_max and limits.beta_min <= point[1] <= limits.beta_max
 
     def _endpoint_shadow(self, state: StateId, which: str, code: PlanError) -> Shadow:
-        """The shadow of the ``which`` ("start" or "goal") state; error ``code`` when it is empty."""
+        """The shadow of the ``which`` ("start" or "goal") state; error ``code`` when it is empty or not the part's."""
+        if state not in self.graph.shadows:
+            raise PlanningError(code, f"{which} state {state} is not a state of part {self.part.name!r} (its states: "
+                                      f"{', '.join(s.label for s in self.graph.states)})")
         shadow = self.shadow(state)
         if shadow.is_empty:
             raise PlanningError(code, f"{which} state {state} is never stable within the device limits")
