@@ -10,11 +10,11 @@ from numpy.typing import NDArray
 
 from cone_manipulator.core.conventions import (Palm, StateId, angle_difference, catch_limit, flush_psi, palm_direction,
                                                palm_normal, rotation, wrap_angle)
-from cone_manipulator.core.mechanics import (Condition, all_states, cg_position, check_state, fall, falls, flush_slopes,
-                                             kink_slopes, palm_kinks, potential_energy, release_from_state,
-                                             releases_from_states,
-                                             rest_pose, stable_beta_intervals, stable_states, state_id,
-                                             state_placements, support_vertices)
+from cone_manipulator.core.mechanics import (BATCH_OUTCOMES, Condition, all_states, cg_position, check_state, fall,
+                                             falls, flush_slopes, kink_slopes, palm_kinks, potential_energy,
+                                             release_from_state, releases_from_states, rest_pose,
+                                             stable_beta_intervals, stable_states, state_id, state_placements,
+                                             support_vertices)
 from cone_manipulator.core.part import Part, load_parts_library, make_part
 
 from fall_oracle import check_batch, contacts, flush_orientation, maxima, oracle_fall
@@ -464,6 +464,25 @@ def test_falls_agree_with_the_oracle_on_library_parts(library):
         assert ties <= 1    # a flush start on a boundary of condition 2
         seen += outcomes
     assert set(seen) == {"drop", "unsupported", "rest", "fall"}
+
+
+def test_a_contact_at_the_palm_end_is_on_the_palm(library):
+    """The L bracket's 4 cm leg flush on a 4 cm palm with its end at the hinge (every phi above pi/2, either
+    palm): its far vertex lies exactly at the palm's end, on the palm (condition 3 is s <= palm_length), as the
+    state's own closed-form check has it. Rounding used to put it past the end at random (the graph's build
+    then split such boundaries without end); 1e-9 m shorter palms leave it past the end, unsupported."""
+    part = library["l_bracket"]
+    rng = np.random.default_rng(3)
+    states = [state for state in all_states(part) if state.label in ("e4/left", "e4/right")]
+    index = rng.integers(0, 2, 4000)
+    phi = rng.uniform(0.5 * math.pi + 1e-6, math.pi - 0.1, index.size)
+    beta = rng.uniform(-0.99, 0.99, index.size) * catch_limit(phi)
+    rows = np.array([all_states(part).index(state) for state in states])[index]
+    assert np.allclose([check_state(part, states[i], p, 0.0, 0.04).pose.max_palm_coordinate
+                        for i, p in zip(index[:20], phi[:20])], 0.04, rtol=0.0, atol=1e-15)
+    unsupported = BATCH_OUTCOMES.index("unsupported")
+    assert not np.any(releases_from_states(part, rows, phi, beta, 0.04).outcome == unsupported)
+    assert np.all(releases_from_states(part, rows, phi, beta, 0.04 - 1e-9).outcome == unsupported)
 
 
 @pytest.mark.parametrize("seed", range(4))

@@ -67,6 +67,12 @@ KINK_MERGE = 1e-12
 #: Distance (relative to the part's radius) within which a vertex counts as touching a palm line.
 TOUCH_TOLERANCE = 1e-9
 
+#: How far (relative to the size of a placement's arithmetic, :func:`_unsupported`) a contact may lie past
+#: ``palm_length`` and still count as on the palm (condition 3 is ``s <= palm_length``). Rounding puts a contact
+#: that lies exactly at the palm's end (a hull edge as long as the palm, flush with a vertex at the hinge: for
+#: every phi in an interval) up to about 1e-15 of it either side, at random along a boundary.
+PALM_END_TOLERANCE = 1e-12
+
 #: Outcomes of :func:`fall`.
 OUTCOME_REST = "rest"
 OUTCOME_FALL = "fall"
@@ -849,13 +855,20 @@ class FallBatch(NamedTuple):
 
 
 def _unsupported(part: Part, phi: NDArray, psi: NDArray, palm_length: float) -> NDArray[np.bool_]:
-    """A vertex touching a palm line at orientation psi lies beyond ``palm_length`` (per point)."""
+    """A vertex touching a palm line at orientation psi lies beyond ``palm_length`` (per point).
+
+    Beyond it by more than rounding (:data:`PALM_END_TOLERANCE`): a contact at the palm's end is on the palm,
+    as condition 3 (``s <= palm_length``) has it. Without the tolerance such a start came out supported or not
+    at random, and the graph's search for where the outcome changes split its boundary without end.
+    """
     beyond = np.zeros(phi.shape, dtype=bool)
     if math.isinf(palm_length) or phi.size == 0:
         return beyond
     geo = _geometry(part)
     # Every palm coordinate is at most |t| + radius, and the CG is within the radius of both palm lines, so
     # |t| <= radius max(2 cos(phi/2), 1) / sin(phi): only the rows that could exceed it are placed and checked.
+    # That bound is also the size of the placement's arithmetic (its rounding grows as 1 / sin(phi)): a contact
+    # past palm_length by at most PALM_END_TOLERANCE times it is at the palm's end, on the palm.
     reach = geo.radius * (1.0 + np.maximum(2.0 * np.cos(0.5 * phi), 1.0) / np.sin(phi))
     rows = np.flatnonzero(reach > palm_length)
     if rows.size == 0:
@@ -865,6 +878,7 @@ def _unsupported(part: Part, phi: NDArray, psi: NDArray, palm_length: float) -> 
     if not near.any():
         return beyond
     rows, phi, t = rows[near], phi[rows[near]], t[near]
+    end = (palm_length + PALM_END_TOLERANCE * reach[rows])[:, None]
     cos_psi, sin_psi = np.cos(psi[rows])[:, None], np.sin(psi[rows])[:, None]
     vx, vy = geo.vertices[:, 0], geo.vertices[:, 1]
     x = t[:, 0, None] + cos_psi * vx - sin_psi * vy
@@ -877,7 +891,7 @@ def _unsupported(part: Part, phi: NDArray, psi: NDArray, palm_length: float) -> 
     for normal_x, direction_x in ((cos_half, -sin_half), (-cos_half, sin_half)):
         touching = x * normal_x + y * sin_half <= tol
         s = x * direction_x + y * cos_half
-        beyond[rows] |= np.any(touching & (s > palm_length), axis=1)
+        beyond[rows] |= np.any(touching & (s > end), axis=1)
     return beyond
 
 
