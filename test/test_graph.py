@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import math
+import os
 import re
 import struct
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -382,6 +386,54 @@ def test_palms_shorter_than_the_part_give_a_graph_of_drops():
     # Every release from the example (about 5 cm) drops it off 1 cm palms: no fall to take margins of.
     graph = build_transition_graph(LIBRARY["example"], DeviceLimits(palm_length=0.01))
     assert not graph.arcs and not graph.removed and "drops/unsupported" in graph.summary()
+
+
+def test_a_palm_as_long_as_an_edge_at_the_hinge_gives_its_arcs_in_bounded_memory():
+    """The L bracket on 4 cm palms: its 4 cm leg lies flush with its end at the hinge and its far vertex exactly at
+    the palm's end (every phi above pi/2). The build used to split those boundaries without end (the outcome
+    flipped with rounding, the k-section's brackets grew about 7-fold a round until memory ran out), so it runs
+    in a process with 3 GB of address space; its arcs are those of a palm 1e-9 m longer (the vertex on it; that
+    palm adds a sliver below pi/2 to e4/right's shadow, more arcs and a longer palm limit)."""
+    code = ("import json, resource, sys\n"
+            "resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))\n"
+            "from cone_manipulator.core.graph import DeviceLimits, build_transition_graph\n"
+            "from cone_manipulator.core.part import load_parts_library\n"
+            "graph = build_transition_graph(load_parts_library()['l_bracket'], DeviceLimits(palm_length=0.04))\n"
+            "json.dump([(a.source.label, a.motion.name, a.boundary.name, a.outcome.value,\n"
+            "            a.target and a.target.label, a.interval) for a in graph.all_arcs], sys.stdout)\n")
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=os.pathsep.join(sys.path))
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=900, env=env)
+    assert done.returncode == 0, done.stderr[-2000:]
+    arcs = json.loads(done.stdout)
+    longer = build_transition_graph(LIBRARY["l_bracket"], DeviceLimits(palm_length=0.04 + 1e-9)).all_arcs
+    for label in ("e4/left", "e4/right"):      # (the part in the corner, on the leg: the states that flipped)
+        mine = [(*arc[:5], tuple(arc[5])) for arc in arcs if arc[0] == label and arc[5][1] - arc[5][0] > 1e-6]
+        theirs = [(a.source.label, a.motion.name, a.boundary.name, a.outcome.value, a.target and a.target.label,
+                   a.interval) for a in longer if a.source.label == label and a.interval[1] - a.interval[0] > 1e-6]
+        if label == "e4/right":
+            assert {arc[:5] for arc in mine} <= {arc[:5] for arc in theirs} and len(mine) > 5
+            continue
+        assert [arc[:5] for arc in mine] == [arc[:5] for arc in theirs] and len(mine) > 5
+        assert np.allclose([arc[5] for arc in mine], [arc[5] for arc in theirs], rtol=0.0, atol=1e-6)
+
+
+def test_an_outcome_that_flips_at_random_stops_the_build_with_an_error(monkeypatch):
+    """An outcome that flips from sample to sample (as with rounding) between events cannot be located: the
+    k-section would multiply its brackets every round. The build raises instead, after a bounded number of falls."""
+    original = graph_module._Paths.falls
+    sizes = []
+
+    def flipping(self, path, u):
+        falls = original(self, path, u)
+        sizes.append(len(path))
+        assert sum(sizes) < 10**5, "the k-section grows without bound"
+        bit = (np.asarray(u, dtype=float).view(np.uint64) >> np.uint64(3)) & np.uint64(1)      # like rounding
+        return falls._replace(key=np.where((path == 0) & (bit == 1), falls.key + (1 << 40), falls.key))
+
+    monkeypatch.setattr(graph_module._Paths, "falls", flipping)
+    with pytest.raises(RuntimeError, match=r"example: leaving .* flips from sample to sample"):
+        build_transition_graph(LIBRARY["example"])
+    assert max(sizes) <= graph_module.MAX_SPLIT_CHANGES * graph_module.SPLIT_SECTIONS
 
 
 def test_figures_command_draws_the_limits_of_the_params_file(tmp_path, monkeypatch):

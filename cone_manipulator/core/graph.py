@@ -14,8 +14,10 @@ released at rest in the old state's flush orientation there, and the quasi-stati
 a boundary piece the outcome (and target, hinge crossing, device-limit status) changes
 only at events known in closed form (see :class:`_ArcFinder`): the piece is sampled on a
 grid, the events are tested on either side, a change no event explains is k-sectioned to
-:data:`SPLIT_TOLERANCE`. The energy margin's smallest and largest values along an arc
-are found from those samples, both sides of every event (the margin can jump there) and
+:data:`SPLIT_TOLERANCE` (a path with more than :data:`MAX_SPLIT_CHANGES` of those at once
+has an outcome that flips at random, which no k-section can locate: the build raises
+RuntimeError). The energy margin's smallest and largest values along an arc are found from
+those samples, both sides of every event (the margin can jump there) and
 a short refinement about the best sample of every smooth piece between events (the best
 sample of the whole arc can lie in another piece than the extreme).
 
@@ -656,6 +658,13 @@ EVENT_PROBE = 5e-9
 #: Points sampled per round inside each change that no event explains (k-section to SPLIT_TOLERANCE).
 SPLIT_SECTIONS = 15
 
+#: Most changes that no event explains on one path in one round of the k-section. The outcome changes only at
+#: events, so there are few (at most 2 on a path in 467 builds of library and random parts, 3 to 12 vertices,
+#: palms 1 to 10 cm and as long as their edges); far more is an outcome that flips at random from sample to
+#: sample (arithmetic that cannot resolve it), whose brackets the k-section would multiply up to 16-fold a round
+#: (until memory runs out): the build stops with an error instead.
+MAX_SPLIT_CHANGES = 64
+
 #: Most falls spent on refining one extreme of an arc's energy margin (per search phase).
 MARGIN_REFINEMENT_STEPS = 12
 
@@ -1085,7 +1094,10 @@ class _ArcFinder:
         """Locate every change of outcome between neighbouring samples of paths ``active``.
 
         Both sides of every event inside the change are sampled; a change that no event
-        explains (none between its two samples, within 2 EVENT_PROBE) is k-sectioned.
+        explains (none between its two samples, within 2 EVENT_PROBE) is k-sectioned, in at
+        most ceil(log16(pi / SPLIT_TOLERANCE)) = 8 rounds (each narrows it 16-fold). A path with
+        more than :data:`MAX_SPLIT_CHANGES` such changes in a round raises RuntimeError (an
+        outcome that flips at random would multiply them every round).
         """
         samples = self.samples
         roots = self._outcome_roots(active)
@@ -1115,9 +1127,23 @@ class _ArcFinder:
             open_ = ~explained & (high - low > SPLIT_TOLERANCE)
             if not open_.any():
                 break
+            self._check_splits(samples.path[change[open_]])
             low, width = low[open_], (high - low)[open_]
             samples.add(np.repeat(samples.path[change[open_]], SPLIT_SECTIONS),
                         (low[:, None] + width[:, None] * sections).ravel())
+
+    def _check_splits(self, path: NDArray[np.intp]) -> None:
+        """Raise RuntimeError if a path has more than MAX_SPLIT_CHANGES of the changes ``path`` (one per change)."""
+        count = np.bincount(path, minlength=len(self.paths.paths))
+        worst = int(count.argmax())
+        if count[worst] > MAX_SPLIT_CHANGES:
+            bad = self.paths.paths[worst]
+            raise RuntimeError(
+                f"transition arcs of {bad.part.name}: leaving {bad.source.label} by {bad.motion.name} across its "
+                f"{bad.boundary.kind.name} boundary, the outcome changes at {count[worst]} places that no event "
+                f"explains (more than {MAX_SPLIT_CHANGES}; {int((count > MAX_SPLIT_CHANGES).sum())} such paths): it "
+                f"flips from sample to sample, which the arithmetic cannot resolve (e.g. a contact exactly at the "
+                f"palm's end); limits {self.paths.limits.describe()}")
 
     # -- runs ------------------------------------------------------------------------------------
 
