@@ -433,7 +433,8 @@ def test_an_outcome_that_flips_at_random_stops_the_build_with_an_error(monkeypat
     monkeypatch.setattr(graph_module._Paths, "falls", flipping)
     with pytest.raises(RuntimeError, match=r"example: leaving .* flips from sample to sample"):
         build_transition_graph(LIBRARY["example"])
-    assert max(sizes) <= graph_module.MAX_SPLIT_CHANGES * graph_module.SPLIT_SECTIONS
+    assert max(sizes) <= (graph_module.MAX_SPLIT_CHANGES + 2 * LIBRARY["example"].vertex_count) \
+        * graph_module.SPLIT_SECTIONS
 
 
 def test_figures_command_draws_the_limits_of_the_params_file(tmp_path, monkeypatch):

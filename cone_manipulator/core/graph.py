@@ -14,7 +14,7 @@ released at rest in the old state's flush orientation there, and the quasi-stati
 a boundary piece the outcome (and target, hinge crossing, device-limit status) changes
 only at events known in closed form (see :class:`_ArcFinder`): the piece is sampled on a
 grid, the events are tested on either side, a change no event explains is k-sectioned to
-:data:`SPLIT_TOLERANCE` (a path with more than :data:`MAX_SPLIT_CHANGES` of those at once
+:data:`SPLIT_TOLERANCE` (a path with many more of those at once, :data:`MAX_SPLIT_CHANGES`,
 has an outcome that flips at random, which no k-section can locate: the build raises
 RuntimeError). The energy margin's smallest and largest values along an arc are found from
 those samples, both sides of every event (the margin can jump there) and
@@ -658,11 +658,12 @@ EVENT_PROBE = 5e-9
 #: Points sampled per round inside each change that no event explains (k-section to SPLIT_TOLERANCE).
 SPLIT_SECTIONS = 15
 
-#: Most changes that no event explains on one path in one round of the k-section. The outcome changes only at
-#: events, so there are few (at most 2 on a path in 467 builds of library and random parts, 3 to 12 vertices,
-#: palms 1 to 10 cm and as long as their edges); far more is an outcome that flips at random from sample to
-#: sample (arithmetic that cannot resolve it), whose brackets the k-section would multiply up to 16-fold a round
-#: (until memory runs out): the build stops with an error instead.
+#: Most changes that no event explains on one path in one round of the k-section, besides two per hull vertex
+#: (the part's kinks). The outcome changes only at events, so there are few (at most 2 on a path in 467 builds of
+#: library and random parts, 3 to 12 vertices, palms 1 to 10 cm and as long as their edges; 4, 5 and 7 for 32,
+#: 48 and 64 vertices); far more is an outcome that flips at random from sample to sample (arithmetic that
+#: cannot resolve it), whose brackets the k-section would multiply up to 16-fold a round (until memory runs
+#: out): the build stops with an error instead.
 MAX_SPLIT_CHANGES = 64
 
 #: Most falls spent on refining one extreme of an arc's energy margin (per search phase).
@@ -1096,8 +1097,8 @@ class _ArcFinder:
         Both sides of every event inside the change are sampled; a change that no event
         explains (none between its two samples, within 2 EVENT_PROBE) is k-sectioned, in at
         most ceil(log16(pi / SPLIT_TOLERANCE)) = 8 rounds (each narrows it 16-fold). A path with
-        more than :data:`MAX_SPLIT_CHANGES` such changes in a round raises RuntimeError (an
-        outcome that flips at random would multiply them every round).
+        more than :data:`MAX_SPLIT_CHANGES` plus two per hull vertex such changes in a round raises
+        RuntimeError (an outcome that flips at random would multiply them every round).
         """
         samples = self.samples
         roots = self._outcome_roots(active)
@@ -1133,15 +1134,15 @@ class _ArcFinder:
                         (low[:, None] + width[:, None] * sections).ravel())
 
     def _check_splits(self, path: NDArray[np.intp]) -> None:
-        """Raise RuntimeError if a path has more than MAX_SPLIT_CHANGES of the changes ``path`` (one per change)."""
+        """Raise RuntimeError if a path has too many of the changes ``path`` (one entry per change; see _resolve)."""
         count = np.bincount(path, minlength=len(self.paths.paths))
-        worst = int(count.argmax())
-        if count[worst] > MAX_SPLIT_CHANGES:
+        worst, limit = int(count.argmax()), MAX_SPLIT_CHANGES + 2 * self.paths.part.vertex_count
+        if count[worst] > limit:
             bad = self.paths.paths[worst]
             raise RuntimeError(
                 f"transition arcs of {bad.part.name}: leaving {bad.source.label} by {bad.motion.name} across its "
                 f"{bad.boundary.kind.name} boundary, the outcome changes at {count[worst]} places that no event "
-                f"explains (more than {MAX_SPLIT_CHANGES}; {int((count > MAX_SPLIT_CHANGES).sum())} such paths): it "
+                f"explains (more than {limit}; {int((count > limit).sum())} such paths): it "
                 f"flips from sample to sample, which the arithmetic cannot resolve (e.g. a contact exactly at the "
                 f"palm's end); limits {self.paths.limits.describe()}")
 
