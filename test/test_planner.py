@@ -13,7 +13,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from cone_manipulator.core import mechanics
-from cone_manipulator.core.conventions import Palm, StateId, flush_theta
+from cone_manipulator.core.conventions import Palm, StateId, flush_psi, flush_theta
 from cone_manipulator.core.part import load_parts_library
 from cone_manipulator.core.planner import (Objective, PlanError, Planner, PlannerSettings, PlanningError,
                                            PlanRequest, _squeeze_lifts_contact, stable_path)
@@ -573,3 +573,33 @@ def test_require_friction_verified_refuses_plans_with_unverified_crossings() -> 
     assert strict.plan(PlanRequest(start=strict.graph.states[0], goal=strict.graph.states[1]))  # no bound: no check
     with pytest.raises(ValueError, match="require_friction_verified"):
         PlannerSettings(require_friction_verified="yes")
+
+
+@pytest.mark.parametrize("mu_max", [0.0, 0.2])
+def test_no_let_go_point_of_a_crossing_falls_over_the_hinge_when_forbidden(planner: Planner, mu_max: float) -> None:
+    """A part may let go anywhere from the boundary to the overshoot: no such fall crosses a forbidden hinge.
+
+    The arcs' hinge crossing is known at their release point only, 1e-4 past the boundary. At the l_bracket's
+    corners of pi/2 the graph has CLOSE arcs about 5e-5 rad wide just above phi = pi/2 whose release point lies
+    below pi/2 (no corner arc, no crossing) while the falls from their boundary cross the hinge (their neighbours
+    on the same boundary are removed for it); the planner took them (e0/right -> e4/left with the top score).
+    """
+    from cone_manipulator.core.graph import falls_cross_hinge
+
+    assert planner.settings.limits.forbid_hinge_crossing
+    part = planner.part
+    for crossing in planner.crossings(mu_max):
+        boundary, overshoot = np.array(crossing.boundary), np.array(crossing.overshoot)
+        length = math.dist(crossing.boundary, crossing.overshoot)
+        offsets = np.concatenate([np.geomspace(1e-6, length, 8), np.linspace(0.0, length, 17)[1:]])
+        points = boundary + np.outer(offsets / length, overshoot - boundary)
+        falls = mechanics.releases_from_states(part, mechanics.state_index(part, crossing.source), points[:, 0],
+                                               points[:, 1], planner.settings.limits.palm_length).results(part)
+        fallen = [k for k, fall in enumerate(falls) if fall.outcome == mechanics.OUTCOME_FALL]
+        psi = [float(flush_psi(crossing.source.edge_normal_angle, crossing.source.palm, points[k, 0])) for k in fallen]
+        crosses = falls_cross_hinge(part, points[fallen, 0], psi,
+                                    [falls[k].target_theta - points[k, 1] for k in fallen],
+                                    [falls[k].direction for k in fallen])
+        assert not crosses.any(), (f"{crossing.source.label} -> {crossing.target.label} ({crossing.motion.name} at "
+                                   f"{crossing.boundary}): the fall from {offsets[fallen][crosses][0]:.1e} rad past "
+                                   f"the boundary crosses the hinge")

@@ -18,7 +18,10 @@ Choices, and why:
   tries a few points of it and keeps the most robust crossing: the smallest
   energy margin of the fall over every point where the part could let go
   between the boundary and the overshoot (friction holds it past the
-  frictionless boundary), and the clearance of the approach.
+  frictionless boundary), and the clearance of the approach. With hinge
+  crossings forbidden, none of those falls may cross the hinge: an arc knows
+  its hinge crossing only 1e-4 rad past the boundary, and a corner arc can
+  open or close between the boundary and the overshoot.
 - The overshoot is at least ``min_overshoot``. With a friction bound
   ``mu_max`` > 0 it is sized by friction statics (``_friction_crossing_at``):
   the smallest overshoot at which friction ``1.1 * mu_max`` can no longer hold
@@ -75,7 +78,7 @@ from numpy.typing import ArrayLike, NDArray
 from . import mechanics
 from .conventions import (GRAVITY, Palm, StateId, catch_limit, flat_palm_beta, flush_psi, palm_direction, palm_frames,
                           palm_normal, rotation, world_up_in_cone, wrap_angle)
-from .graph import DeviceLimits, Motion, TransitionArc, TransitionGraph, build_transition_graph
+from .graph import DeviceLimits, Motion, TransitionArc, TransitionGraph, build_transition_graph, falls_cross_hinge
 from .part import Part
 from .regions import Shadow
 from .tracker import ReplayResult, replay
@@ -1223,19 +1226,45 @@ class Planner:
                                               table[:, 1], self.settings.limits.palm_length).results(self.part)
 
     def _falls_into(self, arc: TransitionArc, points: Sequence[Point]) -> list[mechanics.FallResult] | None:
-        """The falls from ``points`` when all of them reach the arc's target, stable there; else None."""
+        """The falls from ``points`` when all of them reach the arc's target, stable there; else None.
+
+        None too when one of them slides over the hinge and the limits forbid that
+        (:meth:`_forbidden_hinge_crossings`).
+        """
         falls = self._releases(arc.source, points)
         if any(fall.outcome != mechanics.OUTCOME_FALL or fall.target != arc.target or not fall.target_stable
-               for fall in falls):
+               for fall in falls) or self._forbidden_hinge_crossings(arc.source, points, falls).any():
             return None
         return falls
+
+    def _forbidden_hinge_crossings(self, source: StateId, points: Sequence[Point],
+                                   falls: Sequence[mechanics.FallResult]) -> NDArray[np.bool_]:
+        """Per fall from ``source`` at ``points``: it slides over the hinge and the limits forbid that.
+
+        An arc knows its hinge crossing at its release point only, DEFAULT_OVERSHOOT past the boundary;
+        a crossing's let-go points reach from just past the boundary to its own overshoot, and where a
+        corner arc opens or closes in between (at phi = pi minus a hull vertex's interior angle) their
+        falls can cross the hinge when the arc's does not: e.g. the l_bracket's CLOSE arcs 5e-5 rad wide
+        just above phi = pi/2, released below it, whose falls from the boundary cross the hinge.
+        """
+        crosses = np.zeros(len(falls), dtype=bool)
+        fallen = [k for k, fall in enumerate(falls) if fall.outcome == mechanics.OUTCOME_FALL]
+        if not self.settings.limits.forbid_hinge_crossing or not fallen:
+            return crosses
+        table = np.asarray(points, dtype=float).reshape(-1, 2)[fallen]
+        psi = flush_psi(source.edge_normal_angle, source.palm, table[:, 0])
+        target_psi = np.array([falls[k].target_theta for k in fallen]) - table[:, 1]
+        crosses[fallen] = falls_cross_hinge(self.part, table[:, 0], psi, target_psi,
+                                            np.array([falls[k].direction for k in fallen]))
+        return crosses
 
     def _crossing_at(self, arc: TransitionArc, q: float, mu_max: float) -> Crossing | None:
         """Crossing of ``arc`` at other-joint value ``q``, or None when no overshoot works there.
 
         Every point between the boundary and the overshoot must release the part into the
-        arc's target, stable there, with a positive or (at worst) the same-signed margin, and
-        the target must stay stable from the boundary to the overshoot point.
+        arc's target, stable there, with a positive or (at worst) the same-signed margin and,
+        with ``forbid_hinge_crossing``, without sliding over the hinge, and the target must
+        stay stable from the boundary to the overshoot point.
         """
         side = self._approach(arc, q)
         if side is None:
@@ -1271,7 +1300,8 @@ class Planner:
         ``max_overshoot``) at which friction ``friction_release_factor * mu_max`` can no longer hold
         the part in the source state, such that from every let-go point between the boundary and
         it (where a part with less friction lets go) the fall reaches the target, stable, with a
-        positive margin, and cannot be stopped by that friction on the way; the let-go points of a
+        positive margin (and, with ``forbid_hinge_crossing``, without sliding over the hinge), and
+        cannot be stopped by that friction on the way; the let-go points of a
         part with (almost) no friction have margins of at least ``friction_min_margin`` and keep
         ``friction_catch_clearance`` from the catch limit, the target's contacts keep
         ``friction_hinge_clearance`` from the hinge at the overshoot, and the part turns by at
@@ -1312,9 +1342,10 @@ class Planner:
                 break
             let_go_points.append(point)
         releases = self._releases(source, let_go_points) if let_go_points else []
-        for overshoot, point, fall in zip(overshoots, let_go_points, releases):
+        over_hinge = self._forbidden_hinge_crossings(source, let_go_points, releases)
+        for overshoot, point, fall, crosses in zip(overshoots, let_go_points, releases, over_hinge):
             frictionless = overshoot <= settings.min_overshoot    # where a part with (almost) no friction falls
-            if fall.outcome != mechanics.OUTCOME_FALL or fall.target != target or not fall.target_stable \
+            if fall.outcome != mechanics.OUTCOME_FALL or fall.target != target or not fall.target_stable or crosses \
                     or fall.normalised_margin < (settings.friction_min_margin if frictionless else 1e-9) \
                     or (frictionless and catch_limit(point[0]) - abs(point[1]) < settings.friction_catch_clearance):
                 return None
