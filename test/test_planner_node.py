@@ -205,9 +205,11 @@ BAD_REQUESTS = [
     ("CG outside", {"part.name": "", "part.outline.points": outline((0, 0), (0.04, 0), (0.04, 0.04), (0, 0.04)),
                     "part.has_center_of_gravity": True, "part.center_of_gravity.x": 0.1}, {},
      CODES.INVALID_PART, "centre of gravity"),
-    # A 4 m part on 0.25 m palms: nothing falls within reach (the graph's build failed with an IndexError).
+    # A 4 m part on 0.25 m palms: nothing falls within reach (the graph's build failed with an IndexError), and no
+    # edge lies on a palm whole, so no state is ever stable there (its shadows were kept whole: UNREACHABLE); the
+    # start's problem is said first.
     ("part longer than the palms", {"part.name": "", "part.outline.points": outline((0, 0), (4, 0), (0, 3))}, {},
-     CODES.UNREACHABLE, "cannot be reached"),
+     CODES.INVALID_START, "start state e0/left (n=-1.5708) is never stable within the device limits"),
     ("NaN mu_max", {"mu_max": math.nan}, {}, CODES.INVALID_REQUEST, "mu_max"),
     ("negative mu_max", {"mu_max": -0.1}, {}, CODES.INVALID_REQUEST, "mu_max"),
     # The friction checks grow with mu_max: at 1e6 the plan took minutes and held the part's planner meanwhile.
@@ -228,7 +230,7 @@ BAD_REQUESTS = [
     ("start not stable there", {"start_configuration.phi": 1.5, "start_configuration.beta": 1.3}, {},
      CODES.INVALID_START, "not stable"),
     # With palms of 4 cm, e0/right of the example part never has its contacts on the palms.
-    ("goal never stable within the limits", {"goal.palm": RestState.RIGHT, "goal.edge_index": 0},
+    ("goal never stable within the limits", {"start.edge_index": 1, "goal.palm": RestState.RIGHT, "goal.edge_index": 0},
      {"palm_length": 0.04}, CODES.INVALID_GOAL, "never stable"),
     # A narrow joint range leaves e0/left no transition towards e1/left.
     ("unreachable", {}, {"phi_min": 1.4, "phi_max": 1.7, "beta_min": -0.1, "beta_max": 0.1},

@@ -796,9 +796,10 @@ class Planner:
         if not (math.isfinite(request.mu_max) and 0.0 <= request.mu_max <= MAX_MU):
             raise PlanningError(PlanError.INVALID_REQUEST, f"mu_max must be a finite number in [0, {MAX_MU:g}], got "
                                                            f"{request.mu_max}")
+        start_candidates = self._start_candidates(request)      # the start's problems are said before the goal's
         goal_point = self._goal_point(request)
         attempt = None
-        for start_points in self._start_candidates(request):
+        for start_points in start_candidates:
             found = self._attempt(request, start_points, goal_point)
             attempt = attempt or found
             if found is not None and not found.friction_problems:
