@@ -356,14 +356,14 @@ def test_a_goal_out_of_reach_for_want_of_crossings_at_mu_max_says_so() -> None:
 
 
 def test_a_palm_shorter_than_the_parts_edges_leaves_no_state_to_plan_for() -> None:
-    """Palm 2 cm, the example's edges 2.3 to 4.5 cm: no state is stable (condition 3), none a goal (checked first)."""
+    """Palm 2 cm, the example's edges 2.3 to 4.5 cm: no state is stable (condition 3), none a start (checked first)."""
     planner = Planner(LIBRARY["example"], PlannerSettings.from_mapping({"palm_length": 0.02}))
     for state in planner.graph.states:
         assert planner.shadow(state).is_empty
         with pytest.raises(PlanningError) as info:
             planner.plan(PlanRequest(start=state, goal=state))       # was UNREACHABLE for e0/left to e2/left
-        assert info.value.code is PlanError.INVALID_GOAL
-        assert "never stable within the device limits" in info.value.reason
+        assert info.value.code is PlanError.INVALID_START
+        assert f"start state {state} is never stable within the device limits" in info.value.reason
 
 
 def test_settings_from_params_file_and_errors(tmp_path) -> None:
