@@ -12,7 +12,7 @@ from cone_manipulator.core.conventions import (Palm, StateId, angle_difference, 
                                                palm_normal, rotation, wrap_angle)
 from cone_manipulator.core.mechanics import (BATCH_OUTCOMES, Condition, all_states, cg_position, check_state, fall,
                                              falls, flush_slopes, kink_slopes, palm_kinks, potential_energy,
-                                             release_from_state, releases_from_states, rest_pose,
+                                             release_from_state, releases_from_states, rest_pose, stable_along,
                                              stable_beta_intervals, stable_states, state_id, state_placements,
                                              support_vertices)
 from cone_manipulator.core.part import Part, load_parts_library, make_part
@@ -154,6 +154,21 @@ def test_stable_states_none_when_not_caught(library):
     assert stable_states(part, phi, catch_limit(phi) + 1e-9) == []
     assert stable_states(part, phi, -catch_limit(phi) - 1e-9) == []
     assert stable_states(part, phi, catch_limit(phi) - 1e-3)
+
+
+def test_the_catch_limit_itself_does_not_catch(library):
+    """Condition 1 is strict: exactly at |beta| = pi/2 - phi/2 (a palm level, the flat start) nothing is stable.
+
+    The scalar check (check_state, stable_states) and the vectorised one (stable_along) agree on it.
+    """
+    part = library["example"]
+    for phi in (0.6, 1.2, 2.0):
+        for beta in (catch_limit(phi), -catch_limit(phi)):
+            assert stable_states(part, phi, beta) == []
+            assert {check_state(part, state, phi, beta).condition for state in all_states(part)} \
+                == {Condition.NOT_CAUGHT}
+            assert not any(stable_along(part, state, phi, beta) for state in all_states(part))
+        assert stable_states(part, phi, np.nextafter(catch_limit(phi), 0.0))
 
 
 def test_stable_states_match_check_state(library):
