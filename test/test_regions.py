@@ -100,6 +100,24 @@ def test_membership_agrees_with_check_state(library_shadows):
             assert bool(inside[k]) == check_state(part, state, phi[k], beta[k], PALM_LENGTH).stable
 
 
+def test_shadows_are_open_sets(library_shadows):
+    """A shadow holds its interior but not its boundary: exactly on a bound beta, contains() is False.
+
+    The bounds are where a condition becomes an equality, and the conditions are strict (the doc's < and >).
+    """
+    part, shadows = library_shadows
+    checked = 0
+    for shadow in shadows.values():
+        for piece in shadow.pieces:
+            phi = _interior_points(piece.phi_start, piece.phi_end)
+            lower, upper = shadow.beta_bounds(phi)
+            assert shadow.contains(phi, 0.5 * (lower + upper)).all()
+            assert not shadow.contains(phi, lower).any() and not shadow.contains(phi, upper).any()
+            assert (shadow.interior_tilt_clearance(phi, lower) == -np.inf).all()
+            checked += 1
+    assert checked
+
+
 def test_beta_bounds_agree_with_stable_beta_intervals(library_shadows):
     """At fixed phi the shadow's beta interval is mechanics' closed-form stable interval."""
     part, shadows = library_shadows
