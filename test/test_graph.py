@@ -92,6 +92,19 @@ def test_limits_violation_text():
     assert limits.violation(1.0, 0.0) == "" and limits.contains(1.0, 0.0)
 
 
+def test_limits_contain_exactly_the_box_between_them():
+    """contains() is True on each limit and False just past it, for each of the four limits."""
+    limits = DeviceLimits(phi_min=0.6, phi_max=2.5, beta_min=-1.2, beta_max=1.1)
+    phi, beta = 1.5, 0.0
+    for name, past in (("phi_min", -1e-9), ("phi_max", 1e-9), ("beta_min", -1e-9), ("beta_max", 1e-9)):
+        value = getattr(limits, name)
+        at = (value, beta) if name.startswith("phi") else (phi, value)
+        beyond = (value + past, beta) if name.startswith("phi") else (phi, value + past)
+        assert limits.contains(*at) and not limits.violation(*at), name
+        assert not limits.contains(*beyond) and name in limits.violation(*beyond), name
+    assert limits.contains(np.array([phi, 2.6]), np.array([beta, beta])).tolist() == [True, False]
+
+
 # ----------------------------------------------------------------------------------------------
 # The graph.
 
@@ -111,7 +124,7 @@ def test_every_arc_falls_into_a_target_that_is_stable_just_past_the_boundary(exa
         assert arc.outcome is ArcOutcome.FALL and not arc.removed and not arc.crosses_hinge
         for q in _interior(arc):
             phi, beta = arc.release_point(q)
-            assert limits.contains(phi, beta)
+            assert limits.phi_min <= phi <= limits.phi_max and limits.beta_min <= beta <= limits.beta_max
             assert check_state(part, target, phi, beta, limits.palm_length).stable, (arc.describe(), q)
             fall = arc.fall_at(q)
             assert fall.outcome == "fall" and fall.target == target
