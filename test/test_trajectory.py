@@ -239,6 +239,18 @@ def test_a_slow_segment_keeps_its_speed_and_stops_at_both_ends():
     assert fast.waypoint_times[2] - fast.waypoint_times[1] < 1.0
 
 
+@pytest.mark.parametrize("joint", [0, 1])
+def test_a_slow_segment_limits_whichever_joint_moves(joint):
+    """The slow speed binds every joint: a slow segment that moves only the hinge, or only the tilt, is slow."""
+    step = np.zeros(2)
+    step[joint] = 0.2
+    line = [(1.0, 0.0), tuple(np.array([1.0, 0.0]) + step), tuple(np.array([1.0, 0.0]) + 2.0 * step)]
+    slow = parameterise(line, slow_segments={2: 0.05})
+    first, second = slow.waypoint_times[1:3]
+    assert np.max(np.abs(slow.sample(np.linspace(first, second, 101))[1][:, joint])) <= 0.05 * (1.0 + 1e-12)
+    assert second - first == pytest.approx(0.2 / 0.05 + 0.05 / 1.0, abs=1e-9)
+
+
 def test_zero_length_segments_are_skipped_and_holds_add_time():
     trajectory = parameterise([(0.0, 0.0), (0.0, 0.0), (1.0, 0.0), (1.0, 0.0)], [0.0, 0.5, 0.0, 2.0])
     assert trajectory.duration == pytest.approx(0.5 + 2.0 + 2.0)
