@@ -68,6 +68,19 @@ def test_tilting_past_the_catch_limit_drops_the_part() -> None:
     assert result.final_state is None and result.transitions[-1].outcome == mechanics.OUTCOME_DROP
 
 
+def test_a_fall_into_a_well_beyond_the_palms_loses_the_part() -> None:
+    """The model's fall ends in a well whose contacts lie past short palms: the part is unsupported, not there."""
+    start, phi, palm_length = mechanics.state_id(PART, 1, Palm.LEFT), 2.0, 0.03
+    (low, high), = mechanics.stable_beta_intervals(PART, start, phi, palm_length)
+    fall = mechanics.release_from_state(PART, start, phi, low - 1e-3, palm_length)
+    assert fall.outcome == mechanics.OUTCOME_FALL and not fall.target_stable      # the case under test
+    result = replay(PART, start, np.stack([np.full(40, phi), np.linspace(0.5 * (low + high), low - 1e-3, 40)], -1),
+                    palm_length)
+    assert result.final_state is None
+    assert [(t.from_state, t.to_state, t.outcome) for t in result.transitions] == \
+        [(start, None, mechanics.OUTCOME_UNSUPPORTED)]
+
+
 def _measured(trajectory, times, start: float = 100.0):
     """Joint states of ``trajectory`` played from ``start`` (s on the samples' clock), at trajectory ``times``."""
     return trajectory.sample(np.asarray(times))[0], start + np.asarray(times)
