@@ -253,6 +253,22 @@ def test_command_moves_the_joints_in_a_straight_line_at_the_rate_limit():
     assert np.allclose(samples[:, 0] - 1.0, -0.5 * samples[:, 1], atol=1e-12)
 
 
+def test_the_part_is_at_rest_only_after_rest_hold_seconds_of_stillness():
+    """at_rest (and with it the observed state) waits for rest_hold of stillness after a placement or a motion."""
+    rig = ConeRig(RECTANGLE, mu=0.0, palm_length=PALM_LENGTH)
+    state = mechanics.state_id(RECTANGLE, 0, Palm.LEFT)
+    rig.place_in_state(state, 1.0, 0.0)
+    hold = round(rig.rest_hold / rig.dt)
+    rig.step(hold - 1)
+    assert not rig.at_rest and rig.observe().state is None
+    assert rig.run_until_rest(1.0).state == state
+    rig.command(1.0, 0.05)
+    rig.step(hold - 1)
+    assert not rig.observe().at_rest
+    rested = rig.run_until_rest(5.0)
+    assert rested.at_rest and rested.state == state
+
+
 def test_each_joint_keeps_its_own_rate_limit():
     phi, beta = 1.2, 0.1
     rig = ConeRig(RECTANGLE, mu=0.0, palm_length=PALM_LENGTH, max_joint_speed=(0.2, 0.5))
