@@ -7,6 +7,7 @@ import itertools
 import math
 from dataclasses import replace
 
+import networkx as nx
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
@@ -15,8 +16,10 @@ from hypothesis import strategies as st
 from cone_manipulator.core import mechanics
 from cone_manipulator.core.conventions import Palm, StateId, flush_psi, flush_theta
 from cone_manipulator.core.part import load_parts_library
-from cone_manipulator.core.planner import (Objective, PlanError, Planner, PlannerSettings, PlanningError,
-                                           PlanRequest, _squeeze_lifts_contact, stable_path)
+from cone_manipulator.core.planner import (_GOAL_NODE, _INSIDE_STEP, _START_NODE, Objective, PlanError, Planner,
+                                           PlannerSettings, PlanningError, PlanRequest, _shortest_path,
+                                           _squeeze_lifts_contact, _test_points, stable_path)
+from cone_manipulator.core.regions import compute_shadows
 
 LIBRARY = load_parts_library()
 SETTINGS = PlannerSettings()
@@ -546,6 +549,68 @@ def test_crossings_with_friction_pause_just_past_the_boundary() -> None:
     assert all(_pauses_before_transitions(with_friction, SETTINGS.settle_time))
     frictionless = planner.plan(PlanRequest(start=start, goal=goal, flat_start=True))
     assert not any(_pauses_before_transitions(frictionless, SETTINGS.settle_time))
+
+
+def test_each_transition_holds_still_at_its_overshoot_for_the_settle_time() -> None:
+    """After each fall the palms stay at the overshoot point for settle_time before the next move."""
+    planner = Planner(LIBRARY["rectangle_2to1"], SETTINGS)
+    plan = planner.plan(PlanRequest(start=mechanics.state_id(planner.part, 1, Palm.RIGHT),
+                                    goal=mechanics.state_id(planner.part, 2, Palm.LEFT)))
+    waypoints, times = plan.waypoints, plan.trajectory.waypoint_times
+    assert len(plan.transitions) >= 2
+    for step in plan.transitions:
+        k = int(np.flatnonzero(np.all(np.abs(waypoints - step.configuration) < 1e-12, axis=1))[-1])
+        during = np.linspace(times[k], times[k] + SETTINGS.settle_time, 9)
+        positions, velocities, _ = plan.trajectory.sample(during)
+        np.testing.assert_array_equal(velocities, 0.0)
+        np.testing.assert_allclose(positions, np.broadcast_to(step.configuration, positions.shape), atol=1e-12)
+
+
+def test_a_straight_move_that_keeps_the_clearance_is_taken() -> None:
+    """A straight move whose points all keep the clearance is taken, though it passes nearer the boundary than
+    its ends do (a stricter threshold would make the plan detour)."""
+    part = LIBRARY["rectangle_2to1"]
+    shadow = compute_shadows(part, SETTINGS.limits.palm_length)[mechanics.state_id(part, 1, Palm.LEFT)]
+    start, end = ((phi, float(np.mean(shadow.beta_bounds(phi)))) for phi in (0.93, 2.3))
+    points, _ = _test_points(shadow, start, [end], _INSIDE_STEP)
+    nearest = float(np.min(shadow.interior_tilt_clearance(points[:, 0], points[:, 1])))
+    ends = shadow.tilt_clearance(*np.transpose([start, end]))
+    assert SETTINGS.clearance < nearest < 0.5 * float(np.min(ends))      # the case under test
+    assert stable_path(shadow, start, end, SETTINGS.clearance) == [end]
+
+
+def test_the_search_finds_the_cheapest_path_as_networkx_does() -> None:
+    """The crossing search's Dijkstra gives the cheapest start-goal path (costs checked with networkx), also
+    without the edges it was told to drop."""
+    rng = np.random.default_rng(11)
+    checked = 0
+    for _ in range(60):
+        nodes = [_START_NODE, _GOAL_NODE, *range(6)]
+        graph = nx.DiGraph()
+        graph.add_nodes_from(nodes)
+        graph.add_weighted_edges_from((a, b, float(rng.uniform(0.1, 2.0))) for a in nodes for b in nodes
+                                      if a != b and a != _GOAL_NODE and b != _START_NODE and rng.random() < 0.35)
+
+        def edges(node: int, graph: nx.DiGraph = graph) -> list[tuple[int, float]]:
+            return [(b, data["weight"]) for b, data in graph[node].items()]
+
+        path = _shortest_path(edges, set())
+        if not nx.has_path(graph, _START_NODE, _GOAL_NODE):
+            assert path is None
+            continue
+        assert path[0] == _START_NODE and path[-1] == _GOAL_NODE
+        assert nx.path_weight(graph, path, "weight") == pytest.approx(
+            nx.dijkstra_path_length(graph, _START_NODE, _GOAL_NODE))
+        without = graph.copy()
+        without.remove_edge(path[0], path[1])
+        again = _shortest_path(edges, {(path[0], path[1])})     # edges() still offers the removed edge
+        if nx.has_path(without, _START_NODE, _GOAL_NODE):
+            assert nx.path_weight(without, again, "weight") == pytest.approx(
+                nx.dijkstra_path_length(without, _START_NODE, _GOAL_NODE))
+        else:
+            assert again is None
+        checked += 1
+    assert checked > 20
 
 
 def test_require_friction_verified_refuses_plans_with_unverified_crossings() -> None:
