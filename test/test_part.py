@@ -25,6 +25,7 @@ SQUARE = [[0.0, 0.0], [0.02, 0.0], [0.02, 0.02], [0.0, 0.02]]
     ([[0, 0], [0.02, 0.02], [0.02, 0], [0, 0.02]], "intersects itself"),
     ([[0, 0], [0.01, 0.01], [0.02, 0.02]], "zero area"),
     ([[0, 0], [0.02, 0], [0.01, 0], [0.03, 0]], "intersects itself"),   # folds back on itself
+    ([[0.03, -7e-11], [0.0, 1e-11], [0.025, 4e-11], [0.025, -8e-11]], "convex hull is collinear"),  # a sliver
 ])
 def test_invalid_outlines_are_rejected_with_a_reason(vertices, message):
     with pytest.raises(InvalidPartError, match=message):
