@@ -329,6 +329,18 @@ def test_a_state_of_another_part_is_an_invalid_start_or_goal() -> None:
             assert info.value.code is code and "is not a state of part 'example'" in info.value.reason
 
 
+@pytest.mark.parametrize("which", ["start_configuration", "goal_configuration"])
+def test_configurations_past_any_joint_limit_are_out_of_limits(which: str) -> None:
+    planner = Planner(LIBRARY["example"], SETTINGS)
+    start, goal = planner.graph.states[0], planner.graph.states[2]
+    limits = SETTINGS.limits
+    for point in ((limits.phi_min - 0.01, 0.0), (limits.phi_max + 0.01, 0.0), (1.0, limits.beta_min - 0.01),
+                  (1.0, limits.beta_max + 0.01)):
+        with pytest.raises(PlanningError) as info:
+            planner.plan(PlanRequest(start=start, goal=goal, **{which: point}))
+        assert info.value.code is PlanError.OUT_OF_LIMITS, (point, info.value.reason)
+
+
 def test_limits_that_cut_the_graph_make_goals_unreachable() -> None:
     part = LIBRARY["example"]
     tight = PlannerSettings.from_mapping({"phi_min": 1.2, "phi_max": 1.3, "beta_min": -0.1, "beta_max": 0.1})
