@@ -147,6 +147,21 @@ def test_tilting_past_the_catch_limit_drops_the_part():
     assert rig.observe().dropped  # latched
 
 
+def test_a_part_below_the_hinge_has_dropped_while_still_within_the_palms_reach():
+    """The drop latches as soon as the CG is part.radius below the hinge, not only once it is out of reach."""
+    phi = math.pi / 3
+    rig = ConeRig(RECTANGLE, mu=0.0, palm_length=PALM_LENGTH)
+    rig.place_in_state(mechanics.stable_states(RECTANGLE, phi, 0.3, PALM_LENGTH)[0].state, phi, 0.3)
+    rig.command(phi, catch_limit(phi) + 0.6)
+    for _ in range(round(5.0 / rig.dt)):
+        rig.step()
+        if rig.dropped:
+            break
+    observation = rig.observe()
+    assert observation.dropped and observation.y < -RECTANGLE.radius
+    assert math.hypot(observation.x, observation.y) < PALM_LENGTH + RECTANGLE.radius
+
+
 def test_held_in_a_stable_state_the_part_does_not_drop():
     phi = math.pi / 3
     rig = ConeRig(RECTANGLE, mu=0.0, palm_length=PALM_LENGTH)
