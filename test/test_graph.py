@@ -187,6 +187,21 @@ def test_failures_are_drops_and_unsupported(example_graph):
     assert any(arc.boundary is BoundaryKind.PALM_LIMIT and arc.target is None for arc in example_graph.failures)
 
 
+def test_a_fall_into_a_well_beyond_the_palms_is_unsupported_not_a_transition():
+    """With 10 cm palms some falls of the example end in a well whose contacts lie past the palm ends: those
+    arcs are failures (unsupported, naming the well), and every transition's target is stable."""
+    graph = build_transition_graph(LIBRARY["example"], DeviceLimits(palm_length=0.1))
+    part, palm = graph.part, graph.limits.palm_length
+    beyond = [arc for arc in graph.failures if arc.outcome is ArcOutcome.UNSUPPORTED and arc.target is not None]
+    assert beyond and graph.arcs
+    for arc in beyond:
+        phi, beta = arc.release_point(_interior(arc, (0.5,))[0])
+        assert arc.fall_at(_interior(arc, (0.5,))[0]).target == arc.target
+        assert check_state(part, arc.target, phi, beta, palm).condition is Condition.OFF_PALM
+    for arc in graph.arcs:
+        assert check_state(part, arc.target, *arc.release_point(_interior(arc, (0.5,))[0]), palm).stable
+
+
 def test_arcs_found_in_batches_of_paths_are_the_same(monkeypatch):
     """A large part's boundary paths are done in batches (memory): the paths are independent, so batches of a
     few paths give the same arcs, in the same order, as all paths at once."""
