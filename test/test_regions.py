@@ -370,3 +370,26 @@ def test_boundaries_are_typed():
     shadow = compute_shadow(part, mechanics.all_states(part)[0], PALM_LENGTH)
     assert all(isinstance(b, (BoundaryCurve, PhiBoundary)) for b in shadow.boundaries)
     assert {c.side for c in shadow.curves} == {Side.LOWER, Side.UPPER}
+
+
+def test_connected_parts_of_a_shadow(library_shadows):
+    """Each piece's interior points lie in one connected part, whose extent is a run of pieces; a shadow of one
+    part gives its whole extent. The l bracket's e3/left, e1/right and e3/right are two parts each (at phi = pi/2
+    the support switches and the beta intervals there are disjoint)."""
+    part, shadows = library_shadows
+    disconnected = set()
+    for state, shadow in shadows.items():
+        extents = set()
+        for piece in shadow.pieces:
+            phi = 0.5 * (piece.phi_start + piece.phi_end)
+            low, high = piece.bounds(phi)
+            extent = shadow.connected_extent(phi, 0.5 * (low + high))
+            assert extent is not None and extent[0] <= piece.phi_start and piece.phi_end <= extent[1]
+            assert shadow.connected_extent(phi, high + 1e-3) is None
+            extents.add(extent)
+        assert shadow.is_connected == (len(extents) <= 1)
+        if shadow.is_connected and shadow.pieces:
+            assert extents == {(shadow.pieces[0].phi_start, shadow.pieces[-1].phi_end)}
+        else:
+            disconnected.add(state.label)
+    assert disconnected == ({"e3/left", "e1/right", "e3/right"} if part.name == "l_bracket" else set())

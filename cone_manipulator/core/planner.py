@@ -1141,9 +1141,9 @@ class Planner:
         the landing in another part than ``goal_point``: no path inside the shadow leads there, so the plan
         ends at the point well inside the landing's part.
         """
-        if request.goal_configuration is not None or request.goal_theta is not None:
-            return goal_point
         shadow = self.shadow(request.goal)
+        if request.goal_configuration is not None or request.goal_theta is not None or shadow.is_connected:
+            return goal_point       # connected: goal_point (well inside the shadow) is in the landing's part
         extent = shadow.connected_extent(*landing)
         if extent is None or extent == shadow.connected_extent(*goal_point):
             return goal_point

@@ -451,25 +451,30 @@ class Shadow:
         bracket's e3/right is two parts at phi = pi/2: where the support switches, the intervals are
         disjoint).
         """
-        holding = [k for k, piece in enumerate(self.pieces)
-                   if piece.phi_start <= phi <= piece.phi_end and piece.bounds(phi)[0] < beta < piece.bounds(phi)[1]]
-        if not holding:
-            return None
+        for k, piece in enumerate(self.pieces):
+            if piece.phi_start <= phi <= piece.phi_end:
+                low, high = piece.bounds(phi)
+                if low < beta < high:
+                    first, last = next(part for part in self._connected_parts if part[0] <= k <= part[1])
+                    return self.pieces[first].phi_start, self.pieces[last].phi_end
+        return None
 
-        def joined(k: int) -> bool:
-            """Pieces k and k + 1 touch with overlapping beta intervals."""
+    @property
+    def is_connected(self) -> bool:
+        """Whether the shadow is one connected part (or empty): :meth:`connected_extent` is then its extent."""
+        return len(self._connected_parts) <= 1
+
+    @cached_property
+    def _connected_parts(self) -> tuple[tuple[int, int], ...]:
+        """The (first, last) indices of the runs of pieces that connect (:meth:`connected_extent`), made once."""
+        parts, first = [], 0
+        for k in range(len(self.pieces) - 1):
             left, right = self.pieces[k], self.pieces[k + 1]
-            if right.phi_start > left.phi_end:
-                return False
             (low_left, high_left), (low_right, high_right) = left.bounds(left.phi_end), right.bounds(left.phi_end)
-            return bool(max(low_left, low_right) < min(high_left, high_right))
-
-        first = last = holding[0]
-        while first > 0 and joined(first - 1):
-            first -= 1
-        while last < len(self.pieces) - 1 and joined(last):
-            last += 1
-        return self.pieces[first].phi_start, self.pieces[last].phi_end
+            if right.phi_start > left.phi_end or not max(low_left, low_right) < min(high_left, high_right):
+                parts.append((first, k))
+                first = k + 1
+        return tuple(parts + [(first, len(self.pieces) - 1)]) if self.pieces else ()
 
     @cached_property
     def _cells(self) -> "_ShadowCells | None":
