@@ -524,19 +524,28 @@ def _section_roots(func: Callable[[NDArray, NDArray], NDArray], low: NDArray, hi
                                    np.concatenate([np.repeat(group, x.shape[1]) for group, x in zip(groups, points)])),
                               [points[0].size])
         for group, x, value in zip(groups, points, values):
-            value = value.reshape(x.shape)
-            change = np.sign(value) != sign[group, None]
-            first = np.argmax(change, axis=1)
-            rows = np.arange(group.size)
-            found = change[rows, first]
-            before = np.maximum(first - 1, 0)
-            moves = ~found | (first > 0)
             width = b[group] - a[group]
-            a[group] = np.where(found, np.where(first > 0, x[rows, before], a[group]), x[:, -1])
-            fa[group] = np.where(moves, np.where(found, value[rows, before], value[:, -1]), fa[group])
-            b[group] = np.where(found, x[rows, first], b[group])
-            fb[group] = np.where(found, value[rows, first], fb[group])
+            _narrow_brackets(a, b, fa, fb, sign, group, x, value.reshape(x.shape))
             sectioned[group] |= b[group] - a[group] > width / 8.0
+
+
+def _narrow_brackets(a: NDArray, b: NDArray, fa: NDArray, fb: NDArray, sign: NDArray, group: NDArray, x: NDArray,
+                     value: NDArray) -> None:
+    """Narrow brackets ``group`` (in place) to the first sign change among their points ``x`` (rows, increasing).
+
+    ``value`` holds the functions at ``x``; a bracket whose points show no change keeps its high end and moves
+    its low end to the last point.
+    """
+    change = np.sign(value) != sign[group, None]
+    first = np.argmax(change, axis=1)
+    rows = np.arange(group.size)
+    found = change[rows, first]
+    before = np.maximum(first - 1, 0)
+    moves = ~found | (first > 0)
+    a[group] = np.where(found, np.where(first > 0, x[rows, before], a[group]), x[:, -1])
+    fa[group] = np.where(moves, np.where(found, value[rows, before], value[:, -1]), fa[group])
+    b[group] = np.where(found, x[rows, first], b[group])
+    fb[group] = np.where(found, value[rows, first], fb[group])
 
 
 #: Safety factor on the estimated error of a secant estimate in :func:`_section_roots` with ``smooth``.
@@ -564,17 +573,7 @@ def _smooth_roots(func: Callable[[NDArray, NDArray], NDArray], a: NDArray, b: ND
         c = np.clip(c, low + guard, high - guard)
         x = np.sort(np.concatenate([np.stack([c - guard, c + guard], 1), low[:, None] + width[:, None] * sections],
                                    axis=1), axis=1)
-        value = func(x.ravel(), np.repeat(live, x.shape[1])).reshape(x.shape)
-        change = np.sign(value) != sign[live, None]
-        first = np.argmax(change, axis=1)
-        rows = np.arange(live.size)
-        found = change[rows, first]
-        before = np.maximum(first - 1, 0)
-        moves = ~found | (first > 0)
-        a[live] = np.where(found, np.where(first > 0, x[rows, before], low), x[:, -1])
-        fa[live] = np.where(moves, np.where(found, value[rows, before], value[:, -1]), fa[live])
-        b[live] = np.where(found, x[rows, first], high)
-        fb[live] = np.where(found, value[rows, first], fb[live])
+        _narrow_brackets(a, b, fa, fb, sign, live, x, func(x.ravel(), np.repeat(live, x.shape[1])).reshape(x.shape))
 
 
 def _monotone_pieces(curves: list[BoundaryCurve]) -> list[list[tuple[float, float, bool]]]:
