@@ -680,3 +680,16 @@ def test_no_let_go_point_of_a_crossing_falls_over_the_hinge_when_forbidden(plann
         assert not crosses.any(), (f"{crossing.source.label} -> {crossing.target.label} ({crossing.motion.name} at "
                                    f"{crossing.boundary}): the fall from {offsets[fallen][crosses][0]:.1e} rad past "
                                    f"the boundary crosses the hinge")
+
+
+def test_an_answer_does_not_depend_on_the_friction_bounds_planned_before() -> None:
+    """The caches were keyed by mu_max rounded to 1e-6 but held what the first bound of a key computed: a plan at
+    mu_max 4e-7 crossed elsewhere after a plan at mu_max 0 than on a fresh planner."""
+    part = LIBRARY["example"]
+    start, goal = mechanics.state_id(part, 0, Palm.LEFT), mechanics.state_id(part, 1, Palm.LEFT)
+    fresh = Planner(part, SETTINGS).plan(PlanRequest(start=start, goal=goal, mu_max=4e-7))
+    planner = Planner(part, SETTINGS)
+    planner.plan(PlanRequest(start=start, goal=goal, mu_max=0.0))
+    after = planner.plan(PlanRequest(start=start, goal=goal, mu_max=4e-7))
+    assert [s.configuration for s in after.steps] == [s.configuration for s in fresh.steps]
+    np.testing.assert_array_equal(after.waypoints, fresh.waypoints)

@@ -642,6 +642,15 @@ def _friction_can_hold(part: Part, phi: NDArray, beta: NDArray, psi: NDArray, mu
     return np.any(balanced, axis=-1)
 
 
+def _mu_key(mu_max: float) -> float:
+    """A friction bound as the planner's caches key it: exactly the value computed with (-0.0 as 0.0).
+
+    Not rounded: a cache keyed by a rounded bound would hold what the first bound of its key computed, and a
+    request's answer would depend on the requests before it.
+    """
+    return float(mu_max) + 0.0
+
+
 def _friction_grid(mu: float) -> NDArray[np.float64]:
     """The friction values checked up to ``mu``: every ``_MU_STEP`` and ``mu`` itself (read-only, memoised)."""
     return _friction_grid_of(float(mu).hex())
@@ -867,7 +876,7 @@ class Planner:
 
     def crossings(self, mu_max: float = 0.0) -> list[Crossing]:
         """The best crossing of every arc of the graph for a friction bound (cached per mu_max)."""
-        key = round(float(mu_max), 6)
+        key = _mu_key(mu_max)
         if key not in self._crossings:
             found = []
             for arc in self.graph.arcs:
@@ -951,7 +960,7 @@ class Planner:
         """The falls among ``steps`` whose crossings are not friction-verified for ``mu_max``."""
         if mu_max <= 0:
             return ()
-        key = round(float(mu_max), 6)            # that of crossings(mu_max): one set per crossing list
+        key = _mu_key(mu_max)            # that of crossings(mu_max): one set per crossing list
         if key not in self._unverified:
             self._unverified[key] = {(c.source, c.target, c.overshoot) for c in self.crossings(mu_max)
                                      if not is_friction_verified(c)}
@@ -1442,7 +1451,7 @@ class Planner:
 
     def _candidates(self, mu_max: float, positive_only: bool) -> _Candidates:
         """The crossings for ``mu_max``, or only those with positive energy margins, indexed by state (cached)."""
-        key = (round(float(mu_max), 6), positive_only)
+        key = (_mu_key(mu_max), positive_only)
         if key not in self._candidate_lists:
             crossings = self.crossings(mu_max)
             crossings = [c for c in crossings if c.margin > 0.0] if positive_only else crossings
@@ -1460,7 +1469,7 @@ class Planner:
         Each crossing's edges are computed when the search first leaves it (a search visits only
         the crossings cheaper to reach than the goal) and cached.
         """
-        key = (round(float(mu_max), 6), positive_only, objective)
+        key = (_mu_key(mu_max), positive_only, objective)
         crossings, by_source, _ = self._candidates(mu_max, positive_only)
         edges = self._edges.setdefault(key, [None] * len(crossings))
 
@@ -1575,7 +1584,7 @@ class Planner:
         (:meth:`_friction_safe_route`) replaces it; without one the path is kept, not friction-safe.
         Cached.
         """
-        key = (state, start, end, round(float(mu_max), 6))
+        key = (state, start, end, _mu_key(mu_max))
         if key not in self._paths:
             if len(self._paths) >= _CACHE_SIZE:
                 self._paths.clear()
