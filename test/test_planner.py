@@ -110,6 +110,10 @@ def test_a_goal_shadow_in_parts_that_do_not_connect_is_reached_in_the_part_the_p
     plan = planner.plan(PlanRequest(start=states["e1/right"], goal=states["e3/right"], mu_max=0.25))
     assert plan.final_configuration[0] < math.pi / 2
     _check_plan(planner, plan)
+    # With a goal theta whose line crosses both parts: its widest point lies in the other part (UNREACHABLE).
+    plan = planner.plan(PlanRequest(start=states["e1/right"], goal=states["e3/right"], mu_max=0.25, goal_theta=-2.618))
+    assert plan.final_configuration[0] < math.pi / 2 and plan.final_theta == pytest.approx(-2.618, abs=1e-9)
+    _check_plan(planner, plan)
 
 
 def test_goal_theta_and_goal_configuration_are_met() -> None:

@@ -792,6 +792,7 @@ class Planner:
         self._paths: dict[tuple[StateId, Point, Point], tuple[Point, ...] | None] = {}
         self._replays: dict[tuple[Point, Point], dict[StateId, tuple[ReplayResult, int]]] = {}
         self._interiors: dict[tuple[StateId, tuple[float, float] | None], Point] = {}
+        self._goal_ends: dict[tuple[StateId, float | None, Point, Point], Point] = {}     # _goal_point_after
 
     # -- public API -----------------------------------------------------------------------------
 
@@ -1145,18 +1146,29 @@ class Planner:
     def _goal_point_after(self, request: PlanRequest, goal_point: Point, landing: Point) -> Point:
         """Where a plan ends whose part enters the goal state at ``landing`` (a fall's overshoot, or the start).
 
-        ``goal_point``, unless the request fixes neither the goal configuration nor theta and the goal's
-        shadow is in parts that do not connect (:meth:`Shadow.connected_extent`; the l bracket's e3/right),
-        the landing in another part than ``goal_point``: no path inside the shadow leads there, so the plan
-        ends at the point well inside the landing's part.
+        ``goal_point``, unless the request fixes no goal configuration and the goal's shadow is in parts that do
+        not connect (:meth:`Shadow.connected_extent`; the l bracket's e3/right), the landing in another part than
+        ``goal_point``: no path inside the shadow leads there, so the plan ends in the landing's part, at its point
+        well inside (or, with a goal theta, its widest point on the theta line; ``goal_point`` when the line
+        misses that part). Cached per goal, theta, goal point and landing (the search asks for every crossing
+        into the goal).
         """
         shadow = self.shadow(request.goal)
-        if request.goal_configuration is not None or request.goal_theta is not None or shadow.is_connected:
+        if request.goal_configuration is not None or shadow.is_connected:
             return goal_point       # connected: goal_point (well inside the shadow) is in the landing's part
-        extent = shadow.connected_extent(*landing)
-        if extent is None or extent == shadow.connected_extent(*goal_point):
-            return goal_point
-        return self._interior(shadow, extent)
+        key = (request.goal, request.goal_theta, goal_point, landing)
+        if key not in self._goal_ends:
+            if len(self._goal_ends) >= _CACHE_SIZE:
+                self._goal_ends.clear()
+            extent = shadow.connected_extent(*landing)
+            if extent is None or extent == shadow.connected_extent(*goal_point):
+                end = goal_point
+            elif request.goal_theta is not None:
+                end = self._theta_line_point(request.goal, shadow, request.goal_theta, extent) or goal_point
+            else:
+                end = self._interior(shadow, extent)
+            self._goal_ends[key] = end
+        return self._goal_ends[key]
 
     def _goal_point(self, request: PlanRequest) -> Point:
         shadow = self._endpoint_shadow(request.goal, "goal", PlanError.INVALID_GOAL)
@@ -1175,17 +1187,25 @@ class Planner:
 
     def _goal_theta_point(self, goal: StateId, shadow: Shadow, theta: float) -> Point:
         """The widest point of the shadow on the line theta(phi, beta) = theta of the flush state."""
-        extent = shadow.phi_extent
-        phis = np.linspace(extent[0], extent[1], 401)
+        point = self._theta_line_point(goal, shadow, theta, shadow.phi_extent)
+        if point is None:
+            raise PlanningError(PlanError.INVALID_GOAL,
+                                f"no cone configuration within the limits holds goal state {goal} at "
+                                f"theta={theta:.4f}")
+        return point
+
+    @staticmethod
+    def _theta_line_point(goal: StateId, shadow: Shadow, theta: float, extent: tuple[float, float]) -> Point | None:
+        """The widest point of the shadow over phi in ``extent`` on the theta line of the flush state; None: none.
+
+        The extent's ends are not tried: there a part of the shadow pinches or meets another part.
+        """
+        phis = np.linspace(extent[0], extent[1], 401)[1:-1]
         betas = np.asarray(wrap_angle(theta - np.asarray(flush_psi(goal.edge_normal_angle, goal.palm, phis))))
         clearance = shadow.tilt_clearance(phis, betas)
         clearance = np.where(np.isfinite(clearance), clearance, -np.inf)
         best = int(np.argmax(clearance))
-        if clearance[best] <= 0.0:
-            raise PlanningError(PlanError.INVALID_GOAL,
-                                f"no cone configuration within the limits holds goal state {goal} at "
-                                f"theta={theta:.4f}")
-        return float(phis[best]), float(betas[best])
+        return (float(phis[best]), float(betas[best])) if clearance[best] > 0.0 else None
 
     # -- crossings ------------------------------------------------------------------------------
 
