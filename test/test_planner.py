@@ -372,6 +372,7 @@ def test_a_goal_out_of_reach_for_want_of_crossings_at_mu_max_says_so() -> None:
     assert info.value.code is PlanError.UNREACHABLE
     assert "not with mu_max=0.25" in info.value.reason and "e4/left -> e4/right" in info.value.reason
     assert "realised inside the shadows" not in info.value.reason
+    assert "none of them sliding over the hinge (forbidden)" in info.value.reason    # a reason to refuse too
 
 
 def test_a_palm_shorter_than_the_parts_edges_leaves_no_state_to_plan_for() -> None:

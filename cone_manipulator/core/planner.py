@@ -1685,7 +1685,9 @@ class Planner:
             return (f"goal state {request.goal} is in the graph's reach from {request.start}, but not with "
                     f"mu_max={request.mu_max:g}: the arcs out of the states reachable from the start ({names}) have no "
                     f"crossing ({why} past their boundary lands the part in the target's shadow within the device "
-                    f"limits with every point on the way releasing it into the target)")
+                    f"limits with every point on the way releasing it into the target"
+                    + (", none of them sliding over the hinge (forbidden)" if self.settings.limits.forbid_hinge_crossing
+                       else "") + ")")
         return (f"goal state {request.goal} is in the graph's reach from {request.start}, but no sequence of "
                 f"transitions could be realised inside the shadows with a verified replay")
 
