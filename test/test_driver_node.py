@@ -381,7 +381,13 @@ class TestOneDriver:
 #: Ends of declared ranges the driver refuses on account of another parameter (checked together).
 DRIVER_TOGETHER = {("phi_min", "maximum"), ("phi_max", "minimum"), ("beta_min", "maximum"), ("beta_max", "minimum"),
                    ("control_rate", "maximum"), ("publish_rate", "maximum"), ("marker_rate", "maximum"),
-                   ("initial_phi", "minimum"), ("initial_phi", "maximum")}
+                   ("initial_phi", "minimum"), ("initial_phi", "maximum")}     # within phi_min and phi_max
+
+
+def test_every_hinge_opening_is_declared_inside_zero_to_pi():
+    """phi = 0 or pi is no cone: a declared range that includes them says they are valid (initial_phi did)."""
+    for spec in (s for s in driver_node.PARAMETERS if "phi" in s.name):
+        assert 0.0 < spec.minimum and spec.maximum < math.pi, spec.name
 
 
 @pytest.mark.parametrize("spec", [s for s in driver_node.PARAMETERS if s.minimum is not None], ids=lambda s: s.name)
