@@ -184,9 +184,9 @@ def cli_main(argv: Sequence[str]) -> int:
         finally:
             node.destroy_node()
     except KeyboardInterrupt:
-        print(f"{prog}: interrupted" + (" (an execution goes on in the planner; its action "
-                                        "cone_planner/reorient_part can be canceled)" if args.execute else ""),
-              file=sys.stderr)
+        action = f"{'/' + args.namespace.strip('/') if args.namespace.strip('/') else ''}/cone_planner/reorient_part"
+        print(f"{prog}: interrupted" + (f" (an execution goes on in the planner; its action {action} can be "
+                                        "canceled)" if args.execute else ""), file=sys.stderr)
         return EXIT_INTERRUPTED
     finally:
         rclpy.try_shutdown()
