@@ -105,8 +105,8 @@ def palm_frames(phi: ArrayLike) -> tuple[tuple[Components, Components], tuple[Co
     """
     half = 0.5 * np.asarray(phi, dtype=float)
     sin_half, cos_half = np.sin(half), np.cos(half)
-    return (((-1.0 * sin_half, cos_half), (1.0 * cos_half, sin_half)),
-            ((1.0 * sin_half, cos_half), (-1.0 * cos_half, sin_half)))
+    return (((-sin_half, cos_half), (cos_half, sin_half)),
+            ((sin_half, cos_half), (-cos_half, sin_half)))
 
 
 def world_up_in_cone(beta: ArrayLike) -> NDArray[np.float64]:

@@ -53,7 +53,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .conventions import (Palm, StateId, catch_limit, flush_psi, flush_psis, flush_theta, gravity_weights, is_caught,
-                          palm_direction, palm_normal, rotation, world_up_in_cone, wrap_angle)
+                          palm_direction, palm_frames, palm_normal, rotation, world_up_in_cone, wrap_angle)
 from .part import Part
 
 TWO_PI = 2.0 * math.pi
@@ -538,14 +538,10 @@ def cg_position(part: Part, phi: ArrayLike, psi: ArrayLike) -> NDArray[np.float6
     left, right = geo.support_offsets(angle_left - geo.alpha0), geo.support_offsets(angle_right - geo.alpha0)
     d_left = v[left, 0] * np.cos(angle_left) + v[left, 1] * np.sin(angle_left)
     d_right = v[right, 0] * np.cos(angle_right) + v[right, 1] * np.sin(angle_right)
-    # The palms' inward normals (palm_normal): n_L = (cos(phi/2), sin(phi/2)), n_R = (-cos(phi/2), sin(phi/2)).
-    half = 0.5 * np.asarray(phi, dtype=float)
-    cos_half, sin_half = np.cos(half), np.sin(half)
-    minus_cos = -cos_half
-    det = cos_half * sin_half - sin_half * minus_cos
+    (_, (left_x, left_y)), (_, (right_x, right_y)) = palm_frames(phi)      # the palms' inward normals
+    det = left_x * right_y - left_y * right_x
     # Cramer's rule for the 2x2 system.
-    return np.stack([(d_left * sin_half - d_right * sin_half) / det,
-                     (d_right * cos_half - d_left * minus_cos) / det], -1)
+    return np.stack([(d_left * right_y - d_right * left_y) / det, (d_right * left_x - d_left * right_x) / det], -1)
 
 
 def potential_energy(part: Part, phi: ArrayLike, beta: ArrayLike, psi: ArrayLike) -> NDArray[np.float64]:
@@ -884,13 +880,9 @@ def _unsupported(part: Part, phi: NDArray, psi: NDArray, palm_length: float) -> 
     x = t[:, 0, None] + cos_psi * vx - sin_psi * vy
     y = t[:, 1, None] + sin_psi * vx + cos_psi * vy
     tol = TOUCH_TOLERANCE * geo.radius
-    # The palms' inward normals and directions (palm_normal, palm_direction): n_L = (c, s), n_R = (-c, s),
-    # d_L = (-s, c), d_R = (s, c) with c, s = cos(phi/2), sin(phi/2).
-    half = 0.5 * phi
-    cos_half, sin_half = np.cos(half)[:, None], np.sin(half)[:, None]
-    for normal_x, direction_x in ((cos_half, -sin_half), (-cos_half, sin_half)):
-        touching = x * normal_x + y * sin_half <= tol
-        s = x * direction_x + y * cos_half
+    for (direction_x, direction_y), (normal_x, normal_y) in palm_frames(phi[:, None]):
+        touching = x * normal_x + y * normal_y <= tol
+        s = x * direction_x + y * direction_y
         beyond[rows] |= np.any(touching & (s > end), axis=1)
     return beyond
 
