@@ -50,6 +50,7 @@ CONFIG = REPO_ROOT / "config" / "cone_manipulator.yaml"
 PLANNER = ["python", "-m", "cone_manipulator.ros.planner_node", "--ros-args", "--params-file", str(CONFIG)]
 DRIVER = ["python", "-m", "cone_manipulator.ros.driver_node", "--ros-args", "--params-file", str(CONFIG)]
 DRIVER_TIMEOUT = 2.0      # the module's planner: wait this long for joint states
+DRIVER_MATCH_TIMEOUT = 15.0      # the same, while a driver started by a test runs (see the driver fixture)
 PARAMETERS = node_parameters(load_document(CONFIG.read_text()), "cone_planner")
 SETTINGS = PlannerSettings.from_params_file(CONFIG)
 PARTS = load_parts_library()
@@ -542,7 +543,11 @@ def driver(client, ros_process):
         if time.monotonic() > deadline or process.poll() is not None:
             pytest.fail(f"the driver did not publish joint states:\n{process_output(process)}")
         time.sleep(0.05)
-    return process
+    # This client hearing the new driver does not mean the planner does yet (discovery is per pair of processes;
+    # a loaded CI machine took the planner past DRIVER_TIMEOUT): a longer wait for joint states meanwhile.
+    assert all(r.successful for r in client.set_parameters(driver_timeout=DRIVER_MATCH_TIMEOUT))
+    yield process
+    assert all(r.successful for r in client.set_parameters(driver_timeout=DRIVER_TIMEOUT))
 
 
 #: What the planner logs when the joint states leave the executed trajectory's path.
