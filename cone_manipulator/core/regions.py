@@ -348,7 +348,8 @@ class _ShadowCells:
     with no curves); in a cell, phi has the same lower and the same upper curve, the ones
     :meth:`Shadow.beta_bounds` takes: those of the first piece containing phi and, in it, the
     last curve containing it (:meth:`ShadowPiece.bounds` lets a later curve overwrite an
-    earlier one at their shared end). The curves are evaluated by :func:`curve_betas`.
+    earlier one at their shared end). The curves are evaluated from one :class:`CurveTable`
+    (:func:`curve_betas`'s constants), made once.
     """
 
     #: Rows of ``cells``: curve code, upper curve (1.0) or lower (0.0), DEVICE_LIMIT level, the smooth span's
@@ -358,7 +359,6 @@ class _ShadowCells:
     NONE = len(CURVE_KIND_CODES)
 
     def __init__(self, part: Part, state: StateId, pieces: tuple[ShadowPiece, ...]) -> None:
-        self.part, self.state_index = part, mechanics.state_index(part, state)
         outside = [float(self.NONE), 0.0, 0.0, 1.0, 1.0, 0.0, math.inf, -math.inf]     # contains no phi
         starts: list[float] = []
         columns: list[list[list[float]]] = []           # per cell: the rows for the lower, the upper curve
@@ -378,15 +378,19 @@ class _ShadowCells:
         # Cells that start at the same phi: the last one wins (searchsorted), as in the pieces.
         self.starts = np.array(starts)
         self.cells = np.array(columns).transpose(2, 1, 0)          # (row, side, cell)
-        self.vertex = self.cells[self.OTHER_VERTEX].astype(np.intp)
+        # The curves' constants (curve_betas), made once: the lower curves of all cells, then the upper ones.
+        code, upper, level, span_low, span_high, vertex = (self.cells[row].ravel() for row in (
+            self.CODE, self.UPPER, self.LEVEL, self.SPAN_LOW, self.SPAN_HIGH, self.OTHER_VERTEX))
+        self.table = CurveTable.of(part, np.full(code.shape, mechanics.state_index(part, state)), code, upper > 0.0,
+                                   span_low, span_high, vertex.astype(np.intp), level)
 
     def bounds(self, phi: NDArray) -> NDArray[np.float64]:
         """(2, n): the lower and the upper bound at the phis ``phi`` (n,) (NaN outside the shadow)."""
         # Before the first cell, and NaN, index the last cell: outside the shadow.
         cell = np.searchsorted(self.starts, phi, side="right") - 1
-        code, upper, level, span_low, span_high, _, start, end = self.cells[:, :, cell]
-        values = curve_betas(self.part, self.state_index, code, upper > 0.0, phi, span_low, span_high,
-                             self.vertex[:, cell], level)
+        start, end = self.cells[self.CURVE_START:, :, cell]
+        rows = np.concatenate([cell, cell + len(self.starts)])
+        values = self.table.select(rows).betas(np.concatenate([phi, phi])).reshape(2, -1)
         return np.where((phi >= start) & (phi <= end), values, np.nan)
 
 
