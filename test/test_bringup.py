@@ -196,4 +196,19 @@ def test_the_backend_is_the_params_files_unless_the_command_line_says_otherwise(
     result = subprocess.run([sys.executable, "-m", "cone_manipulator.cli", "bringup", "--params", str(params),
                              "--sim-time", "--real-time-factor", "2"], capture_output=True, text=True, timeout=60,
                             env=ros_env)
-    assert result.returncode == 2 and "--real-time-factor needs --sim-time and the sim backend" in result.stderr
+    assert result.returncode == 2 and "--real-time-factor needs --sim-time (or use_sim_time: true" in result.stderr
+
+
+def test_a_params_file_with_sim_time_for_the_driver_takes_a_real_time_factor(tmp_path):
+    """--real-time-factor was refused unless --sim-time was given, also when the params file's driver section set
+    use_sim_time itself."""
+    params = tmp_path / "sim_time.yaml"
+    params.write_text((REPO_ROOT / "config" / "cone_manipulator.yaml").read_text().replace(
+        "    backend: sim\n", "    backend: sim\n    use_sim_time: true\n"))
+    process = start_ros_process(BRINGUP + ["--params", str(params), "--real-time-factor", "0", "--log-dir",
+                                           str(tmp_path / "logs")])
+    try:
+        started_pids(process)
+        assert f"bringup: params {params}, backend sim, sim time; " in process_output(process)
+    finally:
+        stop_process(process)

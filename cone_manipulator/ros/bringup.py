@@ -312,11 +312,12 @@ def cli_main(argv: Sequence[str]) -> int:
         print("\n".join(f"cone-manipulator bringup: params file {params}: {problem}" for problem in check.problems),
               file=sys.stderr)
         return 2
-    backend = args.backend or (node_parameters(load_document(params.read_text(encoding="utf-8")), "cone_driver")
-                               or {}).get("backend", "sim")
-    if args.real_time_factor is not None and not (args.sim_time and backend == "sim"):
-        print("cone-manipulator bringup: --real-time-factor needs --sim-time and the sim backend (in real time the "
-              "rig runs at 1x)", file=sys.stderr)
+    driver_parameters = node_parameters(load_document(params.read_text(encoding="utf-8")), "cone_driver") or {}
+    backend = args.backend or driver_parameters.get("backend", "sim")
+    sim_time = args.sim_time or driver_parameters.get("use_sim_time") is True      # the driver's own, from the file
+    if args.real_time_factor is not None and not (sim_time and backend == "sim"):
+        print("cone-manipulator bringup: --real-time-factor needs --sim-time (or use_sim_time: true in the params "
+              "file's driver section) and the sim backend (in real time the rig runs at 1x)", file=sys.stderr)
         return 2
     log_dir = args.log_dir or default_log_root() / f"cone_manipulator_bringup_{time.strftime('%Y%m%d-%H%M%S')}_" \
                                                    f"{os.getpid()}"
@@ -324,7 +325,7 @@ def cli_main(argv: Sequence[str]) -> int:
                             log_dir, args.stop_timeout)
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, supervisor.request_stop)
-    print(f"bringup: params {params}, backend {backend}{', sim time' if args.sim_time else ''}; "
+    print(f"bringup: params {params}, backend {backend}{', sim time' if sim_time else ''}; "
           f"logs in {log_dir}", flush=True)
     try:
         supervisor.start()
