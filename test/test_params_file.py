@@ -98,3 +98,19 @@ def test_odd_files_are_refused_with_a_message(tmp_path):
             PlannerSettings.from_params_file(path)
     assert load_document("a: ._\nb: -.5\nc: 1.5e3\nd: 1\ne: 1e5\n") == {"a": "._", "b": -0.5, "c": 1500.0, "d": 1,
                                                                        "e": 100000.0}
+
+
+def test_sections_nested_by_namespace_are_read_as_rcl_reads_them(tmp_path):
+    """rcl reads `/**: {cone_planner: {ros__parameters: ...}}` as the section /**/cone_planner (checked with rclpy);
+    it was refused as a malformed /** section, so bringup refused a file the nodes read."""
+    text = ("/**:\n  cone_planner:\n    ros__parameters:\n      settle_time: 0.9\n"
+            "cone1:\n  cone_driver:\n    ros__parameters:\n      friction: 0.3\n"
+            "cone_driver:\n  ros__parameters: {}\n")
+    document = load_document(text)
+    assert node_parameters(document, "cone_planner") == {"settle_time": 0.9}
+    assert node_parameters(document, "cone_driver") == {}          # cone1/cone_driver is another node's
+    assert check(tmp_path, text) == ([], ["section 'cone1/cone_driver' applies to none of the nodes cone_planner, "
+                                          "cone_driver: it is not used"])
+    path = tmp_path / "nested.yaml"
+    path.write_text(text)
+    assert PlannerSettings.from_params_file(path).settle_time == 0.9

@@ -3,10 +3,11 @@
 A params file maps node-name patterns to ``{ros__parameters: {name: value}}`` (nested names joined
 with dots). A pattern applies to a node of the root namespace ``/N`` when it is ``N`` or ``/N``, or
 uses rcl's wildcards: ``*`` for one name token, ``**`` for any number of them (``/**``, ``/*``,
-``/**/N``). The sections that apply are taken in the file's order, a later one overriding an earlier
-one, as rclpy does. Floats are typed as rcl types them where PyYAML's YAML 1.1 rules read a string: an
-exponent without a dot or without a sign (``6e-3``, ``1.5e3``) and ``-.5``. One reader for the
-planner's settings (the command line's ``--params``) and for bringup, so that both see what the nodes will.
+``/**/N``); patterns may also be nested by namespace (``/**: {N: {ros__parameters: ...}}``). The
+sections that apply are taken in the file's order, a later one overriding an earlier one, as rclpy
+does. Floats are typed as rcl types them where PyYAML's YAML 1.1 rules read a string: an exponent
+without a dot or without a sign (``6e-3``, ``1.5e3``) and ``-.5``. One reader for the planner's
+settings (the command line's ``--params``) and for bringup, so that both see what the nodes will.
 """
 
 from __future__ import annotations
@@ -86,6 +87,27 @@ def section_parameters(pattern: str, section: Any) -> dict[str, Any]:
     return flatten(parameters or {})
 
 
+def sections(document: Mapping[str, Any]) -> list[tuple[str, Any]]:
+    """The (node-name pattern, section) pairs of a params document, in the file's order.
+
+    rcl also reads names nested by namespace (``/**: {cone_planner: {ros__parameters: ...}}`` is the section
+    ``/**/cone_planner``): a mapping without ``ros__parameters`` whose values are all mappings is a namespace.
+    """
+    found: list[tuple[str, Any]] = []
+
+    def walk(prefix: str, mapping: Mapping[Any, Any]) -> None:
+        for key, value in mapping.items():
+            name = f"{prefix.rstrip('/')}/{str(key).lstrip('/')}" if prefix else str(key)
+            if (isinstance(value, Mapping) and value and PARAMETERS_KEY not in value
+                    and all(isinstance(inner, Mapping) for inner in value.values())):
+                walk(name, value)
+            else:
+                found.append((name, value))
+
+    walk("", document)
+    return found
+
+
 def node_parameters(document: Mapping[str, Any], node: str) -> dict[str, Any] | None:
     """The parameters the file gives ``node`` (the sections that apply, in order); None when none applies.
 
@@ -95,7 +117,7 @@ def node_parameters(document: Mapping[str, Any], node: str) -> dict[str, Any] | 
     if not isinstance(document, Mapping):
         raise ValueError(f"not a mapping of node names to sections but {type(document).__name__}")
     found: dict[str, Any] | None = None
-    for pattern, section in document.items():
-        if applies_to(str(pattern), node):
-            found = (found or {}) | section_parameters(str(pattern), section)
+    for pattern, section in sections(document):
+        if applies_to(pattern, node):
+            found = (found or {}) | section_parameters(pattern, section)
     return found

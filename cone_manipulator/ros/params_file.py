@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any, Mapping, NamedTuple, Sequence
 
 from cone_manipulator.core.params_file import (PARAMETERS_KEY, applies_to, is_wildcard, load_document,
-                                               section_parameters)
+                                               section_parameters, sections)
 from cone_manipulator.ros.parameters import ParameterSpec
 
 #: The parameters every rclpy node declares itself (name -> type of the value).
@@ -85,15 +85,14 @@ def params_file_problems(path: str | Path, nodes: Mapping[str, Sequence[Paramete
                                 f"{{{PARAMETERS_KEY}: {{...}}}}) but {_type_name(document)}"
                                 if document is not None else "empty: no node sections"], [])
     specs = {node: {spec.name: spec for spec in declared} for node, declared in nodes.items()}
-    sections: dict[str, list[str]] = {node: [] for node in nodes}      # node -> keys of its sections
-    for key, section in document.items():
-        key = str(key)
+    found: dict[str, list[str]] = {node: [] for node in nodes}      # node -> keys of its sections
+    for key, section in sections(document):
         targets = [node for node in nodes if applies_to(key, node)]
         if not targets:
             warnings.append(f"section {key!r} applies to none of the nodes {', '.join(nodes)}: it is not used")
             continue
         for node in targets:
-            sections[node].append(key)
+            found[node].append(key)
         try:
             parameters = section_parameters(key, section)
         except ValueError as exc:
@@ -113,8 +112,8 @@ def params_file_problems(path: str | Path, nodes: Mapping[str, Sequence[Paramete
             else:
                 reasons = [_type_problem(name, spec.default, value) or spec.out_of_range(value) for spec in declared]
                 problems += [f"section {key!r}: {reason}" for reason in dict.fromkeys(reasons) if reason]
-    for node, found in sections.items():
-        if not found:
+    for node, keys in found.items():
+        if not keys:
             problems.append(f"no section for {node} ({node}: {{{PARAMETERS_KEY}: {{...}}}}): it would run on "
                             f"its defaults (an empty '{PARAMETERS_KEY}: {{}}' says that on purpose)")
     return ParamsFileCheck(problems, warnings)
