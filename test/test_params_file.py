@@ -1,6 +1,7 @@
 """The params file check bringup runs before it starts the nodes (:mod:`cone_manipulator.ros.params_file`)."""
 
 import re
+import tempfile
 
 import pytest
 
@@ -114,3 +115,37 @@ def test_sections_nested_by_namespace_are_read_as_rcl_reads_them(tmp_path):
     path = tmp_path / "nested.yaml"
     path.write_text(text)
     assert PlannerSettings.from_params_file(path).settle_time == 0.9
+
+
+#: Plain scalars whose type PyYAML's YAML 1.1 rules and rcl's parser disagree on, and some they agree on.
+SCALARS = ["y", "n", "Yes", "off", "True", "inf", "-inf", "nan", ".inf", "-.inf", ".nan", "1_000", "6e-3", "1.5e3",
+           "-.5", "1.", "+3", "010", "0x10", "0b101", "2026-01-01", "12:30", "~", "text", "1e400", "1e-400", "5e-324"]
+
+
+def test_plain_scalars_are_typed_as_rcl_types_them():
+    """The reader's values against rclpy's own parse of the same file (bringup refused `use_sim_time: y`, and
+    took `inf` for a string; `1_000` for a number, which the node reads as a string)."""
+    import math
+
+    import rclpy
+    from rclpy.node import Node
+
+    names = {f"p{k}": text for k, text in enumerate(s for s in SCALARS if s != "~")}
+    text = "reader_check:\n  ros__parameters:\n" + "".join(f"    {name}: {value}\n" for name, value in names.items())
+    ours = node_parameters(load_document(text), "reader_check")
+    context = rclpy.Context()
+    with tempfile.NamedTemporaryFile("w", suffix=".yaml") as params:
+        params.write(text)
+        params.flush()
+        rclpy.init(context=context, args=["test", "--ros-args", "--params-file", params.name])
+        try:
+            node = Node("reader_check", context=context, automatically_declare_parameters_from_overrides=True)
+            theirs = {name: node.get_parameter(name).value for name in names}
+            node.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=context)
+    for name, value in theirs.items():
+        mine = ours[name]
+        assert type(mine) is type(value), (names[name], mine, value)
+        assert mine == value or (isinstance(value, float) and math.isnan(value) and math.isnan(mine)), names[name]
+    assert load_document("a: ~\nb: \"y\"\n") == {"a": None, "b": "y"}

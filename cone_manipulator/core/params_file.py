@@ -5,14 +5,16 @@ with dots). A pattern applies to a node of the root namespace ``/N`` when it is 
 uses rcl's wildcards: ``*`` for one name token, ``**`` for any number of them (``/**``, ``/*``,
 ``/**/N``); patterns may also be nested by namespace (``/**: {N: {ros__parameters: ...}}``). The
 sections that apply are taken in the file's order, a later one overriding an earlier one, as rclpy
-does. Floats are typed as rcl types them where PyYAML's YAML 1.1 rules read a string: an exponent
-without a dot or without a sign (``6e-3``, ``1.5e3``) and ``-.5``. One reader for the planner's
+does. Plain scalars are typed as rcl types them, not by PyYAML's YAML 1.1 rules: ``y``/``n`` are
+booleans, ``6e-3``, ``-.5``, ``inf`` and ``nan`` floats, ``1_000`` a string. One reader for the planner's
 settings (the command line's ``--params``) and for bringup, so that both see what the nodes will.
 """
 
 from __future__ import annotations
 
+import math
 import re
+import sys
 from typing import Any, Mapping
 
 import yaml
@@ -21,15 +23,54 @@ PARAMETERS_KEY = "ros__parameters"
 
 
 class _RclLoader(yaml.SafeLoader):
-    """PyYAML's safe loader with a float rule like rcl's (``strtod``): an exponent without a dot is a float."""
+    """PyYAML's safe loader, plain scalar values typed as rcl types them (:func:`_rcl_scalar`).
+
+    Quoted scalars and mapping keys (node names, parameter names) are strings, as in rcl.
+    """
+
+    yaml_implicit_resolvers: dict = {}
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        """A mapping whose scalar keys are their text (``n:`` names a node or parameter, it is no boolean)."""
+        self.flatten_mapping(node)
+        return {self.construct_scalar(key) if isinstance(key, yaml.ScalarNode) else self.construct_object(key, deep):
+                self.construct_object(value, deep) for key, value in node.value}
 
 
-_RclLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"""^[-+]?(?:[0-9]+\.[0-9]*(?:[eE][-+]?[0-9]+)?
-                  |[0-9]+[eE][-+]?[0-9]+
-                  |\.[0-9]+(?:[eE][-+]?[0-9]+)?)$""", re.X),
-    list("-+0123456789."))
+_RCL_SCALAR = "tag:cone-manipulator,2026:rcl-scalar"
+_RclLoader.add_implicit_resolver("tag:yaml.org,2002:merge", re.compile(r"<<$"), ["<"])     # as SafeLoader
+_RclLoader.add_implicit_resolver(_RCL_SCALAR, re.compile(r".*", re.S), None)
+_TRUE = frozenset("Y y yes Yes YES true True TRUE on On ON".split())
+_FALSE = frozenset("N n no No NO false False FALSE off Off OFF".split())
+#: strtol(text, base 0) consuming the whole text: decimal, 0x hexadecimal, 0 octal.
+_INTEGER = re.compile(r"[-+]?(?:0[xX][0-9a-fA-F]+|0[0-7]*|[1-9][0-9]*)")
+#: strtod consuming the whole text (decimal forms, inf, infinity, nan), and rcl's own .inf and .nan.
+_FLOAT = re.compile(r"[-+]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?|(?i:inf|infinity|nan))"
+                    r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN)")
+
+
+def _rcl_scalar(loader: yaml.SafeLoader, node: yaml.ScalarNode) -> Any:
+    """A plain scalar as rcl's params parser types it: bool words (also y/n), then strtol, then strtod, else text."""
+    text = loader.construct_scalar(node)
+    if text in ("", "~", "null", "Null", "NULL"):
+        return None
+    if text in _TRUE or text in _FALSE:
+        return text in _TRUE
+    if _INTEGER.fullmatch(text):
+        digits = text.lstrip("+-")
+        base = 16 if digits[:2] in ("0x", "0X") else 8 if len(digits) > 1 and digits[0] == "0" else 10
+        return int(text, base)
+    if _FLOAT.fullmatch(text):
+        value = float(text.replace(".inf", "inf").replace(".Inf", "inf").replace(".INF", "inf")
+                      .replace(".nan", "nan").replace(".NaN", "nan").replace(".NAN", "nan"))
+        # strtod's ERANGE (beyond a double, or below its smallest normal one), which rcl takes for text.
+        overflow = math.isinf(value) and "inf" not in text.lower()
+        underflow = abs(value) < sys.float_info.min and any(d in text.lower().split("e")[0] for d in "123456789")
+        return text if overflow or underflow else value
+    return text
+
+
+_RclLoader.add_constructor(_RCL_SCALAR, _rcl_scalar)
 
 
 def load_document(text: str) -> Any:
