@@ -61,8 +61,8 @@ def _rcl_scalar(loader: yaml.SafeLoader, node: yaml.ScalarNode) -> Any:
         base = 16 if digits[:2] in ("0x", "0X") else 8 if len(digits) > 1 and digits[0] == "0" else 10
         return int(text, base)
     if _FLOAT.fullmatch(text):
-        value = float(text.replace(".inf", "inf").replace(".Inf", "inf").replace(".INF", "inf")
-                      .replace(".nan", "nan").replace(".NaN", "nan").replace(".NAN", "nan"))
+        word = text.lstrip("+-")
+        value = float(text.replace(".", "", 1) if word[:1] == "." and word[1:].isalpha() else text)   # rcl's .inf
         # strtod's ERANGE (beyond a double, or below its smallest normal one), which rcl takes for text.
         overflow = math.isinf(value) and "inf" not in text.lower()
         underflow = abs(value) < sys.float_info.min and any(d in text.lower().split("e")[0] for d in "123456789")
