@@ -1622,10 +1622,6 @@ class TransitionGraph:
         """Drops and unsupported outcomes (no arcs of the graph)."""
         return [arc for arc in self.all_arcs if arc.outcome is not ArcOutcome.FALL]
 
-    def arcs_from(self, state: StateId) -> list[TransitionArc]:
-        """The graph's arcs leaving ``state``."""
-        return [data["arc"] for _, _, data in self.graph.out_edges(state, data=True)]
-
     def index_of(self, state: StateId) -> int:
         """Index of ``state`` in :attr:`states` (as used by message node indices)."""
         return self.states.index(state)

@@ -224,11 +224,6 @@ class BoundaryCurve:
         return curve_betas(self.part, mechanics.state_index(self.part, self.state), CURVE_KIND_CODES[self.kind],
                            self.side is Side.UPPER, phi, self.span[0], self.span[1], self.other_vertex, self.level)
 
-    @property
-    def phi_mid(self) -> float:
-        """Middle of the curve's phi interval."""
-        return 0.5 * (self.phi_start + self.phi_end)
-
     def __repr__(self) -> str:
         return (f"BoundaryCurve({self.state.label}, {self.kind.name}, {self.side.name}, "
                 f"phi=[{self.phi_start:.6f}, {self.phi_end:.6f}])")
