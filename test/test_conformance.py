@@ -70,8 +70,36 @@ def test_unreadable_or_malformed_files_are_reported(tmp_path, capsys):
     entries = ({"polygon": square[:2]}, {"polygon": [["a", 0], [0.02, 0], [0.02, 0.02]]})
     for entry in entries:      # a bad polygon in the file (the core's ValueError): malformed (exit 2), not a traceback
         bad.write_text(json.dumps({"parts": [{"name": "square", "palm_length": 0.25} | entry]}))
-        with pytest.raises(ConformanceFileError, match=r"malformed entry \(InvalidPartError"):
+        with pytest.raises(ConformanceFileError, match=r"malformed part parts\[0\] \(InvalidPartError"):
             check_vectors(bad)
+
+
+@needs_vectors
+def test_a_malformed_entry_is_named(tmp_path):
+    document = json.loads(VECTORS.read_text())
+    part = document["parts"][1]
+    del part["falls"][2]["beta"]
+    path = tmp_path / "malformed.json"
+    path.write_text(json.dumps(document))
+    with pytest.raises(ConformanceFileError, match=rf"malformed entry {part['name']} falls\[2\] \(KeyError: 'beta'"):
+        check_vectors(path)
+
+
+@needs_vectors
+def test_a_misspelt_section_or_a_file_without_vectors_is_an_error(tmp_path, capsys):
+    """A section the format does not know would go unchecked, and a file of no entries would pass: both exit 2."""
+    document = json.loads(VECTORS.read_text())
+    document["parts"][0]["fall"] = document["parts"][0].pop("falls")
+    path = tmp_path / "misspelt.json"
+    path.write_text(json.dumps(document))
+    with pytest.raises(ConformanceFileError, match=r"parts\[0\] has unknown keys fall \(a part has centroid, edges"):
+        check_vectors(path)
+    for part in document["parts"]:
+        for section in ("stable_states", "tilt_boundaries", "falls", "fall"):
+            part.pop(section, None)
+    path.write_text(json.dumps(document))
+    assert cli_main([str(path)]) == 2
+    assert "no vectors to check" in capsys.readouterr().err
 
 
 def test_a_file_whose_part_disagrees_with_its_polygon_is_rejected(tmp_path):

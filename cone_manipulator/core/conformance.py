@@ -7,7 +7,8 @@ intervals of a state at fixed phi and the outcome just outside each end) and a
 the file's: angles 1e-6 rad (modulo 2*pi), interval ends 1e-5 rad, margins 1e-6 m.
 
 Command line: ``cone-manipulator conformance FILE [--verbose]``; prints each mismatch
-and ``N passed, N failed``; exit status 1 on any mismatch, 2 on an unreadable file.
+and ``N passed, N failed``; exit status 1 on any mismatch, 2 on a file that is unreadable, malformed
+(the message names the entry) or holds no vectors.
 """
 
 from __future__ import annotations
@@ -31,6 +32,9 @@ INTERVAL_TOLERANCE = 1e-5
 MARGIN_TOLERANCE = 1e-6
 #: Tolerance for the file's part description (stored rounded to 1e-9).
 GEOMETRY_TOLERANCE = 1e-8
+#: The keys of a part entry (the file's README).
+PART_KEYS = frozenset({"name", "polygon", "palm_length", "centroid", "edges", "stable_states", "tilt_boundaries",
+                       "falls"})
 #: Offset of the exit evaluations beyond an interval end (the file's README), rad.
 EXIT_OFFSET = 0.002
 
@@ -197,11 +201,28 @@ def check_fall(part: Part, entry: Mapping[str, Any]) -> Mismatch | None:
                     _outcome_text(expected), _outcome_text(got))
 
 
-def _checks(document: Mapping[str, Any]) -> Iterator[tuple[str, Callable[[], Mismatch | None]]]:
-    """(label, check) for every entry of the file, in file order."""
-    for part_entry in document["parts"]:
-        part = _load_part(part_entry)
-        palm_length = float(part_entry.get("palm_length", math.inf))
+def _checks(document: Mapping[str, Any], source: str) -> Iterator[tuple[str, Callable[[], Mismatch | None]]]:
+    """(label, check) for every entry of the file, in file order.
+
+    Raises:
+        ConformanceFileError: a part entry that is not an object, has a key the format does not know (a misspelt
+            section would go unchecked) or describes its part wrongly.
+    """
+    for index, part_entry in enumerate(document["parts"]):
+        if not isinstance(part_entry, Mapping):
+            raise ConformanceFileError(f"{source}: parts[{index}] is not an object")
+        unknown = sorted(map(str, set(part_entry) - PART_KEYS))
+        if unknown:
+            raise ConformanceFileError(f"{source}: parts[{index}] has unknown keys {', '.join(unknown)} "
+                                       f"(a part has {', '.join(sorted(PART_KEYS))})")
+        try:
+            part = _load_part(part_entry)
+            palm_length = float(part_entry.get("palm_length", math.inf))
+        except ConformanceFileError:
+            raise
+        except (KeyError, TypeError, ValueError) as exc:      # ValueError: a bad polygon or number in the file
+            raise ConformanceFileError(f"{source}: malformed part parts[{index}] ({type(exc).__name__}: {exc})") \
+                from None
         for i, entry in enumerate(part_entry.get("stable_states", [])):
             yield f"{part.name} stable_states[{i}]", lambda e=entry: check_stable_states(part, e, palm_length)
         for i, entry in enumerate(part_entry.get("tilt_boundaries", [])):
@@ -214,7 +235,8 @@ def check_vectors(path: str | os.PathLike) -> ConformanceReport:
     """Run every check of a conformance vectors file.
 
     Raises:
-        ConformanceFileError: the file is unreadable or not in the expected format.
+        ConformanceFileError: the file is unreadable, not in the expected format (an entry or part that is
+            malformed, a key the format does not know) or holds no vectors.
     """
     try:
         with open(path, encoding="utf-8") as stream:
@@ -223,12 +245,17 @@ def check_vectors(path: str | os.PathLike) -> ConformanceReport:
         raise ConformanceFileError(f"cannot read conformance vectors {os.fspath(path)!r}: {exc}") from None
     if not isinstance(document, Mapping) or not isinstance(document.get("parts"), list):
         raise ConformanceFileError(f"{os.fspath(path)}: expected a JSON object with a list 'parts'")
+    source = os.fspath(path)
     report = ConformanceReport()
-    try:
-        for label, check in _checks(document):
-            report.record(label, check())
-    except (KeyError, TypeError, ValueError) as exc:      # ValueError: a bad polygon, palm or number in the file
-        raise ConformanceFileError(f"{os.fspath(path)}: malformed entry ({type(exc).__name__}: {exc})") from None
+    for label, check in _checks(document, source):
+        try:
+            mismatch = check()
+        except (KeyError, TypeError, ValueError) as exc:      # ValueError: a bad palm or number in the entry
+            raise ConformanceFileError(f"{source}: malformed entry {label} ({type(exc).__name__}: {exc})") from None
+        report.record(label, mismatch)
+    if report.passed + report.failed == 0:
+        raise ConformanceFileError(f"{source}: no vectors to check (no part has stable_states, tilt_boundaries "
+                                   "or falls entries)")
     return report
 
 
