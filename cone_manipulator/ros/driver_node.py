@@ -78,7 +78,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -968,25 +968,16 @@ class ConeDriverNode(Node):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the driver until Ctrl-C or SIGTERM; return the exit status.
+    """Run the driver until Ctrl-C or SIGTERM; return the exit status (1 if the backend failed).
 
     A signal ends the spin loop (:mod:`cone_manipulator.ros.process`); then the backend stops and the
     executor, node and context go.
     """
-    started = process.start_node(argv, NODE_NAME, ConeDriverNode)
-    if started is None:
-        return 1
-    stop, node = started
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        process.spin_until(executor, stop)
-    finally:
+    def finish(node: ConeDriverNode, executor: Executor) -> int:
         node.shutdown()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 1 if node.failed else 0
+        return 1 if node.failed else 0
+
+    return process.serve(argv, NODE_NAME, ConeDriverNode, finish)
 
 
 if __name__ == "__main__":

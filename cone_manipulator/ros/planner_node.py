@@ -89,7 +89,7 @@ import rclpy
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
@@ -971,22 +971,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     A signal ends the spin loop (:mod:`cone_manipulator.ros.process`), then every wait ends, the
     requests being served get their answers, and only then the executor, node and context go.
     """
-    started = process.start_node(argv, NODE_NAME, ConePlannerNode)
-    if started is None:
-        return 1
-    stop, node = started
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        process.spin_until(executor, stop)
-    finally:
+    def finish(node: ConePlannerNode, executor: Executor) -> int:
         node.stop()
         while node.serving() and rclpy.ok():     # the workers' answers are sent from the executor's thread
             executor.spin_once(timeout_sec=POLL_PERIOD)
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+        return 0
+
+    return process.serve(argv, NODE_NAME, ConePlannerNode, finish)
 
 
 if __name__ == "__main__":

@@ -106,6 +106,31 @@ def spin_until(executor: Executor, stop: threading.Event, poll_period: float = S
         executor.spin_once(timeout_sec=poll_period)
 
 
+def serve(argv: Sequence[str] | None, name: str, make_node: Callable[[], NodeT],
+          finish: Callable[[NodeT, Executor], int]) -> int:
+    """Start the node (:func:`start_node`), spin it until a stop signal, then end it; the exit status.
+
+    ``finish(node, executor)`` ends the node's own work (it may spin the executor meanwhile) and returns the
+    exit status; then the executor, the node and rclpy go, in that order. Status 1 if the node cannot start.
+    """
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    started = start_node(argv, name, make_node)
+    if started is None:
+        return 1
+    stop, node = started
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        spin_until(executor, stop)
+    finally:
+        status = finish(node, executor)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
 def run_node(name: str, argv: Sequence[str]) -> int:
     """Run node ``name`` (of :data:`NODE_MODULES`) with command line ``argv``; its exit status.
 
