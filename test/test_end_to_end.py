@@ -335,10 +335,11 @@ def test_both_object_state_topics_publish_and_model_and_simulation_agree_at_rest
     def this_execution(model: list) -> list:
         """This execution's estimates: from the first one in the start state stamped after the request went.
 
-        Until the node starts this execution's model, it estimates the last execution's state (the model knows
-        nothing of resets) at the joints after the reset. Not dated by this process's joint states: on a loaded
-        machine its streams miss states (the driver's publishers keep the last 10; at real_time_factor 0 the
-        driver outruns this process), nor by the end's stamp (the node may see the end seconds late).
+        Until the node starts this execution's model, it estimates the last execution's state until it sees the
+        reset (the joints jump, or the driver's part rests in another state), then no state. Not dated by this
+        process's joint states: on a loaded machine its streams miss states (the driver's publishers keep the last
+        10; at real_time_factor 0 the driver outruns this process), nor by the end's stamp (the node may see the
+        end seconds late).
         """
         states = [object_state_from_msg(m) if m.has_rest_state else None for m in model]
         first = next((k for k, (m, state) in enumerate(zip(model, states)) if stamp_seconds(m) >= requested and

@@ -41,7 +41,7 @@ from cone_manipulator.ros.conversions import joint_trajectory_from_msg
 from cone_manipulator.ros.planner_node import CachedPlanner
 from cone_manipulator_msgs.action import ReorientPart
 from cone_manipulator_msgs.msg import ObjectState, PlanStep, RestState
-from cone_manipulator_msgs.srv import GetTransitionGraph, Reorient
+from cone_manipulator_msgs.srv import GetTransitionGraph, Reorient, ResetSimulation
 from conftest import REPO_ROOT, ROS_ENV, process_output, start_ros_process, stop_process
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(90)]
@@ -597,6 +597,66 @@ def test_end_to_end_cancel_holds_the_palms_with_the_sim_driver(client, driver, p
     final = np.array(result.trajectory.points[-1].positions)
     assert np.max(np.abs(held - final)) > 0.05  # stopped on the way, not at the plan's end
 
+
+
+def stamp_seconds(stamp) -> float:
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+def test_end_to_end_after_a_driver_reset_the_estimate_says_it_no_longer_knows_the_state(client, driver, planner):
+    """The model knows nothing of the driver's ~/reset: after an execution the estimate went on with the plan's
+    final state, moved straight to the reset's joints, while the simulated part rested where the reset put it.
+    Now a reset that moves the joints (they jump) ends the estimate's state at once, and one at the same joints
+    once the driver's object state has the part at rest in another state."""
+    observed: list[ObjectState] = []
+    client.node.create_subscription(ObjectState, "/cone_driver/object_state", observed.append, 50)
+    reset = client.node.create_client(ResetSimulation, "/cone_driver/reset")
+    assert reset.wait_for_service(timeout_sec=START_TIMEOUT)
+
+    def place(edge_index: int, palm: int, configuration) -> None:
+        """Reset the part into a state and wait until the driver's object state has it at rest there."""
+        request = ResetSimulation.Request(state=RestState(edge_index=edge_index, palm=palm))
+        request.part.name = "example"
+        request.configuration.phi, request.configuration.beta = map(float, configuration)
+        begin = len(observed)
+        answer = client.wait(reset.call_async(request), "the reset's answer")
+        assert answer.success, answer.message
+        deadline = time.monotonic() + 20.0
+        while not any(m.at_rest and m.has_rest_state and (m.rest_state.edge_index, m.rest_state.palm)
+                      == (edge_index, palm) for m in observed[begin:]):
+            assert time.monotonic() < deadline, "the part did not come to rest where the reset placed it"
+            time.sleep(0.05)
+
+    def estimate_without_a_state(begin: float) -> list[ObjectState]:
+        """The estimates received from ``begin`` (monotonic) on, once one of them has no rest state."""
+        deadline = time.monotonic() + 10.0
+        while not any(when >= begin and not msg.has_rest_state for when, msg in client.estimates):
+            assert time.monotonic() < deadline, f"every estimate kept a state: {client.estimates[-1][1]}"
+            time.sleep(0.05)
+        return [msg for when, msg in client.estimates if when >= begin]
+
+    response = client.call(reorient_request(execute=True), timeout=40.0)
+    assert response.success, response.message
+    assert client.estimates[-1][1].has_rest_state and client.estimates[-1][1].rest_state.edge_index == 1
+    end = tuple(response.trajectory.points[-1].positions)
+    # At the same joints, into e0/left (stable there): the estimate keeps e1/left until the driver sees e0/left.
+    begin = time.monotonic()
+    place(0, RestState.LEFT, end)
+    latest = estimate_without_a_state(begin)[-1]
+    assert not latest.has_rest_state and not latest.lost, latest
+    # Elsewhere, after another execution: from the first joint state at the new joints on, no estimate has a state.
+    place(0, RestState.LEFT, (0.5 * math.pi, 0.0))
+    response = client.call(reorient_request(execute=True), timeout=40.0)
+    assert response.success, response.message
+    assert client.estimates[-1][1].has_rest_state and client.estimates[-1][1].rest_state.edge_index == 1
+    moved = (1.8, -0.2)     # e2/right is stable there
+    begin, joints_seen = time.monotonic(), len(client.joint_states)
+    place(2, RestState.RIGHT, moved)
+    first = next(m for m in client.joint_states[joints_seen:] if np.allclose(m.position, moved, atol=1e-9))
+    after = [m for m in estimate_without_a_state(begin)
+             if stamp_seconds(m.header.stamp) >= stamp_seconds(first.header.stamp)]
+    assert after and all(not m.has_rest_state and not m.lost for m in after), after
+    assert "the joints jumped" in process_output(planner) and "the driver observes" in process_output(planner)
 
 
 def test_end_to_end_a_trajectory_the_driver_rejects_fails_the_execution_at_once(client, ros_process):

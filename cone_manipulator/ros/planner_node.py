@@ -34,7 +34,13 @@ Interface (names relative to the node, node name ``cone_planner``):
   moves straight between them, which can cut a corner of the path between
   sparse joint states. Joint states without a stamp bound no times (see
   :mod:`cone_manipulator.core.tracker`: passes through the same point are then
-  told apart by velocities and order only).
+  told apart by velocities and order only). The model knows the state only from
+  an execution's start on: between executions, once the joints jump (between
+  two stamped joint states farther than :data:`JUMP_SPEED_FACTOR` times the
+  speed limits allow: placed, as the simulation's ``~/reset`` does, not moved)
+  or the driver's object state has the part at rest in another state (or lost,
+  or the model has it lost and the driver does not), the estimate is forgotten
+  (warned): ``has_rest_state`` false, ``lost`` false, until the next execution.
 - parameters: :data:`PARAMETERS` (``cone_planner`` section of
   ``config/cone_manipulator.yaml``), validated as a whole whenever one changes;
   a change of limits, speeds or margins empties the planner cache. The driver's
@@ -151,6 +157,9 @@ JOINT_STATES_DEPTH = 10
 #: Executing, the joints planned from are measured at most this long (node clock) before the request, s
 #: (more than a lagging real-time driver's stamps and the transport take).
 JOINT_FRESHNESS = 0.5
+#: Between executions, joints that moved farther between two stamped joint states than this many times the speed
+#: limits allow (and START_TOLERANCE more) jumped: they were placed (a reset of the simulation), not moved.
+JUMP_SPEED_FACTOR = 2.0
 
 _CODES = Reorient.Response
 _LIMIT_NAMES = ("phi_min", "phi_max", "beta_min", "beta_max", "palm_length", "forbid_hinge_crossing")
@@ -431,6 +440,22 @@ class JointSample:
         return self.stamp.sec * 1_000_000_000 + self.stamp.nanosec
 
 
+def _jump(previous: JointSample | None, latest: JointSample, max_velocity: Sequence[float]) -> str:
+    """How the joints jumped from ``previous`` to ``latest``; empty if they did not, or the stamps do not tell.
+
+    Jumped: a joint moved farther than :data:`JUMP_SPEED_FACTOR` times its speed limit over the time between the
+    stamps, and :data:`START_TOLERANCE` more. Unstamped joint states, or stamps going back, tell nothing.
+    """
+    if previous is None or not (previous.stamped and latest.stamped) or latest.measured < previous.measured:
+        return ""
+    elapsed = latest.measured - previous.measured
+    reach = START_TOLERANCE + JUMP_SPEED_FACTOR * elapsed * np.asarray(max_velocity, dtype=float)
+    if np.all(np.abs(np.subtract(latest.positions, previous.positions)) <= reach):
+        return ""
+    return (f"from phi={previous.positions[0]:.4f}, beta={previous.positions[1]:.4f} to "
+            f"phi={latest.positions[0]:.4f}, beta={latest.positions[1]:.4f} in {elapsed:.3f} s")
+
+
 @dataclass(frozen=True)
 class DriverStateSample:
     """Latest object state of the driver, when it came (monotonic) and its running count."""
@@ -571,7 +596,10 @@ class ConePlannerNode(Node):
                     abs(a - b) for a, b in zip(positions, self._joints.positions)) > 1e-6
             stamp = msg.header.stamp
             measured = stamp.sec + 1e-9 * stamp.nanosec if stamp.sec or stamp.nanosec else math.nan
-            self._joints = JointSample(positions, moving, time.monotonic(), stamp, measured)
+            previous, self._joints = self._joints, JointSample(positions, moving, time.monotonic(), stamp, measured)
+            jump = _jump(previous, self._joints, self.config.settings.max_velocity)
+            if jump and self._tracker is not None and not self._execution_lock.locked():
+                self._forget_estimate(f"the joints jumped {jump} (placed, not moved: a reset of the simulation?)")
             if self._flat_start is not None and np.abs(np.subtract(positions, self._flat_start)).max() > \
                     START_TOLERANCE:
                 self._flat_start = None   # the palms have left the flat start: the part is in the start state
@@ -595,7 +623,25 @@ class ConePlannerNode(Node):
         with self._inputs:
             count = self._driver_state.count + 1 if self._driver_state is not None else 1
             self._driver_state = DriverStateSample(msg, time.monotonic(), count)
+            tracker = self._tracker
+            if tracker is not None and not self._execution_lock.locked() and (msg.lost or msg.at_rest
+                                                                             and msg.has_rest_state):
+                try:
+                    observed = object_state_from_msg(msg)
+                except MessageError as exc:
+                    self.get_logger().warn(f"ignoring the driver's object state: {exc}", throttle_duration_sec=5.0)
+                else:
+                    if (observed is None) != (tracker.state is None) or observed is not None and not \
+                            tracker.state.matches(observed.edge_normal_angle, observed.palm):
+                        self._forget_estimate(f"the driver observes {_describe_observed(msg)}, the model "
+                                              f"{tracker.state or 'the part lost'} (a reset of the simulation?)")
             self._inputs.notify_all()
+
+    def _forget_estimate(self, why: str) -> None:
+        """Between executions, the model cannot know the part's state any more: say so (call with the inputs lock)."""
+        self._tracker, self._flat_start = None, None
+        self.get_logger().warn(f"model estimate forgotten: {why}; ~/object_state_estimate has no rest state until "
+                               f"the next execution")
 
     def _estimate(self) -> ObjectState:
         """The model's object state now (call with the inputs lock held).
