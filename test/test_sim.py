@@ -342,6 +342,27 @@ def test_bad_input_is_rejected_with_a_message():
         rig.follow(Trajectory(np.array([0.0, 0.0]), np.ones((2, 2))))
 
 
+def test_values_the_rig_would_misread_are_refused_not_taken():
+    """A NaN rest speed made a moving part count as at rest, a negative contact tolerance showed no contacts (no
+    state, ever), 2.9 iterations ran 2, a NaN tilt placed the part at NaN and a negative timeout ran no step: all
+    without a word."""
+    for keywords, name in (({"rest_speed": math.nan}, "rest_speed"), ({"rest_speed": -1.0}, "rest_speed"),
+                           ({"contact_tolerance": -1.0}, "contact_tolerance"),
+                           ({"contact_tolerance": math.inf}, "contact_tolerance"), ({"iterations": 2.9}, "iterations")):
+        with pytest.raises(ValueError, match=name):
+            ConeRig(RECTANGLE, mu=0.0, palm_length=PALM_LENGTH, **keywords)
+    rig = ConeRig(RECTANGLE, mu=0.0, palm_length=PALM_LENGTH)
+    state = mechanics.state_id(RECTANGLE, 0, Palm.LEFT)
+    for beta in (math.nan, math.inf):
+        with pytest.raises(ValueError, match="beta"):
+            rig.place_in_state(state, 1.0, beta)
+    rig.place_in_state(state, 1.0, 0.0)
+    for timeout in (-1.0, math.nan):
+        with pytest.raises(ValueError, match="timeout"):
+            rig.run_until_rest(timeout)
+    assert ConeRig(RECTANGLE, mu=0.0, palm_length=PALM_LENGTH, iterations=30.0).iterations == 30
+
+
 def test_the_clock_advances_by_dt_per_step():
     rig = ConeRig(RECTANGLE, mu=0.0, palm_length=PALM_LENGTH, dt=1.0 / 500.0)
     rig.place_in_state(mechanics.state_id(RECTANGLE, 0, Palm.LEFT), 1.0, 0.0)

@@ -218,14 +218,15 @@ class ConeRig:
                  iterations: int = DEFAULT_ITERATIONS, areal_density: float = DEFAULT_AREAL_DENSITY,
                  max_joint_speed: float | Sequence[float] | None = None, rest_speed: float | None = None,
                  rest_hold: float = DEFAULT_REST_HOLD, contact_tolerance: float | None = None) -> None:
-        for name, value in (("palm_length", palm_length), ("dt", dt), ("areal_density", areal_density)):
-            if not (math.isfinite(value) and value > 0.0):
+        for name, value in (("palm_length", palm_length), ("dt", dt), ("areal_density", areal_density),
+                            ("rest_speed", rest_speed), ("contact_tolerance", contact_tolerance)):
+            if value is not None and not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be a finite positive number, got {value!r}")
         for name, value in (("mu", mu), ("rest_hold", rest_hold)):
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        if int(iterations) < 1:
-            raise ValueError(f"iterations must be at least 1, got {iterations!r}")
+        if not (np.ndim(iterations) == 0 and float(iterations).is_integer() and iterations >= 1):
+            raise ValueError(f"iterations must be a whole number >= 1, got {iterations!r}")
         self.part = part
         self.mu = float(mu)
         self.palm_length = float(palm_length)
@@ -352,6 +353,8 @@ class ConeRig:
 
         The pose is placed whether or not the model calls it stable.
         """
+        if not math.isfinite(beta):
+            raise ValueError(f"the tilt beta must be finite, got {beta!r}")
         pose = mechanics.rest_pose(self.part, state, phi, beta)
         self._build_space()
         self._set_joints(phi, beta)
@@ -496,8 +499,10 @@ class ConeRig:
         self._run(int(n), stop_at_rest=False)
 
     def run_until_rest(self, timeout: float) -> RigObservation:
-        """Step until the part is at rest or has dropped, or ``timeout`` simulated seconds passed."""
-        self._run(max(0, math.ceil(timeout / self.dt - 1e-9)), stop_at_rest=True)
+        """Step until the part is at rest or has dropped, or ``timeout`` simulated seconds (>= 0) passed."""
+        if not (math.isfinite(timeout) and timeout >= 0.0):
+            raise ValueError(f"the timeout must be a finite number of seconds >= 0, got {timeout!r}")
+        self._run(math.ceil(timeout / self.dt - 1e-9), stop_at_rest=True)
         return self.observe()
 
     def _run(self, n: int, stop_at_rest: bool) -> None:
