@@ -432,6 +432,11 @@ def test_reset_places_the_part_and_refuses_bad_requests(ros_process, client):
     bad.configuration.phi, bad.friction = PHI0, 1e9      # beyond the friction parameter's range
     answer = client.call(ResetSimulation, PREFIX + "/reset", bad, driver)
     assert not answer.success and "friction must be in [0, 10], got 1e+09" in answer.message
+    bad.friction = -1.0      # a centre of gravity without an outline: it was ignored (the part kept as it was)
+    bad.part.has_center_of_gravity, bad.part.center_of_gravity.x = True, 0.01
+    answer = client.call(ResetSimulation, PREFIX + "/reset", bad, driver)
+    assert not answer.success and "center_of_gravity can only be given with an outline" in answer.message
+    bad.part.has_center_of_gravity = False
 
     flat = ResetSimulation.Request(flat=True, flat_position=0.1, friction=0.3)
     flat.state = RestState(edge_index=0, palm=RestState.LEFT)

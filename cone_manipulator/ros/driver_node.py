@@ -900,6 +900,9 @@ class ConeDriverNode(Node):
         current = self.backend.rig
         try:
             keep_part = not request.part.name and not request.part.outline.points
+            if keep_part and request.part.has_center_of_gravity:
+                raise InvalidPartError("part.center_of_gravity can only be given with an outline (an empty name "
+                                       "and outline keep the current part, its centre of gravity too)")
             part = current.part if keep_part else part_from_msg(request.part, self.library)
             friction = current.mu if request.friction < 0.0 else request.friction
             placement = Placement(state_from_msg(request.state, part), request.configuration.phi,
