@@ -368,6 +368,13 @@ class TestOneDriver:
             type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[1e300, 1e300]))])
         result = client.call(SetParameters, PREFIX + "/set_parameters", request, driver).results[0]
         assert not result.successful and "max_velocity must be two speeds" in result.reason
+        # This driver runs in real time (no use_sim_time): a real_time_factor was taken and did nothing.
+        request = SetParameters.Request(parameters=[ParameterMsg(name="real_time_factor", value=ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE, double_value=0.0))])
+        result = client.call(SetParameters, PREFIX + "/set_parameters", request, driver).results[0]
+        assert not result.successful and "real_time_factor applies only to the sim backend with use_sim_time; " \
+            "this driver runs in real time" in result.reason
+        assert client.diagnostics()["real_time_factor"] == "1"
         request = SetParameters.Request(parameters=[ParameterMsg(name="beta_max", value=ParameterValue(
             type=ParameterType.PARAMETER_DOUBLE, double_value=0.05))])
         assert client.call(SetParameters, PREFIX + "/set_parameters", request, driver).results[0].successful

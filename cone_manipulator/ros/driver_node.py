@@ -29,7 +29,8 @@ Interface (names relative to the node's namespace, node name ``cone_driver``):
 - serves ``~/reset`` (``cone_manipulator_msgs/ResetSimulation``, sim only).
 - parameters: :data:`PARAMETERS` (see also the ``cone_driver`` section of
   ``config/cone_manipulator.yaml``); the joint limits, ``max_velocity`` and
-  ``real_time_factor`` may change at run time, the others are read-only.
+  ``real_time_factor`` (sim with ``use_sim_time`` only: elsewhere a change is
+  refused, as it would do nothing) may change at run time, the others are read-only.
 
 Stepping (sim backend): one dedicated thread owns the rig and runs control
 periods of ``k = round(physics_rate / control_rate)`` physics steps, and
@@ -821,6 +822,10 @@ class ConeDriverNode(Node):
                                                                 "restart it")
         current = {spec.name: self._value(spec.name) for spec in PARAMETERS if self.has_parameter(spec.name)}
         problems = parameter_problems(proposed, current)
+        paced = self.backend_name == BACKEND_SIM and self.backend.lock_step if self._started else True
+        if not paced and proposed.get("real_time_factor", self.real_time_factor) != self.real_time_factor:
+            problems.append("real_time_factor applies only to the sim backend with use_sim_time; this driver runs "
+                            f"{'in real time' if self.backend_name == BACKEND_SIM else 'a ros2_control controller'}")
         if "controller_name" in proposed and not problems:
             problems += self._topic_problems("controller_name", f"{proposed['controller_name']}/joint_trajectory")
         if "controller_joint_states_topic" in proposed and not problems:
