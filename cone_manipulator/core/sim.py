@@ -43,7 +43,12 @@ boundary) and 1158 placements in stable states:
   (3 at the default: 1800 Hz physics), so that at the rate limit a palm
   point within three part radii of the hinge (where a resting part touches
   it) moves at most one slop per pymunk step (contacts appear only once
-  shapes overlap). Neither depends on the part's size. The palms' angular
+  shapes overlap). That holds for one joint moving alone: a palm turns at the
+  tilt's speed plus half the hinge's, so with both at their limits (0.75 rad/s
+  at the default) a palm point moves up to 1.5 times as far per pymunk step
+  (1.25 slops at the default; measured while opening and tilting at once:
+  contact penetration up to 1.7e-3 part radii, 0.8e-3 with 4 substeps, the
+  same rest states). Neither depends on the part's size. The palms' angular
   velocity is set once per step and is constant over its substeps, so they
   still land exactly on each step's target.
 - Mass from ``part.area`` times an areal density; the moment of inertia is
