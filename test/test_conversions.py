@@ -25,7 +25,8 @@ joint = st.tuples(st.floats(0.6, 2.5), st.floats(-1.3, 1.3))
 @given(st.lists(joint, min_size=2, max_size=6), st.lists(st.floats(0.0, 2.0), min_size=6, max_size=6),
        st.tuples(st.floats(0.05, 2.0), st.floats(0.05, 2.0)), st.tuples(st.floats(0.1, 20.0), st.floats(0.1, 20.0)))
 def test_a_trajectory_of_knots_gives_back_the_profile(waypoints, holds, velocity, acceleration):
-    """Knots only, in whole nanoseconds: positions and velocities exact, times to 0.5 ns, the profile to 1e-8."""
+    """Knots only, in whole nanoseconds: times to 0.5 ns, the profile's positions at those times (exact at rest),
+    the knots' velocities, the profile to 1e-8."""
     trajectory = time_parameterise(waypoints, dict(enumerate(holds[:len(waypoints)])), max_velocity=velocity,
                                    max_acceleration=acceleration)
     msg = conversions.trajectory_to_msg(trajectory)
@@ -35,7 +36,10 @@ def test_a_trajectory_of_knots_gives_back_the_profile(waypoints, holds, velocity
     knots = conversions.trajectory_knots(trajectory)
     kept = np.isin(np.round(trajectory.times[knots] * 1e9), np.round(back.times * 1e9))
     assert np.all(np.abs(back.times - trajectory.times[knots][kept]) <= 0.5e-9 + 1e-12 * trajectory.duration)
-    assert np.array_equal(back.positions, trajectory.positions[knots][kept])
+    exact = trajectory.sample(back.times)
+    assert np.allclose(back.positions, exact[0], rtol=0.0, atol=1e-12)
+    at_rest = ~np.any(trajectory.velocities[knots][kept] != 0.0, axis=1)
+    assert np.array_equal(back.positions[at_rest], trajectory.positions[knots][kept][at_rest])
     assert np.array_equal(back.velocities, trajectory.velocities[knots][kept])
     t = np.linspace(0.0, trajectory.duration, 1001)
     assert np.max(np.abs(back.sample(t)[0] - trajectory.sample(t)[0])) < 1e-8

@@ -208,6 +208,30 @@ def test_the_planners_knot_points_played_as_splines_reproduce_its_profile():
         assert np.max(np.abs(got - want)) < 1e-8
 
 
+def test_profiles_at_the_speed_limit_with_short_cruises_pass_the_drivers_speed_checks():
+    """Times are whole nanoseconds in the message: its positions are the profile's at those times.
+
+    A cruise of 1.4 ns was sent 1 ns long with the positions 1.4 ns apart (the tilt at 0.7 rad/s between them,
+    limit 0.5), and cruises up to some 0.3 ms were half a nanosecond short: the driver refused such plans.
+    """
+    v, a = np.array([0.37, 0.5]), np.array([1.7, 2.0])
+    for direction in (np.array([0.0, 1.0]), np.array([0.6, -0.8]), np.array([-1.0, 0.0])):
+        speed = np.min(v[direction != 0] / np.abs(direction[direction != 0]))         # along the path
+        acceleration = np.min(a[direction != 0] / np.abs(direction[direction != 0]))
+        for cruise in np.geomspace(1.1e-9, 1e-3, 60):
+            end = np.array([1.5, 0.1]) + direction * (speed**2 / acceleration + speed * cruise)
+            planned = time_parameterise([(1.5, 0.1), end], max_velocity=v, max_acceleration=a)
+            assert not planned.check_limits(v, a)
+            msg = trajectory_to_msg(planned)
+            arrays = trajectory_from_msg(msg, max_velocity=v)      # raises when a chord is above the limit
+            assert np.all(ActiveTrajectory(*arrays).peak_speeds() <= v * (1 + 1e-6))
+            exact = planned.sample(arrays.times)
+            assert np.allclose(arrays.positions, exact[0], rtol=0.0, atol=1e-12)
+            # (a knot at rest keeps its zero velocities: within half a nanosecond of a ramp's end)
+            assert np.allclose(arrays.velocities, exact[1], rtol=0.0, atol=0.5e-9 * a.max())
+            assert np.array_equal(arrays.positions[-1], planned.positions[-1]) and not np.any(arrays.velocities[-1])
+
+
 def test_the_simulated_rig_keeps_each_joints_speed_limit():
     """With limits [0.2, 0.5] the hinge moves at 0.2 rad/s at most (it moved at the larger limit, 0.5)."""
     part = load_parts_library()["rectangle_2to1"]

@@ -173,9 +173,13 @@ def trajectory_to_msg(trajectory: JointTrajectory, joint_names: Sequence[str] = 
     quintic splines, which at the acceleration jumps of a trapezoidal profile bend the
     motion away from it (by up to 0.14 rad over a two-second cruise). The message is
     some 20 times smaller than the sampled trajectory; :func:`joint_trajectory_from_msg`
-    recovers the accelerations. Times are whole nanoseconds; of points less than a
-    nanosecond apart (a zero-length phase) only the last is kept, so the times
-    increase strictly, as a joint_trajectory_controller requires.
+    recovers the accelerations. Times are whole nanoseconds, the knots' rounded; a moving
+    knot's positions are the profile's at its rounded time (its own, half a nanosecond
+    off, made the speed between the points of a cruise lasting nanoseconds far above the
+    limit, and of one lasting up to a millisecond just above it), its velocities its own
+    (the cruise speed, zero at rest). Of knots less than a nanosecond apart (a
+    zero-length phase) only the last is kept, so the times increase strictly, as a
+    joint_trajectory_controller requires.
     """
     msg = JointTrajectoryMsg()
     msg.header.frame_id = frame_id
@@ -183,10 +187,12 @@ def trajectory_to_msg(trajectory: JointTrajectory, joint_names: Sequence[str] = 
     knots = trajectory_knots(trajectory)
     nanoseconds = np.round(trajectory.times[knots] * 1e9).astype(np.int64)
     keep = np.append(nanoseconds[:-1] < nanoseconds[1:], True)
-    msg.points = [
-        JointTrajectoryPoint(positions=p, velocities=v, time_from_start=_duration(int(t)))
-        for t, p, v in zip(nanoseconds[keep].tolist(), trajectory.positions[knots][keep].tolist(),
-                           trajectory.velocities[knots][keep].tolist())]
+    nanoseconds = nanoseconds[keep]
+    positions, velocities = trajectory.positions[knots][keep], trajectory.velocities[knots][keep]
+    moving = np.any(velocities != 0.0, axis=1)
+    positions[moving] = trajectory.sample(nanoseconds[moving] * 1e-9)[0]
+    msg.points = [JointTrajectoryPoint(positions=p, velocities=v, time_from_start=_duration(int(t)))
+                  for t, p, v in zip(nanoseconds.tolist(), positions.tolist(), velocities.tolist())]
     return msg
 
 
