@@ -18,6 +18,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import rclpy
+from action_msgs.msg import GoalStatus
+from action_msgs.srv import CancelGoal
 from geometry_msgs.msg import Point32
 from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
@@ -811,6 +813,132 @@ def test_execution_without_a_part_sensor_judges_by_the_plan_also_when_joint_stat
                                                                  observed.rest_state.palm) == (2, RestState.LEFT)
     finally:
         driver.close()
+        for executor in executors:
+            executor.shutdown()
+        for thread in threads:
+            thread.join(timeout=5.0)
+        node.destroy_node()
+        client.destroy_node()
+        rclpy.try_shutdown(context=planner_context)
+        rclpy.try_shutdown(context=client_context)
+
+
+# ---------------------------------------------------------------- a cancel once the trajectory has ended
+
+class SettlingStandIn:
+    """A node of this process standing in for the sim driver: /clock (5 times real time), dense joint states and
+    object states. It plays each trajectory it gets exactly from the simulated time it came; before the first one
+    the part rests in ``start``; after a trajectory's end it settles (not at rest, no rest state) until
+    ``release`` is set, then rests in ``goal``."""
+
+    def __init__(self, context, prefix: str, joints, start: RestState, goal: RestState) -> None:
+        self.node = rclpy.create_node(f"settling_stand_in_{os.getpid()}", context=context)
+        self.clock = self.node.create_publisher(Clock, "/clock", 10)
+        self.joint_states = self.node.create_publisher(JointState, f"{prefix}/joint_states", 10)
+        self.object_states = self.node.create_publisher(ObjectState, f"{prefix}/object_state", 10)
+        self.node.create_subscription(JointTrajectoryMsg, f"{prefix}/joint_trajectory", self._on_trajectory, 10)
+        self.lock = threading.Lock()
+        self.joints, self.start, self.goal = tuple(joints), start, goal
+        self.trajectories: list[tuple[JointTrajectory, float]] = []     # and the sim time each came at
+        self.sim_time = 100.0
+        self.release, self.stopping = threading.Event(), threading.Event()
+        self.thread = threading.Thread(target=self._run, name="settling stand-in", daemon=True)
+        self.thread.start()
+
+    def _on_trajectory(self, msg: JointTrajectoryMsg) -> None:
+        with self.lock:
+            self.trajectories.append((joint_trajectory_from_msg(msg), self.sim_time))
+
+    def ended(self) -> bool:
+        """Whether the first trajectory has been played to its end."""
+        with self.lock:
+            if not self.trajectories:
+                return False
+            trajectory, came = self.trajectories[0]
+            return self.sim_time > came + trajectory.duration + SIM_STEP
+
+    def _run(self) -> None:
+        while not self.stopping.is_set():
+            with self.lock:
+                now, playing = self.sim_time, self.trajectories[-1] if self.trajectories else None
+            stamp = Time(nanoseconds=round(now * 1e9)).to_msg()
+            self.clock.publish(Clock(clock=stamp))
+            position, velocity, state = self.joints, (0.0, 0.0), self.start
+            if playing is not None:
+                trajectory, came = playing
+                position, velocity = trajectory.sample(now - came)[:2]
+                state = self.goal if self.release.is_set() else None
+            msg = JointState(name=["hinge", "tilt"], position=list(map(float, position)),
+                             velocity=list(map(float, velocity)))
+            msg.header.stamp = stamp
+            self.joint_states.publish(msg)
+            observed = ObjectState(source=ObjectState.SOURCE_SIMULATION, at_rest=state is not None,
+                                   has_rest_state=state is not None, left_palm_contact=True, right_palm_contact=True)
+            observed.header.stamp = stamp
+            if state is not None:
+                observed.rest_state = state
+            self.object_states.publish(observed)
+            with self.lock:
+                self.sim_time += SIM_STEP
+            time.sleep(WALL_STEP)
+
+    def close(self) -> None:
+        self.stopping.set()
+        self.thread.join(timeout=5.0)
+
+
+def test_a_cancel_once_the_trajectory_has_ended_is_rejected_and_the_goal_ends_with_its_outcome():
+    """The palms have reached the trajectory's end and the part is still settling: nothing is left to stop, so the
+    cancel is rejected and the goal succeeds once the part rests in the goal (it was CANCELED, "palms held", though
+    the whole trajectory ran and the part then came to rest in the goal)."""
+    prefix = "/settling_test"
+    overrides = [Parameter("use_sim_time", value=True), Parameter("joint_states_topic", value=f"{prefix}/joint_states"),
+                 Parameter("driver_trajectory_topic", value=f"{prefix}/joint_trajectory"),
+                 Parameter("driver_object_state_topic", value=f"{prefix}/object_state")]
+    planner_context, client_context = rclpy.Context(), rclpy.Context()
+    rclpy.init(context=planner_context)
+    rclpy.init(context=client_context)
+    name = f"planner_settling_test_{os.getpid()}"
+    node = planner_node.ConePlannerNode(name, context=planner_context, parameter_overrides=overrides)
+    client = rclpy.create_node(f"settling_test_client_{os.getpid()}", context=client_context)
+    executors = [SingleThreadedExecutor(context=planner_context), SingleThreadedExecutor(context=client_context)]
+    executors[0].add_node(node)
+    executors[1].add_node(client)
+    threads = [threading.Thread(target=executor.spin, daemon=True) for executor in executors]
+    driver = None
+    try:
+        for thread in threads:
+            thread.start()
+        reorient = client.create_client(Reorient, f"/{name}/reorient")
+        action = ActionClient(client, ReorientPart, f"/{name}/reorient_part")
+        assert reorient.wait_for_service(timeout_sec=START_TIMEOUT)
+        assert action.wait_for_server(timeout_sec=START_TIMEOUT)
+        planned = Client.wait(reorient.call_async(reorient_request()), "the plan")
+        assert planned.success, planned.message
+        driver = SettlingStandIn(client_context, prefix, planned.trajectory.points[0].positions,
+                                 planned.steps[0].from_state, planned.predicted_final_state)
+        executors[1].add_node(driver.node)
+        goal = ReorientPart.Goal(start=RestState(edge_index=0), goal=RestState(edge_index=1))
+        goal.part.name = "example"
+        handle = Client.wait(action.send_goal_async(goal), "goal acceptance")
+        assert handle.accepted
+        deadline = time.monotonic() + 60.0
+        while not driver.ended():
+            assert time.monotonic() < deadline, "the stand-in did not play the trajectory to its end"
+            time.sleep(0.01)
+        time.sleep(1.0)     # the node sees the joints at the end (its waits poll every POLL_PERIOD)
+        cancel = Client.wait(handle.cancel_goal_async(), "the cancel answer")
+        # (rclpy answers a rejected cancel with ERROR_NONE and no goal canceling)
+        assert cancel.return_code in (CancelGoal.Response.ERROR_NONE, CancelGoal.Response.ERROR_REJECTED)
+        assert not cancel.goals_canceling
+        driver.release.set()
+        answer = Client.wait(handle.get_result_async(), "the result", timeout=30.0)
+        result = answer.result
+        assert answer.status == GoalStatus.STATUS_SUCCEEDED and result.success, result.message
+        assert result.error_code == CODES.OK and result.executed and len(driver.trajectories) == 1   # no hold sent
+    finally:
+        if driver is not None:
+            driver.close()
         for executor in executors:
             executor.shutdown()
         for thread in threads:

@@ -19,8 +19,11 @@ Interface (names relative to the node, node name ``cone_planner``):
   driver object state (e.g. a ros2_control rig without a part sensor) the
   model's estimate is the observation.
 - ``~/reorient_part`` (``action/ReorientPart``): the same, always executing,
-  with feedback at each step; a cancel holds the palms at the last measured
-  joint positions and returns CANCELED.
+  with feedback at each step; a cancel before the joints have reached the
+  trajectory's end holds the palms at the last measured joint positions and
+  returns CANCELED. Once they have, nothing is left to stop: a cancel is
+  rejected, and one accepted just before is not acted on; the goal ends with
+  the execution's outcome (SUCCEEDED or ABORTED), the part being judged at rest.
 - ``~/get_transition_graph`` (``srv/GetTransitionGraph``): states and arcs,
   the arcs removed by device limits included (flagged, with the reason).
 - publishes ``~/object_state_estimate`` (``ObjectState``, source MODEL) at
@@ -511,6 +514,8 @@ class ConePlannerNode(Node):
         # A flat start lies on the catch boundary, where the model has no stable state (as in the planner's
         # replay): the tracker ignores the joints while they are within START_TOLERANCE of the plan's first point.
         self._flat_start: np.ndarray | None = None
+        # ReorientPart goals being served (by goal id): set once the joints have reached the trajectory's end.
+        self._motion_ended: dict[bytes, threading.Event] = {}
 
         requests = ReentrantCallbackGroup()
         value = self._value
@@ -530,7 +535,7 @@ class ConePlannerNode(Node):
         self.create_service(GetTransitionGraph, "~/get_transition_graph", self._on_get_transition_graph,
                             qos_profile=services_qos, callback_group=requests)
         self._action_server = ActionServer(self, ReorientPart, "~/reorient_part", self._on_reorient_part,
-                                           cancel_callback=lambda goal_handle: CancelResponse.ACCEPT,
+                                           cancel_callback=self._on_cancel,
                                            callback_group=requests)
         self.get_logger().info(f"ready: limits {self.config.settings.limits.describe()}; trajectories to "
                                f"{self.trajectory_topic}")
@@ -714,13 +719,23 @@ class ConePlannerNode(Node):
         quick = None if execute else self._serve(request, response, False, quick_only=True)
         return quick if quick is not None else await self._in_worker(self._serve, request, response, execute)
 
+    def _on_cancel(self, goal_handle) -> CancelResponse:
+        """Accept a cancel unless the goal's joints have reached its trajectory's end (nothing left to stop)."""
+        ended = self._motion_ended.get(bytes(goal_handle.goal_id.uuid))
+        return CancelResponse.REJECT if ended is not None and ended.is_set() else CancelResponse.ACCEPT
+
     async def _on_reorient_part(self, goal_handle) -> ReorientPart.Result:
         def feedback(index: int, count: int, predicted, observed: ObjectState) -> None:
             goal_handle.publish_feedback(ReorientPart.Feedback(step_index=index, step_count=count,
                                                                predicted_state=predicted, observed_state=observed))
 
-        result = await self._in_worker(self._serve, goal_handle.request, ReorientPart.Result(), True, feedback,
-                                       lambda: goal_handle.is_cancel_requested)
+        key = bytes(goal_handle.goal_id.uuid)
+        self._motion_ended[key] = ended = threading.Event()
+        try:
+            result = await self._in_worker(self._serve, goal_handle.request, ReorientPart.Result(), True, feedback,
+                                           lambda: goal_handle.is_cancel_requested, False, ended)
+        finally:
+            del self._motion_ended[key]
         if result.error_code == _CODES.CANCELED:
             goal_handle.canceled()
         elif result.success:
@@ -730,11 +745,13 @@ class ConePlannerNode(Node):
         return result
 
     def _serve(self, request, response, execute: bool, feedback: Callable | None = None,
-               cancelled: Callable[[], bool] = lambda: False, quick_only: bool = False):
+               cancelled: Callable[[], bool] = lambda: False, quick_only: bool = False,
+               ended: threading.Event | None = None):
         """Answer a Reorient request or ReorientPart goal; never raises.
 
         With ``quick_only`` (plan-only, on the executor's thread): None where the answer would take long
-        (no cached planner, a plan not known to be quick, or the planner busy).
+        (no cached planner, a plan not known to be quick, or the planner busy). ``ended`` is set once the
+        joints have reached the executed trajectory's end (from then on cancels are not acted on).
         """
         try:
             config = self.config
@@ -758,7 +775,7 @@ class ConePlannerNode(Node):
                 raise RequestError(_CODES.BUSY, "another execution is running; try again when it has ended "
                                                 "(plan-only requests are served meanwhile)")
             try:
-                outcome = self._execute(part, plan_request, response, config, feedback, cancelled)
+                outcome = self._execute(part, plan_request, response, config, feedback, cancelled, ended)
             finally:
                 self._execution_lock.release()
             if outcome.observed is not None:
@@ -827,7 +844,8 @@ class ConePlannerNode(Node):
     # -- execution
 
     def _execute(self, part: Part, request: PlanRequest, response, config: PlannerNodeConfig,
-                 feedback: Callable | None, cancelled: Callable[[], bool]) -> Outcome:
+                 feedback: Callable | None, cancelled: Callable[[], bool],
+                 ended: threading.Event | None = None) -> Outcome:
         """Plan from the measured joints, send the trajectory and follow it to rest (holds the execution lock)."""
         timeout = config.driver_timeout
         arrived = self.get_clock().now().nanoseconds
@@ -889,7 +907,7 @@ class ConePlannerNode(Node):
             driver_count = self._driver_state.count if self._driver_state is not None else 0
         self._trajectory_publisher.publish(trajectory_to_msg(plan.trajectory, config.joint_names))
         self.get_logger().info(f"executing: {self._plan_summary(plan)}")
-        outcome = self._follow(part, plan, config, driver_count, feedback, cancelled)
+        outcome = self._follow(part, plan, config, driver_count, feedback, cancelled, ended)
         outcome = replace(outcome, message=f"{outcome.message} ({self._plan_summary(plan)})")
         self.get_logger().info(f"execution ended ({outcome.code}): {outcome.message}")
         return outcome
@@ -915,8 +933,12 @@ class ConePlannerNode(Node):
         return object_state_from_msg(msg) if msg.at_rest else None
 
     def _follow(self, part: Part, plan: Plan, config: PlannerNodeConfig, driver_count: int, feedback: Callable | None,
-                cancelled: Callable[[], bool]) -> Outcome:
-        """Wait for the end of the trajectory and the part at rest; feedback at each step."""
+                cancelled: Callable[[], bool], ended: threading.Event | None = None) -> Outcome:
+        """Wait for the end of the trajectory and the part at rest; feedback at each step.
+
+        A cancel counts only until the joints have reached the trajectory's end (then ``ended`` is set): after
+        that nothing is left to stop, and the part is judged once at rest.
+        """
         clock = self.get_clock()     # sim time with use_sim_time: the driver may run faster than real time
         started = clock.now()
         final = plan.trajectory.positions[-1]
@@ -927,7 +949,7 @@ class ConePlannerNode(Node):
         first = plan.trajectory.positions[0]
         away = np.flatnonzero(np.abs(plan.trajectory.positions - first).max(axis=1) > START_TOLERANCE)
         leaves = float(plan.trajectory.times[away[0]]) if away.size else math.inf
-        moved, published = False, time.monotonic()
+        moved, published, arrived = False, time.monotonic(), False
         while True:
             with self._inputs:
                 self._inputs.wait(POLL_PERIOD)
@@ -936,7 +958,12 @@ class ConePlannerNode(Node):
             elapsed = (clock.now() - started).nanoseconds * 1e-9
             driver_seen = driver is not None and driver.count > driver_count
             observed = driver.msg if driver_seen else estimate
-            if cancelled():
+            at_end = elapsed >= plan.duration and np.abs(np.asarray(joints.positions) - final).max() <= FINAL_TOLERANCE
+            if at_end and not arrived:
+                arrived = True
+                if ended is not None:
+                    ended.set()
+            if cancelled() and not arrived:
                 self._hold(joints.positions, config.joint_names)
                 return Outcome(_CODES.CANCELED, f"canceled after {elapsed:.2f} s; palms held at phi="
                                                 f"{joints.positions[0]:.4f}, beta={joints.positions[1]:.4f}", observed)
@@ -967,7 +994,6 @@ class ConePlannerNode(Node):
                 step = plan.steps[step_index]
                 theta = mechanics.rest_pose(part, step.to_state, *step.configuration).theta
                 feedback(step_index, len(plan.steps), state_to_msg(step.to_state, theta), observed)
-            at_end = elapsed >= plan.duration and np.abs(np.asarray(joints.positions) - final).max() <= FINAL_TOLERANCE
             if not at_end:
                 continue
             if driver_seen:
