@@ -287,6 +287,30 @@ def test_new_trajectory_replaces_the_running_one_from_the_current_state(ros_proc
     assert client.diagnostics()["trajectories_accepted"] == "2"
 
 
+def test_a_trajectory_replacing_a_moving_one_goes_on_from_its_velocity(ros_process, client):
+    """A stop (one point, zero velocity, reached by a constant deceleration from the current motion) replacing a
+    planned move in its cruise: the tilt slows down steadily, as a joint_trajectory_controller plays it from its
+    current state (it started at rest: the tilt stopped dead within a control period, then sped up again)."""
+    driver = start_driver(ros_process)
+    client.wait_ready(driver)
+    planned = time_parameterise([(PHI0, BETA0), (PHI0, BETA0 + 0.8)], max_velocity=[0.5, 0.5],
+                                max_acceleration=[2.0, 2.0])
+    client.trajectory_publisher.publish(trajectory_to_msg(planned))
+    client.wait_for(lambda: client.joints()[1] > 0.25, MOVE_TIMEOUT, "the tilt in its cruise", driver)
+    switch = len(client.received["joint_states"])
+    beta = client.joints()[1]
+    stop_time, speed = 0.5, 0.5
+    stop = trajectory([(stop_time, (PHI0, beta + 0.5 * speed * stop_time))])
+    stop.points[0].velocities = [0.0, 0.0]
+    client.trajectory_publisher.publish(stop)
+    client.wait_joints((PHI0, beta + 0.5 * speed * stop_time), MOVE_TIMEOUT, driver)
+    client.spin_for(0.5)
+    velocities = np.array([m.velocity[1] for m in client.received["joint_states"][switch:]])
+    assert velocities[0] > 0.45 and abs(velocities[-1]) < 1e-9
+    assert np.all(np.diff(velocities) <= 1e-6)      # slowing down all the way, never again faster
+    assert client.diagnostics()["trajectories_accepted"] == "2"
+
+
 def test_joint_order_swapped_is_accepted(ros_process, client):
     driver = start_driver(ros_process)
     client.wait_ready(driver)

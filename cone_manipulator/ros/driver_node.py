@@ -16,7 +16,9 @@ Interface (names relative to the node's namespace, node name ``cone_driver``):
   one is logged, counted in ``/diagnostics`` and ignored (a running trajectory
   goes on). A good one replaces the running one: its ``time_from_start`` counts
   from the control period in which it is received, it starts from the current
-  joint positions and the last point is held. ``header.stamp`` is ignored.
+  joint positions and, if its points have velocities, the running one's
+  velocities (as a joint_trajectory_controller starts from its current state;
+  at rest when none runs), and the last point is held. ``header.stamp`` is ignored.
 - publishes ``joint_states`` (``sensor_msgs/JointState``; hinge and tilt
   position and velocity; ros2_control: all the broadcaster's joints),
   ``~/object_state`` (``cone_manipulator_msgs/ObjectState``, sim only: the
@@ -368,13 +370,19 @@ class ActiveTrajectory:
 
     @classmethod
     def starting(cls, now: float, current: Sequence[float], times: np.ndarray, positions: np.ndarray,
-                 velocities: np.ndarray | None = None) -> ActiveTrajectory:
-        """``times`` counted from ``now``, starting from ``current`` (at rest) unless the first point is at time 0."""
+                 velocities: np.ndarray | None = None, current_velocity: Sequence[float] | None = None
+                 ) -> ActiveTrajectory:
+        """``times`` counted from ``now``, starting from ``current`` unless the first point is at time 0.
+
+        With velocities the start moves at ``current_velocity`` (None: at rest): a trajectory that replaces
+        a running one goes on from its motion, without a jump of the velocity.
+        """
         if times[0] > 0.0:
             times = np.concatenate([[0.0], times])
             positions = np.concatenate([np.asarray(current, dtype=float)[None], positions])
             if velocities is not None:
-                velocities = np.concatenate([np.zeros((1, velocities.shape[1])), velocities])
+                start = np.zeros(velocities.shape[1]) if current_velocity is None else current_velocity
+                velocities = np.concatenate([np.asarray(start, dtype=float)[None], velocities])
         return cls(now + times, positions, velocities)
 
     def peak_speeds(self) -> np.ndarray:
@@ -402,16 +410,32 @@ class ActiveTrajectory:
         """Time of the last point."""
         return float(self.times[-1])
 
-    def setpoint(self, t: float) -> np.ndarray:
-        """The positions at ``t``: the first point before the start, the last after the end."""
-        times, positions = self.times, self.positions
-        if t <= times[0] or len(times) == 1:
-            return positions[0].copy()
-        if t >= times[-1]:
-            return positions[-1].copy()
+    def _segment(self, t: float) -> tuple[int, float, float] | None:
+        """(k, h, s): ``t`` lies in the interval from point k, of length h, at fraction s; None outside them."""
+        times = self.times
+        if t <= times[0] or t >= times[-1]:
+            return None
         k = int(np.searchsorted(times, t, side="right")) - 1
         h = times[k + 1] - times[k]
-        s = (t - times[k]) / h
+        return k, h, (t - times[k]) / h
+
+    def velocity(self, t: float) -> np.ndarray:
+        """The velocities at ``t`` as played (the spline's or the segment's); zero outside the points' span."""
+        segment, positions = self._segment(t), self.positions
+        if segment is None:
+            return np.zeros(positions.shape[1])
+        k, h, s = segment
+        if self.velocities is None:
+            return (positions[k + 1] - positions[k]) / h
+        d00, d10, d11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, 3 * s**2 - 2 * s     # (the derivative of h01 is -d00)
+        return d00 * (positions[k] - positions[k + 1]) / h + d10 * self.velocities[k] + d11 * self.velocities[k + 1]
+
+    def setpoint(self, t: float) -> np.ndarray:
+        """The positions at ``t``: the first point before the start, the last after the end."""
+        segment, positions = self._segment(t), self.positions
+        if segment is None:
+            return positions[0 if t <= self.times[0] else -1].copy()
+        k, h, s = segment
         if self.velocities is None:
             return positions[k] + s * (positions[k + 1] - positions[k])
         h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
@@ -519,7 +543,9 @@ class SimBackend:
     def execute(self, msg: JointTrajectoryMsg, arrays: TrajectoryArrays) -> None:
         """Queue a validated trajectory; it starts at the next control period."""
         def start() -> None:
-            self.trajectory = ActiveTrajectory.starting(self.sim_time, self.rig.joints, *arrays)
+            running, now = self.trajectory, self.sim_time
+            self.trajectory = ActiveTrajectory.starting(now, self.rig.joints, *arrays,
+                                                        None if running is None else running.velocity(now))
         self._commands.put(start)
 
     def reset(self, rig: ConeRig) -> bool:
