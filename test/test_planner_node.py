@@ -7,6 +7,7 @@ time out (and a second one meanwhile be BUSY). The tests at the end of the
 file (``END TO END``) also start the real ``cone_driver`` (sim backend).
 """
 
+import contextlib
 import math
 import os
 import subprocess
@@ -38,8 +39,8 @@ from cone_manipulator.core.part import load_parts_library
 from cone_manipulator.core.planner import Planner, PlannerSettings, PlanRequest
 from cone_manipulator.core.trajectory import JointTrajectory
 from cone_manipulator.core.tracker import PATH_TOLERANCE, VELOCITY_TOLERANCE, replay
-from cone_manipulator.ros import planner_node
-from cone_manipulator.ros.conversions import joint_trajectory_from_msg
+from cone_manipulator.ros import driver_node, planner_node
+from cone_manipulator.ros.conversions import joint_trajectory_from_msg, trajectory_from_msg
 from cone_manipulator.ros.planner_node import CachedPlanner
 from cone_manipulator_msgs.action import ReorientPart
 from cone_manipulator_msgs.msg import ObjectState, PlanStep, RestState
@@ -825,49 +826,57 @@ def test_execution_without_a_part_sensor_judges_by_the_plan_also_when_joint_stat
 
 # ---------------------------------------------------------------- a cancel once the trajectory has ended
 
-class SettlingStandIn:
-    """A node of this process standing in for the sim driver: /clock (5 times real time), dense joint states and
-    object states. It plays each trajectory it gets exactly from the simulated time it came; before the first one
-    the part rests in ``start``; after a trajectory's end it settles (not at rest, no rest state) until
-    ``release`` is set, then rests in ``goal``."""
+class PlayingStandIn:
+    """A node of this process standing in for the sim driver: /clock, dense joint states and object states.
 
-    def __init__(self, context, prefix: str, joints, start: RestState, goal: RestState) -> None:
-        self.node = rclpy.create_node(f"settling_stand_in_{os.getpid()}", context=context)
+    It plays each trajectory it gets as the driver (and a joint_trajectory_controller) does: from the simulated
+    time it came, starting from the current position and velocity (:class:`driver_node.ActiveTrajectory`), and
+    records what it played. Before the first one the part rests in ``start``; after it, it settles (not at rest,
+    no rest state) until ``release`` is set, then rests in ``goal``. Its simulated time advances by ``step`` a
+    cycle, ``speed`` times as fast as the wall clock (about).
+    """
+
+    def __init__(self, context, prefix: str, joints, start: RestState, goal: RestState, speed: float,
+                 step: float) -> None:
+        self.node = rclpy.create_node(f"playing_stand_in_{os.getpid()}", context=context)
         self.clock = self.node.create_publisher(Clock, "/clock", 10)
         self.joint_states = self.node.create_publisher(JointState, f"{prefix}/joint_states", 10)
         self.object_states = self.node.create_publisher(ObjectState, f"{prefix}/object_state", 10)
         self.node.create_subscription(JointTrajectoryMsg, f"{prefix}/joint_trajectory", self._on_trajectory, 10)
         self.lock = threading.Lock()
-        self.joints, self.start, self.goal = tuple(joints), start, goal
-        self.trajectories: list[tuple[JointTrajectory, float]] = []     # and the sim time each came at
-        self.sim_time = 100.0
+        self.start, self.goal, self.step, self.wall_step = start, goal, step, step / speed
+        self.trajectories: list[driver_node.ActiveTrajectory] = []
+        self.played: list[tuple[float, np.ndarray, np.ndarray]] = []        # (sim time, positions, velocities)
+        self.position, self.sim_time = np.array(joints, dtype=float), 100.0
         self.release, self.stopping = threading.Event(), threading.Event()
-        self.thread = threading.Thread(target=self._run, name="settling stand-in", daemon=True)
+        self.thread = threading.Thread(target=self._run, name="playing stand-in", daemon=True)
         self.thread.start()
 
     def _on_trajectory(self, msg: JointTrajectoryMsg) -> None:
+        arrays = trajectory_from_msg(msg)
         with self.lock:
-            self.trajectories.append((joint_trajectory_from_msg(msg), self.sim_time))
+            running, now = (self.trajectories[-1] if self.trajectories else None), self.sim_time
+            self.trajectories.append(driver_node.ActiveTrajectory.starting(
+                now, self.position, *arrays, None if running is None else running.velocity(now)))
 
-    def ended(self) -> bool:
-        """Whether the first trajectory has been played to its end."""
+    def playing(self) -> tuple[float, np.ndarray] | None:
+        """How long the first trajectory has played and its velocities then (None before it)."""
         with self.lock:
             if not self.trajectories:
-                return False
-            trajectory, came = self.trajectories[0]
-            return self.sim_time > came + trajectory.duration + SIM_STEP
+                return None
+            return self.sim_time - self.trajectories[0].times[0], self.trajectories[0].velocity(self.sim_time)
 
     def _run(self) -> None:
         while not self.stopping.is_set():
             with self.lock:
                 now, playing = self.sim_time, self.trajectories[-1] if self.trajectories else None
+                if playing is not None:
+                    self.position = playing.setpoint(now)
+                position, velocity = self.position, np.zeros(2) if playing is None else playing.velocity(now)
+                self.played.append((now, position, velocity))
+            state = self.start if playing is None else self.goal if self.release.is_set() else None
             stamp = Time(nanoseconds=round(now * 1e9)).to_msg()
             self.clock.publish(Clock(clock=stamp))
-            position, velocity, state = self.joints, (0.0, 0.0), self.start
-            if playing is not None:
-                trajectory, came = playing
-                position, velocity = trajectory.sample(now - came)[:2]
-                state = self.goal if self.release.is_set() else None
             msg = JointState(name=["hinge", "tilt"], position=list(map(float, position)),
                              velocity=list(map(float, velocity)))
             msg.header.stamp = stamp
@@ -879,28 +888,27 @@ class SettlingStandIn:
                 observed.rest_state = state
             self.object_states.publish(observed)
             with self.lock:
-                self.sim_time += SIM_STEP
-            time.sleep(WALL_STEP)
+                self.sim_time += self.step
+            time.sleep(self.wall_step)
 
     def close(self) -> None:
         self.stopping.set()
         self.thread.join(timeout=5.0)
 
 
-def test_a_cancel_once_the_trajectory_has_ended_is_rejected_and_the_goal_ends_with_its_outcome():
-    """The palms have reached the trajectory's end and the part is still settling: nothing is left to stop, so the
-    cancel is rejected and the goal succeeds once the part rests in the goal (it was CANCELED, "palms held", though
-    the whole trajectory ran and the part then came to rest in the goal)."""
-    prefix = "/settling_test"
+@contextlib.contextmanager
+def planner_with_stand_in(prefix: str, speed: float, step: float):
+    """A planner node of this process on sim time, the plan of the module's request, a :class:`PlayingStandIn`
+    at its start and an action client: yields (plan, stand-in, action client)."""
     overrides = [Parameter("use_sim_time", value=True), Parameter("joint_states_topic", value=f"{prefix}/joint_states"),
                  Parameter("driver_trajectory_topic", value=f"{prefix}/joint_trajectory"),
                  Parameter("driver_object_state_topic", value=f"{prefix}/object_state")]
     planner_context, client_context = rclpy.Context(), rclpy.Context()
     rclpy.init(context=planner_context)
     rclpy.init(context=client_context)
-    name = f"planner_settling_test_{os.getpid()}"
+    name = f"planner{prefix.replace('/', '_')}_{os.getpid()}"
     node = planner_node.ConePlannerNode(name, context=planner_context, parameter_overrides=overrides)
-    client = rclpy.create_node(f"settling_test_client_{os.getpid()}", context=client_context)
+    client = rclpy.create_node(f"client{prefix.replace('/', '_')}_{os.getpid()}", context=client_context)
     executors = [SingleThreadedExecutor(context=planner_context), SingleThreadedExecutor(context=client_context)]
     executors[0].add_node(node)
     executors[1].add_node(client)
@@ -915,27 +923,10 @@ def test_a_cancel_once_the_trajectory_has_ended_is_rejected_and_the_goal_ends_wi
         assert action.wait_for_server(timeout_sec=START_TIMEOUT)
         planned = Client.wait(reorient.call_async(reorient_request()), "the plan")
         assert planned.success, planned.message
-        driver = SettlingStandIn(client_context, prefix, planned.trajectory.points[0].positions,
-                                 planned.steps[0].from_state, planned.predicted_final_state)
+        driver = PlayingStandIn(client_context, prefix, planned.trajectory.points[0].positions,
+                                planned.steps[0].from_state, planned.predicted_final_state, speed, step)
         executors[1].add_node(driver.node)
-        goal = ReorientPart.Goal(start=RestState(edge_index=0), goal=RestState(edge_index=1))
-        goal.part.name = "example"
-        handle = Client.wait(action.send_goal_async(goal), "goal acceptance")
-        assert handle.accepted
-        deadline = time.monotonic() + 60.0
-        while not driver.ended():
-            assert time.monotonic() < deadline, "the stand-in did not play the trajectory to its end"
-            time.sleep(0.01)
-        time.sleep(1.0)     # the node sees the joints at the end (its waits poll every POLL_PERIOD)
-        cancel = Client.wait(handle.cancel_goal_async(), "the cancel answer")
-        # (rclpy answers a rejected cancel with ERROR_NONE and no goal canceling)
-        assert cancel.return_code in (CancelGoal.Response.ERROR_NONE, CancelGoal.Response.ERROR_REJECTED)
-        assert not cancel.goals_canceling
-        driver.release.set()
-        answer = Client.wait(handle.get_result_async(), "the result", timeout=30.0)
-        result = answer.result
-        assert answer.status == GoalStatus.STATUS_SUCCEEDED and result.success, result.message
-        assert result.error_code == CODES.OK and result.executed and len(driver.trajectories) == 1   # no hold sent
+        yield joint_trajectory_from_msg(planned.trajectory), driver, action
     finally:
         if driver is not None:
             driver.close()
@@ -947,3 +938,74 @@ def test_a_cancel_once_the_trajectory_has_ended_is_rejected_and_the_goal_ends_wi
         client.destroy_node()
         rclpy.try_shutdown(context=planner_context)
         rclpy.try_shutdown(context=client_context)
+
+
+def reorient_goal() -> ReorientPart.Goal:
+    """The ReorientPart goal of the module's request (example, e0/left to e1/left)."""
+    goal = ReorientPart.Goal(start=RestState(edge_index=0), goal=RestState(edge_index=1))
+    goal.part.name = "example"
+    return goal
+
+
+def test_a_cancel_once_the_trajectory_has_ended_is_rejected_and_the_goal_ends_with_its_outcome():
+    """The palms have reached the trajectory's end and the part is still settling: nothing is left to stop, so the
+    cancel is rejected and the goal succeeds once the part rests in the goal (it was CANCELED, "palms held", though
+    the whole trajectory ran and the part then came to rest in the goal)."""
+    with planner_with_stand_in("/settling_test", speed=5.0, step=SIM_STEP) as (plan, driver, action):
+        handle = Client.wait(action.send_goal_async(reorient_goal()), "goal acceptance")
+        assert handle.accepted
+        deadline = time.monotonic() + 60.0
+        while (driver.playing() or (-1.0,))[0] <= plan.duration + driver.step:
+            assert time.monotonic() < deadline, "the stand-in did not play the trajectory to its end"
+            time.sleep(0.01)
+        time.sleep(1.0)     # the node sees the joints at the end (its waits poll every POLL_PERIOD)
+        cancel = Client.wait(handle.cancel_goal_async(), "the cancel answer")
+        # (rclpy answers a rejected cancel with ERROR_NONE and no goal canceling)
+        assert cancel.return_code in (CancelGoal.Response.ERROR_NONE, CancelGoal.Response.ERROR_REJECTED)
+        assert not cancel.goals_canceling
+        driver.release.set()
+        answer = Client.wait(handle.get_result_async(), "the result", timeout=30.0)
+        result = answer.result
+        assert answer.status == GoalStatus.STATUS_SUCCEEDED and result.success, result.message
+        assert result.error_code == CODES.OK and result.executed and len(driver.trajectories) == 1   # no stop sent
+
+
+def test_a_cancel_in_a_cruise_stops_the_palms_on_the_path_within_the_acceleration_limits():
+    """Canceled at full speed, the palms slow down along the plan's path at most at max_acceleration and come to
+    rest ahead, played from their motion as a joint_trajectory_controller plays the stop. The stop was a point at
+    the last measured joints, which lag the palms: the palms overshot it, turned back (at 11 rad/s^2) and
+    reversed onto it."""
+    with planner_with_stand_in("/stop_test", speed=1.0, step=0.01) as (plan, driver, action):
+        handle = Client.wait(action.send_goal_async(reorient_goal()), "goal acceptance")
+        assert handle.accepted
+        cruise = plan.times[np.flatnonzero(np.max(np.abs(plan.velocities), axis=1) >= 0.5 - 1e-9)[:2]]
+        assert cruise[1] - cruise[0] > 1.0      # the first cruise of the plan: 1.4 s at 0.5 rad/s
+        deadline = time.monotonic() + 60.0
+        while (driver.playing() or (-1.0,))[0] < cruise[0] + 0.3:
+            assert time.monotonic() < deadline, "the stand-in did not play the trajectory's first cruise"
+            time.sleep(0.002)
+        Client.wait(handle.cancel_goal_async(), "the cancel answer")
+        answer = Client.wait(handle.get_result_async(), "the result", timeout=30.0)
+        assert answer.status == GoalStatus.STATUS_CANCELED and answer.result.executed, answer.result.message
+        deadline = time.monotonic() + 10.0
+        while len(driver.trajectories) < 2 or driver.played[-1][0] < driver.trajectories[1].end + 0.1:
+            assert time.monotonic() < deadline, "the stand-in did not get and play a stop"
+            time.sleep(0.01)
+        stop = driver.trajectories[1]
+        assert stop.times[0] < cruise[1] - cruise[0] + driver.trajectories[0].times[0]   # (still in the cruise)
+        times, positions, velocities = (np.array(column) for column in zip(*driver.played))
+        after = times >= stop.times[0]
+        start_velocity = velocities[after][0]
+        assert np.max(np.abs(start_velocity)) == pytest.approx(0.5, abs=1e-6)
+        assert np.all(velocities[after] @ start_velocity >= 0.0)        # slowing down, never turning back
+        accelerations = np.diff(velocities[after], axis=0) / driver.step
+        assert np.all(np.abs(accelerations) <= np.array(SETTINGS.max_acceleration))
+        # At rest on the plan's straight path, ahead of where the stop began, within its stopping distance.
+        rest, begin = positions[-1], positions[after][0]
+        direction = start_velocity / np.linalg.norm(start_velocity)
+        travelled = float((rest - begin) @ direction)
+        assert np.linalg.norm(rest - begin - travelled * direction) < 1e-3
+        deceleration = planner_node.STOP_DECELERATION * np.array(SETTINGS.max_acceleration)
+        stopping = 0.5 * np.linalg.norm(start_velocity) * np.max(np.abs(start_velocity) / deceleration)
+        assert 0.0 < travelled <= stopping + 0.01
+        assert not np.any(velocities[-1])

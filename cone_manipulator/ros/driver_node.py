@@ -413,9 +413,9 @@ class ActiveTrajectory:
     def _segment(self, t: float) -> tuple[int, float, float] | None:
         """(k, h, s): ``t`` lies in the interval from point k, of length h, at fraction s; None outside them."""
         times = self.times
-        if t <= times[0] or t >= times[-1]:
+        if not times[0] <= t <= times[-1] or len(times) == 1:
             return None
-        k = int(np.searchsorted(times, t, side="right")) - 1
+        k = min(int(np.searchsorted(times, t, side="right")) - 1, len(times) - 2)
         h = times[k + 1] - times[k]
         return k, h, (t - times[k]) / h
 

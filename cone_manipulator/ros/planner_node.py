@@ -20,10 +20,11 @@ Interface (names relative to the node, node name ``cone_planner``):
   model's estimate is the observation.
 - ``~/reorient_part`` (``action/ReorientPart``): the same, always executing,
   with feedback at each step; a cancel before the joints have reached the
-  trajectory's end holds the palms at the last measured joint positions and
-  returns CANCELED. Once they have, nothing is left to stop: a cancel is
-  rejected, and one accepted just before is not acted on; the goal ends with
-  the execution's outcome (SUCCEEDED or ABORTED), the part being judged at rest.
+  trajectory's end stops the palms on its path (decelerating from its motion
+  within ``max_acceleration``: :func:`stop_point`) and returns CANCELED. Once
+  they have, nothing is left to stop: a cancel is rejected, and one accepted
+  just before is not acted on; the goal ends with the execution's outcome
+  (SUCCEEDED or ABORTED), the part being judged at rest.
 - ``~/get_transition_graph`` (``srv/GetTransitionGraph``): states and arcs,
   the arcs removed by device limits included (flagged, with the reason).
 - publishes ``~/object_state_estimate`` (``ObjectState``, source MODEL) at
@@ -135,8 +136,13 @@ START_TOLERANCE = 1e-2
 FINAL_TOLERANCE = 1e-3
 #: Joints slower than this are at rest, rad/s.
 REST_SPEED = 1e-3
-#: A cancel holds the palms by a one-point trajectory reached after this long, s.
+#: A stop (a one-point trajectory) takes at least this long, unless the executed trajectory rests sooner, s.
 HOLD_TIME = 0.2
+#: A stop decelerates at this fraction of ``max_acceleration``: the rest is the margin for the error of where the
+#: palms are on the trajectory when the stop starts (by the node's clock; the driver's control period, transport),
+#: which bends the spline the driver plays from its current state (6 error / duration^2: 0.5 rad/s^2 for 5 ms of a
+#: 0.5 rad/s motion stopped at 2 rad/s^2).
+STOP_DECELERATION = 2.0 / 3.0
 #: How often waits re-check timeouts, cancels and shutdown, s.
 POLL_PERIOD = 0.05
 #: Threads for the requests that take long (an execution, and plans and graphs with a graph or crossings to compute).
@@ -457,6 +463,31 @@ def _jump(previous: JointSample | None, latest: JointSample, max_velocity: Seque
         return ""
     return (f"from phi={previous.positions[0]:.4f}, beta={previous.positions[1]:.4f} to "
             f"phi={latest.positions[0]:.4f}, beta={latest.positions[1]:.4f} in {elapsed:.3f} s")
+
+
+def stop_point(trajectory: JointTrajectory, elapsed: float, measured: Sequence[float],
+               max_acceleration: Sequence[float]) -> tuple[float, np.ndarray]:
+    """(time, position) of a stop of ``trajectory`` ``elapsed`` s into it: where the palms come to rest, and when.
+
+    Moving there, the palms decelerate at a constant rate, :data:`STOP_DECELERATION` of ``max_acceleration``
+    at most (unless the trajectory rests sooner: then as it would), from the trajectory's
+    velocity at ``elapsed`` (the profile's joints move along a straight line between rests, so the stop stays
+    on its path, and at most where it would rest next), taking :data:`HOLD_TIME` at least unless the
+    trajectory rests sooner: a cubic spline from there at that velocity to the point at rest is this
+    deceleration, never a reversal. Where the trajectory
+    is at rest at ``elapsed`` (a settle pause, its end), the palms stop at the ``measured`` joints. The
+    latency of the measured joints does not enter (they lag the palms: a stop there reversed them).
+    """
+    position, velocity = (values[0] for values in trajectory.sample([elapsed])[:2])
+    speed = float(np.linalg.norm(velocity))
+    if speed == 0.0:
+        return HOLD_TIME, np.array(measured, dtype=float)
+    deceleration = STOP_DECELERATION * np.asarray(max_acceleration, dtype=float)
+    duration = max(float(np.max(np.abs(velocity) / deceleration)), HOLD_TIME)
+    resting = np.flatnonzero(~np.any(trajectory.velocities, axis=1) & (trajectory.times > elapsed))
+    ahead = float(np.linalg.norm(trajectory.positions[resting[0]] - position)) if resting.size else 0.0
+    duration = min(duration, 2.0 * ahead / speed)      # (the trajectory comes to rest there at most as fast)
+    return duration, position + 0.5 * duration * velocity
 
 
 @dataclass(frozen=True)
@@ -964,12 +995,12 @@ class ConePlannerNode(Node):
                 if ended is not None:
                     ended.set()
             if cancelled() and not arrived:
-                self._hold(joints.positions, config.joint_names)
-                return Outcome(_CODES.CANCELED, f"canceled after {elapsed:.2f} s; palms held at phi="
-                                                f"{joints.positions[0]:.4f}, beta={joints.positions[1]:.4f}", observed)
+                held = self._stop(plan.trajectory, elapsed, joints.positions, config)
+                return Outcome(_CODES.CANCELED, f"canceled after {elapsed:.2f} s; palms stopped at phi={held[0]:.4f}, "
+                                                f"beta={held[1]:.4f}", observed)
             if self._stopping.is_set():
-                self._hold(joints.positions, config.joint_names)
-                return Outcome(_CODES.EXECUTION_FAILED, "the node is shutting down: palms held", observed)
+                self._stop(plan.trajectory, elapsed, joints.positions, config)
+                return Outcome(_CODES.EXECUTION_FAILED, "the node is shutting down: palms stopped", observed)
             if now - joints.received > config.driver_timeout:
                 return Outcome(_CODES.TIMEOUT, self._no_joint_states(
                     f"no usable joint states on {self.joint_states_topic} for {now - joints.received:.1f} s",
@@ -1019,11 +1050,18 @@ class ConePlannerNode(Node):
                                                     f"not the goal theta {theta:.4f}", observed)
         return Outcome(_CODES.OK, f"executed: reached {goal}, observed {_describe_observed(observed)}", observed)
 
-    def _hold(self, positions: Sequence[float], joint_names: Sequence[str]) -> None:
-        """Stop the palms: a one-point trajectory at ``positions`` (the driver moves there straight)."""
-        hold = JointTrajectory(times=np.array([HOLD_TIME]), positions=np.array([positions], dtype=float),
+    def _stop(self, trajectory: JointTrajectory, elapsed: float, measured: Sequence[float],
+              config: PlannerNodeConfig) -> np.ndarray:
+        """Stop the palms on the executed trajectory's path, ``elapsed`` s into it; return where they stop.
+
+        One point at rest, :func:`stop_point`, which the driver (or a joint_trajectory_controller) reaches
+        from its current position and velocity.
+        """
+        time_from_start, position = stop_point(trajectory, elapsed, measured, config.settings.max_acceleration)
+        stop = JointTrajectory(times=np.array([time_from_start]), positions=position[None],
                                velocities=np.zeros((1, 2)), accelerations=np.zeros((1, 2)))
-        self._trajectory_publisher.publish(trajectory_to_msg(hold, joint_names))
+        self._trajectory_publisher.publish(trajectory_to_msg(stop, config.joint_names))
+        return position
 
     def stop(self) -> None:
         """End every wait (before the executor shuts down)."""
