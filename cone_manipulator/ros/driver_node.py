@@ -11,8 +11,9 @@ Interface (names relative to the node's namespace, node name ``cone_driver``):
   limits, a last point that still moves (Jazzy's controller refuses it), the
   spline it plays between the points, and the mean speed from the current
   position to the first point: the spline of that join may peak above it, up
-  to 1.5 times from rest to rest, for a cancel's hold at the last measured
-  joints, which lag the moving palms, must not be refused); a bad
+  to 1.5 times from rest to rest, for a cancel's stop, one point placed where
+  the planner estimates the moving palms will come to rest, must not be
+  refused); a bad
   one is logged, counted in ``/diagnostics`` and ignored (a running trajectory
   goes on). A good one replaces the running one: its ``time_from_start`` counts
   from the control period in which it is received, it starts from the current
@@ -900,7 +901,7 @@ class ConeDriverNode(Node):
             times, positions = arrays.times, arrays.positions
             check_start(times, positions, self.backend.current_joints(), self.joint_names, self.limits.max_velocity)
             # Between its own points only: the join from the current state is checked by its mean speed, as a
-            # cancel's hold (one point at the last measured joints, which lag the moving palms) must not be refused.
+            # cancel's stop (one point where the planner estimates the moving palms come to rest) must not be refused.
             played = ActiveTrajectory(*arrays)
             for name, speed, limit in zip(self.joint_names, played.peak_speeds(), self.limits.max_velocity):
                 if speed > limit * (1 + 1e-6):
