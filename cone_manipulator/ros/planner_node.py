@@ -467,16 +467,16 @@ def _jump(previous: JointSample | None, latest: JointSample, max_velocity: Seque
 
 def stop_point(trajectory: JointTrajectory, elapsed: float, measured: Sequence[float],
                max_acceleration: Sequence[float]) -> tuple[float, np.ndarray]:
-    """(time, position) of a stop of ``trajectory`` ``elapsed`` s into it: where the palms come to rest, and when.
+    """(time, position) of a stop ``elapsed`` s into ``trajectory``: where the palms come to rest, and when.
 
-    Moving there, the palms decelerate at a constant rate, :data:`STOP_DECELERATION` of ``max_acceleration``
-    at most (unless the trajectory rests sooner: then as it would), from the trajectory's
-    velocity at ``elapsed`` (the profile's joints move along a straight line between rests, so the stop stays
-    on its path, and at most where it would rest next), taking :data:`HOLD_TIME` at least unless the
-    trajectory rests sooner: a cubic spline from there at that velocity to the point at rest is this
-    deceleration, never a reversal. Where the trajectory
-    is at rest at ``elapsed`` (a settle pause, its end), the palms stop at the ``measured`` joints. The
-    latency of the measured joints does not enter (they lag the palms: a stop there reversed them).
+    From the trajectory's velocity at ``elapsed`` the palms decelerate at a constant rate, at most
+    :data:`STOP_DECELERATION` of ``max_acceleration``, over :data:`HOLD_TIME` at least, unless the trajectory
+    comes to rest sooner: then they stop where it does, decelerating no faster than it would. The profile
+    moves along a straight line between its rests, so the stop stays on its path; the cubic spline from the
+    palms' position and velocity to the point at rest (what the driver and a joint_trajectory_controller play)
+    is this deceleration, no reversal. Where the trajectory is at rest at ``elapsed`` (a settle pause, its
+    end) the palms stop at the ``measured`` joints. Moving, the measured joints are not where the stop goes:
+    they lag the palms, which turned back to them.
     """
     position, velocity = (values[0] for values in trajectory.sample([elapsed])[:2])
     speed = float(np.linalg.norm(velocity))
