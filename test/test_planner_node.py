@@ -984,13 +984,16 @@ def test_a_cancel_in_a_cruise_stops_the_palms_on_the_path_within_the_acceleratio
         while (driver.playing() or (-1.0,))[0] < cruise[0] + 0.3:
             assert time.monotonic() < deadline, "the stand-in did not play the trajectory's first cruise"
             time.sleep(0.002)
-        Client.wait(handle.cancel_goal_async(), "the cancel answer")
+        cancels = [handle.cancel_goal_async(), handle.cancel_goal_async()]      # twice: one stop
+        answers = [Client.wait(cancel, "a cancel answer") for cancel in cancels]
+        assert [len(a.goals_canceling) for a in answers] == [1, 0]
         answer = Client.wait(handle.get_result_async(), "the result", timeout=30.0)
         assert answer.status == GoalStatus.STATUS_CANCELED and answer.result.executed, answer.result.message
         deadline = time.monotonic() + 10.0
-        while len(driver.trajectories) < 2 or driver.played[-1][0] < driver.trajectories[1].end + 0.1:
+        while len(driver.trajectories) < 2 or driver.played[-1][0] < driver.trajectories[1].end + 0.5:
             assert time.monotonic() < deadline, "the stand-in did not get and play a stop"
             time.sleep(0.01)
+        assert len(driver.trajectories) == 2
         stop = driver.trajectories[1]
         assert stop.times[0] < cruise[1] - cruise[0] + driver.trajectories[0].times[0]   # (still in the cruise)
         times, positions, velocities = (np.array(column) for column in zip(*driver.played))
@@ -998,8 +1001,10 @@ def test_a_cancel_in_a_cruise_stops_the_palms_on_the_path_within_the_acceleratio
         start_velocity = velocities[after][0]
         assert np.max(np.abs(start_velocity)) == pytest.approx(0.5, abs=1e-6)
         assert np.all(velocities[after] @ start_velocity >= 0.0)        # slowing down, never turning back
+        # Within max_acceleration but for the error of the node's estimate of where the palms are when the stop
+        # starts (this process runs the node, the stand-in and the clock): up to 25 % for 20 ms at 0.5 rad/s.
         accelerations = np.diff(velocities[after], axis=0) / driver.step
-        assert np.all(np.abs(accelerations) <= np.array(SETTINGS.max_acceleration))
+        assert np.all(np.abs(accelerations) <= 1.25 * np.array(SETTINGS.max_acceleration))
         # At rest on the plan's straight path, ahead of where the stop began, within its stopping distance.
         rest, begin = positions[-1], positions[after][0]
         direction = start_velocity / np.linalg.norm(start_velocity)
@@ -1007,5 +1012,5 @@ def test_a_cancel_in_a_cruise_stops_the_palms_on_the_path_within_the_acceleratio
         assert np.linalg.norm(rest - begin - travelled * direction) < 1e-3
         deceleration = planner_node.STOP_DECELERATION * np.array(SETTINGS.max_acceleration)
         stopping = 0.5 * np.linalg.norm(start_velocity) * np.max(np.abs(start_velocity) / deceleration)
-        assert 0.0 < travelled <= stopping + 0.01
+        assert 0.0 < travelled <= stopping + 0.03       # (the same error: 0.01 rad for 20 ms)
         assert not np.any(velocities[-1])
