@@ -299,7 +299,7 @@ def test_a_trajectory_replacing_a_moving_one_goes_on_from_its_velocity(ros_proce
     client.wait_for(lambda: client.joints()[1] > 0.25, MOVE_TIMEOUT, "the tilt in its cruise", driver)
     switch = len(client.received["joint_states"])
     beta = client.joints()[1]
-    stop_time, speed = 0.5, 0.5
+    stop_time, speed = 1.0, 0.5      # (monotone for a lag of the measured tilt up to stop_time / 6)
     stop = trajectory([(stop_time, (PHI0, beta + 0.5 * speed * stop_time))])
     stop.points[0].velocities = [0.0, 0.0]
     client.trajectory_publisher.publish(stop)
