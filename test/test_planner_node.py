@@ -37,7 +37,7 @@ from cone_manipulator.core.conventions import Palm, flat_palm_beta
 from cone_manipulator.core.graph import build_transition_graph
 from cone_manipulator.core.part import load_parts_library
 from cone_manipulator.core.planner import Planner, PlannerSettings, PlanRequest
-from cone_manipulator.core.trajectory import JointTrajectory
+from cone_manipulator.core.trajectory import STOP_DECELERATION, JointTrajectory
 from cone_manipulator.core.tracker import PATH_TOLERANCE, VELOCITY_TOLERANCE, replay
 from cone_manipulator.ros import driver_node, planner_node
 from cone_manipulator.ros.conversions import joint_trajectory_from_msg, trajectory_from_msg
@@ -1010,7 +1010,7 @@ def test_a_cancel_in_a_cruise_stops_the_palms_on_the_path_within_the_acceleratio
         direction = start_velocity / np.linalg.norm(start_velocity)
         travelled = float((rest - begin) @ direction)
         assert np.linalg.norm(rest - begin - travelled * direction) < 1e-3
-        deceleration = planner_node.STOP_DECELERATION * np.array(SETTINGS.max_acceleration)
+        deceleration = STOP_DECELERATION * np.array(SETTINGS.max_acceleration)
         stopping = 0.5 * np.linalg.norm(start_velocity) * np.max(np.abs(start_velocity) / deceleration)
         assert 0.0 < travelled <= stopping + 0.03       # (the same error: 0.01 rad for 20 ms)
         assert not np.any(velocities[-1])

@@ -7,12 +7,12 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from cone_manipulator.core.conventions import JOINT_NAMES
-from cone_manipulator.core.trajectory import (MIN_TIME_STEP, ZERO_LENGTH_TOLERANCE, JointTrajectory,
-                                              time_parameterise)
+from cone_manipulator.core.trajectory import (MIN_TIME_STEP, STOP_DECELERATION, STOP_MIN_DURATION,
+                                              ZERO_LENGTH_TOLERANCE, JointTrajectory, stop_on_path, time_parameterise)
 
 SAMPLE_PERIOD = 0.05
 coordinate = st.floats(-2.0, 2.0, allow_nan=False)
@@ -392,3 +392,29 @@ def test_profiles_near_the_triangle_edge_keep_points_apart(relative, v, a, angle
     trajectory = parameterise(waypoints, [hold, hold, 0.0], (v, v), (a, a))
     _assert_spaced_and_continuous(trajectory, (v, v), (a, a))
     np.testing.assert_allclose(trajectory.positions[-1], waypoints[-1], atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(path=paths(), v=limits, a=limits, fraction=st.floats(0.0, 1.0))
+def test_a_stop_stays_on_the_path_within_the_deceleration_and_short_of_the_next_rest(path, v, a, fraction):
+    """stop_on_path: the palms come to rest on the segment they move along, decelerating at most
+    STOP_DECELERATION of the acceleration limit (or as the profile itself would), never past its next rest;
+    where the profile is at rest they stop at the measured joints."""
+    trajectory = parameterise(*path, v=v, a=a)
+    elapsed = fraction * trajectory.duration
+    measured = (0.3, -0.2)
+    duration, stop = stop_on_path(trajectory, elapsed, measured, a)
+    position, velocity = (values[0] for values in trajectory.sample([elapsed])[:2])
+    if not np.any(velocity):
+        assert duration == STOP_MIN_DURATION and np.array_equal(stop, measured)
+        return
+    speed = np.linalg.norm(velocity)
+    assume(speed > 1e-9)        # (not the denormal speeds an instant after a rest)
+    following = np.flatnonzero(~np.any(trajectory.velocities, axis=1) & (trajectory.times > elapsed))[0]
+    rest = trajectory.positions[following]
+    travel, ahead = stop - position, rest - position
+    assert abs(travel[0] * velocity[1] - travel[1] * velocity[0]) <= 1e-9 * (1.0 + speed)
+    assert np.dot(travel, velocity) >= 0.0 and np.linalg.norm(travel) <= np.linalg.norm(ahead) + 1e-9
+    deceleration = np.abs(velocity) / duration
+    profile_deceleration = speed / (2.0 * np.linalg.norm(ahead)) * np.abs(velocity)     # to rest within ahead
+    assert np.all(deceleration <= np.maximum(STOP_DECELERATION * np.array(a), profile_deceleration) * (1 + 1e-9))

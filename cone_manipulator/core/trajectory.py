@@ -41,6 +41,13 @@ COLLINEAR_TOLERANCE = 1e-9
 #: and a waypoint time this close to a knot is that knot.
 MIN_TIME_STEP = 1e-9
 
+#: A stop (:func:`stop_on_path`) takes at least this long, unless the trajectory rests sooner, s.
+STOP_MIN_DURATION = 0.2
+#: A stop decelerates at this fraction of ``max_acceleration``: the rest is the margin for the error of where the
+#: palms are on the trajectory when the stop starts (by the node's clock; the driver's control period, transport),
+#: which bends the spline the driver plays from its current state (6 error / duration^2: 0.5 rad/s^2 for 5 ms of a
+#: 0.5 rad/s motion stopped at 2 rad/s^2).
+STOP_DECELERATION = 2.0 / 3.0
 _JOINT_COUNT = len(JOINT_NAMES)
 
 
@@ -458,3 +465,30 @@ def _sampled_trajectory(
     pos, vel, acc = _from_knots(knot_times, positions, velocities, accelerations, index, times)
     return JointTrajectory(times=times, positions=pos, velocities=vel, accelerations=acc,
                            waypoint_times=waypoint_times)
+
+
+def stop_on_path(trajectory: JointTrajectory, elapsed: float, measured: Sequence[float],
+               max_acceleration: Sequence[float]) -> tuple[float, np.ndarray]:
+    """(time, position) of a stop ``elapsed`` s into ``trajectory``: where the palms come to rest, and when.
+
+    What a cancel sends: one point at rest, played by the driver from the palms' current motion.
+
+    From the trajectory's velocity at ``elapsed`` the palms decelerate at a constant rate, at most
+    :data:`STOP_DECELERATION` of ``max_acceleration``, over :data:`STOP_MIN_DURATION` at least, unless the trajectory
+    comes to rest sooner: then they stop where it does, decelerating no faster than it would. The profile
+    moves along a straight line between its rests, so the stop stays on its path; the cubic spline from the
+    palms' position and velocity to the point at rest (what the driver and a joint_trajectory_controller play)
+    is this deceleration, no reversal. Where the trajectory is at rest at ``elapsed`` (a settle pause, its
+    end) the palms stop at the ``measured`` joints. Moving, the measured joints are not where the stop goes:
+    they lag the palms, which turned back to them.
+    """
+    position, velocity = (values[0] for values in trajectory.sample([elapsed])[:2])
+    speed = float(np.linalg.norm(velocity))
+    if speed == 0.0:
+        return STOP_MIN_DURATION, np.array(measured, dtype=float)
+    deceleration = STOP_DECELERATION * np.asarray(max_acceleration, dtype=float)
+    duration = max(float(np.max(np.abs(velocity) / deceleration)), STOP_MIN_DURATION)
+    resting = np.flatnonzero(~np.any(trajectory.velocities, axis=1) & (trajectory.times > elapsed))
+    ahead = float(np.linalg.norm(trajectory.positions[resting[0]] - position)) if resting.size else 0.0
+    duration = min(duration, 2.0 * ahead / speed)      # (the trajectory comes to rest there at most as fast)
+    return duration, position + 0.5 * duration * velocity

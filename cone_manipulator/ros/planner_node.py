@@ -21,7 +21,7 @@ Interface (names relative to the node, node name ``cone_planner``):
 - ``~/reorient_part`` (``action/ReorientPart``): the same, always executing,
   with feedback at each step; a cancel before the joints have reached the
   trajectory's end stops the palms on its path (decelerating from its motion
-  within ``max_acceleration``: :func:`stop_point`) and returns CANCELED. Once
+  within ``max_acceleration``: :func:`~cone_manipulator.core.trajectory.stop_on_path`) and returns CANCELED. Once
   they have, nothing is left to stop: a cancel is rejected, and one accepted
   just before is not acted on; the goal ends with the execution's outcome
   (SUCCEEDED or ABORTED), the part being judged at rest.
@@ -117,7 +117,7 @@ from cone_manipulator.core.part import InvalidPartError, Part, load_parts_librar
 from cone_manipulator.core.planner import (ACCELERATION_LIMIT_RANGE, MAX_MU, MIN_FLAT_START_TILT, SPEED_LIMIT_RANGE,
                                           Objective, Plan, Planner, PlannerSettings, PlanningError, PlanRequest)
 from cone_manipulator.core.tracker import ModelTracker
-from cone_manipulator.core.trajectory import JointTrajectory
+from cone_manipulator.core.trajectory import JointTrajectory, stop_on_path
 from cone_manipulator.ros import process
 from cone_manipulator.ros.parameters import (MIN_ANGLE, MIN_RATE, MIN_TIME, PHI_RANGE, ParameterSpec,
                                             resolve_topic)
@@ -136,13 +136,6 @@ START_TOLERANCE = 1e-2
 FINAL_TOLERANCE = 1e-3
 #: Joints slower than this are at rest, rad/s.
 REST_SPEED = 1e-3
-#: A stop (a one-point trajectory) takes at least this long, unless the executed trajectory rests sooner, s.
-HOLD_TIME = 0.2
-#: A stop decelerates at this fraction of ``max_acceleration``: the rest is the margin for the error of where the
-#: palms are on the trajectory when the stop starts (by the node's clock; the driver's control period, transport),
-#: which bends the spline the driver plays from its current state (6 error / duration^2: 0.5 rad/s^2 for 5 ms of a
-#: 0.5 rad/s motion stopped at 2 rad/s^2).
-STOP_DECELERATION = 2.0 / 3.0
 #: How often waits re-check timeouts, cancels and shutdown, s.
 POLL_PERIOD = 0.05
 #: Threads for the requests that take long (an execution, and plans and graphs with a graph or crossings to compute).
@@ -463,31 +456,6 @@ def _jump(previous: JointSample | None, latest: JointSample, max_velocity: Seque
         return ""
     return (f"from phi={previous.positions[0]:.4f}, beta={previous.positions[1]:.4f} to "
             f"phi={latest.positions[0]:.4f}, beta={latest.positions[1]:.4f} in {elapsed:.3f} s")
-
-
-def stop_point(trajectory: JointTrajectory, elapsed: float, measured: Sequence[float],
-               max_acceleration: Sequence[float]) -> tuple[float, np.ndarray]:
-    """(time, position) of a stop ``elapsed`` s into ``trajectory``: where the palms come to rest, and when.
-
-    From the trajectory's velocity at ``elapsed`` the palms decelerate at a constant rate, at most
-    :data:`STOP_DECELERATION` of ``max_acceleration``, over :data:`HOLD_TIME` at least, unless the trajectory
-    comes to rest sooner: then they stop where it does, decelerating no faster than it would. The profile
-    moves along a straight line between its rests, so the stop stays on its path; the cubic spline from the
-    palms' position and velocity to the point at rest (what the driver and a joint_trajectory_controller play)
-    is this deceleration, no reversal. Where the trajectory is at rest at ``elapsed`` (a settle pause, its
-    end) the palms stop at the ``measured`` joints. Moving, the measured joints are not where the stop goes:
-    they lag the palms, which turned back to them.
-    """
-    position, velocity = (values[0] for values in trajectory.sample([elapsed])[:2])
-    speed = float(np.linalg.norm(velocity))
-    if speed == 0.0:
-        return HOLD_TIME, np.array(measured, dtype=float)
-    deceleration = STOP_DECELERATION * np.asarray(max_acceleration, dtype=float)
-    duration = max(float(np.max(np.abs(velocity) / deceleration)), HOLD_TIME)
-    resting = np.flatnonzero(~np.any(trajectory.velocities, axis=1) & (trajectory.times > elapsed))
-    ahead = float(np.linalg.norm(trajectory.positions[resting[0]] - position)) if resting.size else 0.0
-    duration = min(duration, 2.0 * ahead / speed)      # (the trajectory comes to rest there at most as fast)
-    return duration, position + 0.5 * duration * velocity
 
 
 @dataclass(frozen=True)
@@ -1054,10 +1022,10 @@ class ConePlannerNode(Node):
               config: PlannerNodeConfig) -> np.ndarray:
         """Stop the palms on the executed trajectory's path, ``elapsed`` s into it; return where they stop.
 
-        One point at rest, :func:`stop_point`, which the driver (or a joint_trajectory_controller) reaches
-        from its current position and velocity.
+        One point at rest (:func:`~cone_manipulator.core.trajectory.stop_on_path`), which the driver (or a
+        joint_trajectory_controller) reaches from its current position and velocity.
         """
-        time_from_start, position = stop_point(trajectory, elapsed, measured, config.settings.max_acceleration)
+        time_from_start, position = stop_on_path(trajectory, elapsed, measured, config.settings.max_acceleration)
         stop = JointTrajectory(times=np.array([time_from_start]), positions=position[None],
                                velocities=np.zeros((1, 2)), accelerations=np.zeros((1, 2)))
         self._trajectory_publisher.publish(trajectory_to_msg(stop, config.joint_names))
