@@ -257,8 +257,8 @@ def test_joint_states_off_the_path_end_following_it_and_the_tracker_moves_straig
 
 
 def test_joint_states_back_along_the_path_end_following_it() -> None:
-    """The palms held after a cancel go back along the path to the last measured point: off it, with velocities
-    (the other way) at once, without them once further back than the tolerance."""
+    """Palms going back along the path (another trajectory): off it, with velocities (the other way) at once,
+    without them once further back than the tolerance."""
     for velocities in (True, False):
         tracker = _executing(PLAN, 99.0)
         position, velocity, _ = PLAN.trajectory.sample(3.0)

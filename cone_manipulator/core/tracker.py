@@ -29,13 +29,13 @@ directions and the joints before the start (at rest) from a pass in motion, not
 two passes at rest (a waypoint the path stops at twice, or its start where it
 comes back to it), nor samples without velocities: then the model stays on the
 first pass until a sample on the path beyond it. The model never goes back on
-the path: joints that do (a hold after a cancel) are off it once further back
+the path: joints that do (another trajectory taking them back) are off it once further back
 than the tolerances (with velocities, at once). Joints that stop on the path
 stay on it while samples come less than :data:`TIME_SLACK` apart (with
 velocities only where the path is slower than :data:`VELOCITY_TOLERANCE`, near
 a waypoint), the model at their point: right, though not the plan.
 
-Samples off the path (a hold after a cancel, another trajectory, a tracking
+Samples off the path (another trajectory, a tracking
 error beyond the tolerances) end path following: from then on the tracker
 moves straight from sample to sample, in steps of :data:`TRACK_STEP`, which can
 cut a corner of the path between sparse samples.
