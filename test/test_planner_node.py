@@ -662,6 +662,37 @@ def test_end_to_end_after_a_driver_reset_the_estimate_says_it_no_longer_knows_th
     assert "the joints jumped" in process_output(planner) and "the driver observes" in process_output(planner)
 
 
+def test_end_to_end_a_driver_reset_during_an_execution_fails_it_at_once(client, driver, planner):
+    """The driver's ~/reset stops the trajectory and places the palms elsewhere: the planner waited for the joints
+    to reach the trajectory's end until execution_timeout (60 s), then answered TIMEOUT; now the jump of the joints
+    ends the execution at once, EXECUTION_FAILED, and the estimate has no state."""
+    reset = client.node.create_client(ResetSimulation, "/cone_driver/reset")
+    assert reset.wait_for_service(timeout_sec=START_TIMEOUT)
+    assert client.action.wait_for_server(timeout_sec=START_TIMEOUT)
+    goal = ReorientPart.Goal(start=RestState(edge_index=0), goal=RestState(edge_index=1))
+    goal.part.name = "example"
+    feedback: list[ReorientPart.Feedback] = []
+    handle = client.wait(client.action.send_goal_async(goal, feedback_callback=lambda f: feedback.append(f.feedback)),
+                         "goal acceptance", timeout=40.0)
+    deadline = time.monotonic() + 40.0
+    while len(feedback) < 2:   # the second step has begun: the palms move
+        assert time.monotonic() < deadline, "no feedback of the second step"
+        time.sleep(0.02)
+    request = ResetSimulation.Request(state=RestState(edge_index=2, palm=RestState.RIGHT))
+    request.part.name = "example"
+    request.configuration.phi, request.configuration.beta = 1.8, -0.2      # e2/right is stable there
+    answer = client.wait(reset.call_async(request), "the reset's answer")
+    assert answer.success, answer.message
+    reset_at = time.monotonic()
+    result = client.wait(handle.get_result_async(), "action result", timeout=20.0).result
+    assert (result.success, result.error_code) == (False, ReorientPart.Result.EXECUTION_FAILED), result.message
+    assert "the joints jumped" in result.message and time.monotonic() - reset_at < 10.0
+    deadline = time.monotonic() + 5.0
+    while client.estimates[-1][1].has_rest_state:
+        assert time.monotonic() < deadline, f"the estimate kept a state: {client.estimates[-1][1]}"
+        time.sleep(0.05)
+
+
 def test_end_to_end_a_trajectory_the_driver_rejects_fails_the_execution_at_once(client, ros_process):
     """A driver with narrower joint limits rejects the plan (it goes down to phi 0.79): the joints never leave the
     start, and the answer says so (it was a TIMEOUT after the whole execution_timeout, 60 s)."""

@@ -15,7 +15,8 @@ Interface (names relative to the node, node name ``cone_planner``):
   ``execution_timeout``), the joints are at its end and the part is at rest:
   success only if the observed rest state is the goal (EXECUTION_FAILED at once
   if the joints have not left the trajectory's start ``driver_timeout`` after
-  the plan does, also in wall time: a driver that rejected it). Without a
+  the plan does, also in wall time: a driver that rejected it; and if the
+  joints jump, placed as a simulation's ``~/reset`` places them, not moved). Without a
   driver object state (e.g. a ros2_control rig without a part sensor) the
   model's estimate is the observation.
 - ``~/reorient_part`` (``action/ReorientPart``): the same, always executing,
@@ -513,6 +514,8 @@ class ConePlannerNode(Node):
         # A flat start lies on the catch boundary, where the model has no stable state (as in the planner's
         # replay): the tracker ignores the joints while they are within START_TOLERANCE of the plan's first point.
         self._flat_start: np.ndarray | None = None
+        # Joint jumps seen (placed, not moved: see _jump), counted, and the latest's description.
+        self._joint_jumps: tuple[int, str] = (0, "")
         # ReorientPart goals being served (by goal id): set once the joints have reached the trajectory's end.
         self._motion_ended: dict[bytes, threading.Event] = {}
 
@@ -602,8 +605,10 @@ class ConePlannerNode(Node):
             measured = stamp.sec + 1e-9 * stamp.nanosec if stamp.sec or stamp.nanosec else math.nan
             previous, self._joints = self._joints, JointSample(positions, moving, time.monotonic(), stamp, measured)
             jump = _jump(previous, self._joints, self.config.settings.max_velocity)
-            if jump and self._tracker is not None and not self._execution_lock.locked():
-                self._forget_estimate(f"the joints jumped {jump} (placed, not moved: a reset of the simulation?)")
+            if jump:
+                self._joint_jumps = (self._joint_jumps[0] + 1, jump)
+                if self._tracker is not None and not self._execution_lock.locked():
+                    self._forget_estimate(f"the joints jumped {jump} (placed, not moved: a reset of the simulation?)")
             if self._flat_start is not None and np.abs(np.subtract(positions, self._flat_start)).max() > \
                     START_TOLERANCE:
                 self._flat_start = None   # the palms have left the flat start: the part is in the start state
@@ -642,7 +647,7 @@ class ConePlannerNode(Node):
             self._inputs.notify_all()
 
     def _forget_estimate(self, why: str) -> None:
-        """Between executions, the model cannot know the part's state any more: say so (call with the inputs lock)."""
+        """The model cannot know the part's state any more (placed, or seen elsewhere): say so (inputs lock held)."""
         self._tracker, self._flat_start = None, None
         self.get_logger().warn(f"model estimate forgotten: {why}; ~/object_state_estimate has no rest state until "
                                f"the next execution")
@@ -949,10 +954,14 @@ class ConePlannerNode(Node):
         away = np.flatnonzero(np.abs(plan.trajectory.positions - first).max(axis=1) > START_TOLERANCE)
         leaves = float(plan.trajectory.times[away[0]]) if away.size else math.inf
         moved, published, arrived = False, time.monotonic(), False
+        with self._inputs:
+            jumps_before = self._joint_jumps[0]
         while True:
             with self._inputs:
                 self._inputs.wait(POLL_PERIOD)
-                joints, driver, estimate = self._joints, self._driver_state, self._estimate()
+                joints, driver, estimate, jumps = self._joints, self._driver_state, self._estimate(), self._joint_jumps
+                if jumps[0] > jumps_before:
+                    self._forget_estimate(f"the joints jumped {jumps[1]} during an execution")
             now = time.monotonic()
             elapsed = (clock.now() - started).nanoseconds * 1e-9
             driver_seen = driver is not None and driver.count > driver_count
@@ -966,6 +975,9 @@ class ConePlannerNode(Node):
                 held = self._stop(plan.trajectory, elapsed, joints.positions, config)
                 return Outcome(_CODES.CANCELED, f"canceled after {elapsed:.2f} s; palms stopped at phi={held[0]:.4f}, "
                                                 f"beta={held[1]:.4f}", observed)
+            if jumps[0] > jumps_before:      # no stop: the palms are no longer on the trajectory's path
+                return Outcome(_CODES.EXECUTION_FAILED, f"the joints jumped {jumps[1]} (placed, not moved: a reset "
+                                                        f"of the simulation?); the execution is abandoned", observed)
             if self._stopping.is_set():
                 self._stop(plan.trajectory, elapsed, joints.positions, config)
                 return Outcome(_CODES.EXECUTION_FAILED, "the node is shutting down: palms stopped", observed)
