@@ -262,6 +262,50 @@ def test_hinge_crossing_of_many_falls_at_once_is_each_fall_alone():
     assert many.tolist() == alone and 0 < sum(alone) < 200
 
 
+def _assert_hinge_crossing_judged_at_the_boundary(graph):
+    """Every fall arc's crosses_hinge is that of its falls from the boundary, ends included; those removed say so.
+
+    A fall from the boundary at q, 1e-9 past it (where the motion leaves the shadow, not the arc's release point:
+    a squeeze's lies DEFAULT_OVERSHOOT beyond): from the source's to the target's flush orientation there, in the
+    sense of the arc's fall. Returns the crossing values seen.
+    """
+    part, arcs = graph.part, graph.arcs + graph.removed
+    u = [np.linspace(*arc.u_range, 5) for arc in arcs]      # (the arc's ends: its first and last samples)
+    phi = np.concatenate([arc.path.points(x)[0] for arc, x in zip(arcs, u)])
+    release = np.concatenate([np.stack(arc.path.release_points(x, arc.overshoot), -1) for arc, x in zip(arcs, u)])
+    arcs_at = np.repeat(arcs, 5)
+    phi += 1e-9 * np.array([0.0 if arc.motion.is_tilt else 1.0 if arc.motion is Motion.OPEN else -1.0
+                            for arc in arcs_at])
+    direction = mechanics.releases_from_states(part, [mechanics.state_index(part, arc.source) for arc in arcs_at],
+                                               release[:, 0], release[:, 1], graph.limits.palm_length).direction
+    start = [flush_psi(arc.source.edge_normal_angle, arc.source.palm, p) for arc, p in zip(arcs_at, phi)]
+    end = [flush_psi(arc.target.edge_normal_angle, arc.target.palm, p) for arc, p in zip(arcs_at, phi)]
+    crosses = falls_cross_hinge(part, phi, start, end, direction).reshape(len(arcs), 5)
+    for arc, row in zip(arcs, crosses.tolist()):
+        assert row == [arc.crosses_hinge] * 5, arc.describe()
+        assert (HINGE_CROSSING_REASON in arc.removed_reason) == arc.crosses_hinge, arc.describe()
+    return {arc.crosses_hinge for arc in arcs}
+
+
+@pytest.mark.parametrize("name", sorted(LIBRARY))
+def test_an_arc_crosses_the_hinge_as_the_falls_from_its_boundary_do(name):
+    """A squeeze's release point lies DEFAULT_OVERSHOOT past the boundary; a corner arc that opens or closes in
+    between (phi = a vertex's interior angle) gave arcs the hinge crossing of the release point, not of the falls
+    from the boundary: the l_bracket kept CLOSE arcs 5e-5 rad wide just above pi/2 whose falls cross the hinge
+    (the rectangle, pentagon, hex nut and right triangle such arcs too, and OPEN arcs removed whose falls do not)."""
+    assert _assert_hinge_crossing_judged_at_the_boundary(build_transition_graph(LIBRARY[name])) == {True, False}
+
+
+def test_random_parts_cross_the_hinge_as_the_falls_from_their_boundaries_do():
+    rng = np.random.default_rng(11)
+    for _ in range(6):
+        count = int(rng.integers(3, 8))
+        angles = (np.arange(count) + rng.uniform(-0.25, 0.25, count)) * 2.0 * math.pi / count
+        radii = rng.uniform(0.01, 0.03, count)
+        part = make_part(np.stack([radii * np.cos(angles), radii * np.sin(angles)], -1), name="random")
+        _assert_hinge_crossing_judged_at_the_boundary(build_transition_graph(part))
+
+
 def test_event_roots_are_found_at_jumps_too():
     from cone_manipulator.core.graph import _section_roots
     low, high = np.array([0.0, 0.0, 1.0]), np.array([1.0, 2.0, 3.0])

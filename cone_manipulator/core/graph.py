@@ -10,12 +10,14 @@ change.
 How an arc is evaluated (as the conformance vectors' exits are): at a boundary point,
 the joint that moves is pushed :data:`DEFAULT_OVERSHOOT` past the boundary, the part is
 released at rest in the old state's flush orientation there, and the quasi-static fall
-(:func:`mechanics.release_from_state`) gives the outcome, target and energy margin. Along
-a boundary piece the outcome (and target, hinge crossing, device-limit status) changes
-only at events known in closed form (see :class:`_ArcFinder`): the piece is sampled on a
-grid, the events are tested on either side, a change no event explains is k-sectioned to
-:data:`SPLIT_TOLERANCE` (a path with many more of those at once, :data:`MAX_SPLIT_CHANGES`,
-has an outcome that flips at random, which no k-section can locate: the build raises
+(:func:`mechanics.release_from_state`) gives the outcome, target and energy margin; whether
+that fall crosses the hinge is judged at the boundary itself (:data:`HINGE_PROBE` past it),
+where the motion leaves the shadow and the fall starts. Along a boundary piece the outcome
+(and target, hinge crossing, device-limit status) changes only at events known in closed
+form (see :class:`_ArcFinder`): the piece is sampled on a grid, the events are tested on
+either side, a change no event explains is k-sectioned to :data:`SPLIT_TOLERANCE` (a path
+with many more of those at once, :data:`MAX_SPLIT_CHANGES`, has an outcome that flips at
+random, which no k-section can locate: the build raises
 RuntimeError). The energy margin's smallest and largest values along an arc are found from
 those samples, both sides of every event (the margin can jump there) and
 a short refinement about the best sample of every smooth piece between events (the best
@@ -53,8 +55,10 @@ pass with the shadows within the limits, :func:`regions.compute_shadows_in_boxes
 device limits then remove arcs (kept, with the reason, in
 :attr:`TransitionGraph.removed`): an arc whose release point lies outside the limits'
 phi or beta range, and, with ``forbid_hinge_crossing``, a fall during which the part
-slides over the hinge from one palm to the other. Drops and unsupported outcomes are no
-arcs of the graph; they are kept in :attr:`TransitionGraph.failures`.
+slides over the hinge from one palm to the other, as the fall from the boundary does (a
+squeeze's release point lies the overshoot beyond, across which a corner arc, below, can
+open or close). Drops and unsupported outcomes are no arcs of the graph; they are kept in
+:attr:`TransitionGraph.failures`.
 
 Hinge crossing, geometrically: a hull vertex v passes through the hinge point (s = 0)
 from one palm to the other. While the part touches both palm lines, v touches both
@@ -98,6 +102,11 @@ ARC_MIN_SAMPLES = 3
 
 #: Split points between arcs are located to this (rad of the boundary's parameter).
 SPLIT_TOLERANCE = 1e-9
+
+#: How far past a boundary (rad of the moving joint) the hinge crossing of a fall is judged: the limit of the
+#: falls from the boundary, where the motion leaves the shadow and the part starts to fall (a corner arc that
+#: opens at a boundary's own phi is traversed). Above the boundaries' 1e-12 accuracy, below EVENT_PROBE.
+HINGE_PROBE = 1e-10
 
 #: Arcs start and end this far (rad) inside their boundary piece: at the piece's ends the
 #: placement can be a double flush (two kinks of U merge), where the fall is degenerate.
@@ -355,7 +364,8 @@ class TransitionArc:
         target: the state fallen into (for UNSUPPORTED, the off-palm target of a fall, if any).
         margin_min, margin_max: smallest and largest energy margin of the fall along the
             interval (including its ends), m; None when there is no fall.
-        crosses_hinge: the fall slides the part over the hinge from one palm to the other.
+        crosses_hinge: the fall slides the part over the hinge from one palm to the other (the fall
+            from the boundary, :data:`HINGE_PROBE` past it: not judged at the release point).
         removed_reason: why device limits remove the arc ('' when they do not).
         overshoot: how far past the boundary the arc was evaluated, rad.
         palm_length: the palm length it was evaluated with, m.
@@ -734,7 +744,8 @@ class _Paths:
         self.source = np.array([index[p.source] for p in paths])
         self.vertical = np.array([isinstance(p.boundary, PhiBoundary) for p in paths])
         self.tilt = np.array([p.motion.is_tilt for p in paths])
-        self.step = np.where([p.motion in (Motion.TILT_UP, Motion.OPEN) for p in paths], overshoot, -overshoot)
+        sense = np.where([p.motion in (Motion.TILT_UP, Motion.OPEN) for p in paths], 1.0, -1.0)
+        self.step, self.hinge_step = overshoot * sense, HINGE_PROBE * sense
         curves = [None if isinstance(p.boundary, PhiBoundary) else p.boundary for p in paths]
         self.phi_fixed = np.array([p.boundary.phi if c is None else 0.0 for p, c in zip(paths, curves)])
         self.curves = _Curves(curves)
@@ -763,6 +774,10 @@ class _Paths:
         tilt, step = self.tilt[path], self.step[path]
         return np.where(tilt, phi, phi + step), np.where(tilt, beta + step, beta)
 
+    def hinge_phi(self, path: NDArray, phi: NDArray) -> NDArray:
+        """The phi at which falls from boundary points at ``phi`` of paths ``path`` are judged for hinge crossing."""
+        return np.where(self.tilt[path], phi, phi + self.hinge_step[path])
+
     def source_psi(self, path: NDArray, phi: NDArray) -> NDArray:
         """Flush orientation psi of the paths' source states at ``phi``."""
         source = self.source[path]
@@ -774,10 +789,15 @@ class _Paths:
 
         A sample's key encodes (outcome, target, target stable, crosses the hinge, within
         the limits); arcs split where it changes. A rest keeps only its outcome, a release
-        point outside 0 < phi < pi is "outside".
+        point outside 0 < phi < pi is "outside". The hinge crossing is the fall's from the
+        boundary point, where the motion leaves the shadow and the part starts to fall: from
+        the source's to the target's flush orientation :data:`HINGE_PROBE` past the boundary
+        (a squeeze's release point lies the overshoot beyond, across which a corner arc can
+        open or close).
         """
         limits = self.limits
-        phi, beta = self.release_points(path, u)
+        boundary_phi, boundary_beta = self.boundary_points(path, u)
+        phi, beta = self.past(path, boundary_phi, boundary_beta)
         count = len(path)
         outcome, target = np.full(count, _OUTSIDE), np.full(count, -1)
         theta, margin = np.full(count, np.nan), np.full(count, np.nan)
@@ -789,8 +809,10 @@ class _Paths:
         margin[rows], direction[rows], stable[rows] = batch.margin, batch.direction, batch.stable
         crosses = np.zeros(count, dtype=bool)
         fallen = rows[batch.outcome == _FALL]
-        crosses[fallen] = falls_cross_hinge(self.part, phi[fallen], self.source_psi(path[fallen], phi[fallen]),
-                                            theta[fallen] - beta[fallen], direction[fallen])
+        start_phi, reached = self.hinge_phi(path[fallen], boundary_phi[fallen]), target[fallen]
+        crosses[fallen] = falls_cross_hinge(self.part, start_phi, self.source_psi(path[fallen], start_phi),
+                                            flush_psis(self.alphas[reached], self.is_left[reached], start_phi),
+                                            direction[fallen])
         inside = limits.contains(phi, beta)
         keyed = outcome != _REST
         flags = np.where(keyed & (outcome != _OUTSIDE), stable + 2 * crosses + 4 * inside, 0)
@@ -894,7 +916,8 @@ class _ArcFinder:
     the release point crosses a device limit, the catch limit or the source's own
     condition 2 (a squeeze near a tangency of the boundary ends inside the shadow again);
     its phi passes a phi event of the source or of a target seen on the path (condition
-    3 changes, kinks of U swap order, a corner arc of the hinge appears); or a kink
+    3 changes, kinks of U swap order, a corner arc of the hinge appears), or the boundary
+    point's phi passes a corner arc's opening (the hinge crossing is judged there); or a kink
     between the start and the target (or just beyond it) becomes or stops being a
     minimum of U. The paths are sampled on a grid; between two samples with one outcome
     and several events the gaps between the events are sampled too (a change there
@@ -912,6 +935,7 @@ class _ArcFinder:
         per_state = [np.concatenate([limit, support_switch_openings(part, state)]) for state, limit in
                      zip(paths.states, states_palm_limit_openings(part, paths.states, limits.palm_length))]
         self.phi_events = np.concatenate([[limits.phi_min, limits.phi_max], corners, *per_state])
+        self.corner_events = np.arange(2, 2 + len(corners))       # the corner arcs' openings in phi_events
         # phi_events[phi_event_start[k]:phi_event_start[k + 1]] are state k's, the ones before them every path's.
         self.phi_event_start = np.cumsum([2 + len(corners)] + [len(e) for e in per_state])
         self.samples = _Samples(paths)
@@ -963,25 +987,34 @@ class _ArcFinder:
         is_active = _mask(len(paths.paths), active)
         tables = [self.events.select(~is_active[self.events.path])]
         curves = active[~paths.vertical[active]]
-        phi_path, phi_u = np.zeros(0, dtype=np.intp), np.zeros(0)
+        jump_path, jump_u = np.zeros(0, dtype=np.intp), np.zeros(0)
         if curves.size:       # phi events of the source and the targets seen (and the device's phi limits)
             low = paths.low[curves]      # (u is phi on a curve: the release point's phi - u)
             offset = np.where(paths.tilt[curves], low, low + paths.step[curves]) - low
             shared = self.phi_event_start[0]
             row, owner = np.nonzero(self.targets[curves] | (np.arange(len(paths.states)) == paths.source[curves, None]))
             count = self.phi_event_start[owner + 1] - self.phi_event_start[owner]
-            row = np.concatenate([np.repeat(np.arange(len(curves)), shared), np.repeat(row, count)])
+            # The corner arcs' openings once more where a squeeze's boundary point passes them (the hinge
+            # crossing is judged HINGE_PROBE past it): at those, unlike the release point's phi events, nothing jumps.
+            squeeze, corners = np.flatnonzero(~paths.tilt[curves]), self.corner_events
+            released = np.concatenate([np.repeat(np.arange(len(curves)), shared), np.repeat(row, count)])
+            row = np.concatenate([released, np.repeat(squeeze, len(corners))])
             column = np.concatenate([np.tile(np.arange(shared), len(curves)),
-                                     _concatenated_ranges(self.phi_event_start[owner], count)])
-            path, u = curves[row], self.phi_events[column] - offset[row]
+                                     _concatenated_ranges(self.phi_event_start[owner], count),
+                                     np.tile(corners, len(squeeze))])
+            jumps = np.arange(len(row)) < len(released)
+            path, u = curves[row], self.phi_events[column] - np.where(jumps, offset[row], paths.hinge_step[curves[row]])
             inside = (paths.low[path] < u) & (u < paths.high[path])
-            path, u = path[inside], u[inside]
+            path, u, jumps = path[inside], u[inside], jumps[inside]
             order = np.lexsort((u, path))
-            path, u = path[order], u[order]
+            path, u, jumps = path[order], u[order], jumps[order]
             # One event per place: openings of several states that coincide (to rounding) are one event.
             keep = np.ones(len(u), dtype=bool)
             keep[1:] = (path[1:] != path[:-1]) | (u[1:] - u[:-1] > EVENT_PROBE)
             phi_path, phi_u = path[keep], u[keep]
+            if keep.any():
+                jumps = np.logical_or.reduceat(jumps, np.flatnonzero(keep))
+            jump_path, jump_u = phi_path[jumps], phi_u[jumps]
             tables.append(_Events(phi_path, phi_u, phi_u, np.full(len(phi_u), _FIXED), np.zeros(len(phi_u), dtype=bool),
                                   phi_u))
         # Sign changes on a fine grid: device limits and catch limit, the source's slopes (the
@@ -990,14 +1023,14 @@ class _ArcFinder:
         counts = np.maximum(17, np.ceil((paths.high[active] - paths.low[active]) / EVENT_SAMPLE_SPACING)
                             .astype(int) + 1)
         path, u = concatenated_grids(active, paths.low[active], paths.high[active], counts)
-        # The kink slopes jump at the phi events (kinks swap order there): the grid is cut at each, EVENT_PROBE
-        # either side, so that a slope crossing zero next to a jump is bracketed on its own side of it (a
-        # cell holding both would show no sign change); the cell across the jump is not searched.
+        # The kink slopes jump at the release point's phi events (kinks swap order there): the grid is cut at
+        # each, EVENT_PROBE either side, so that a slope crossing zero next to a jump is bracketed on its own side
+        # of it (a cell holding both would show no sign change); the cell across the jump is not searched.
         cut = np.zeros(len(u), dtype=bool)
-        if phi_u.size:      # (the cut points merged into the sorted grid, each after the grid points it equals)
-            cut_path, cut_u = np.repeat(phi_path, 2), (phi_u[:, None] + np.array([-EVENT_PROBE, EVENT_PROBE])).ravel()
+        if jump_u.size:      # (the cut points merged into the sorted grid, each after the grid points it equals)
+            cut_path, cut_u = np.repeat(jump_path, 2), (jump_u[:, None] + np.array([-EVENT_PROBE, EVENT_PROBE])).ravel()
             order = np.lexsort((cut_u, cut_path))
-            cut_path, cut_u, cut_starts = cut_path[order], cut_u[order], np.tile([True, False], len(phi_u))[order]
+            cut_path, cut_u, cut_starts = cut_path[order], cut_u[order], np.tile([True, False], len(jump_u))[order]
             at = _locate(path, u, cut_path, cut_u) + np.arange(len(cut_u))
             grid = np.ones(len(u) + len(cut_u), dtype=bool)
             grid[at] = False

@@ -1271,11 +1271,12 @@ class Planner:
                                    falls: Sequence[mechanics.FallResult]) -> NDArray[np.bool_]:
         """Per fall from ``source`` at ``points``: it slides over the hinge and the limits forbid that.
 
-        An arc knows its hinge crossing at its release point only, DEFAULT_OVERSHOOT past the boundary;
-        a crossing's let-go points reach from just past the boundary to its own overshoot, and where a
-        corner arc opens or closes in between (at phi = pi minus a hull vertex's interior angle) their
-        falls can cross the hinge when the arc's does not: e.g. the l_bracket's CLOSE arcs 5e-5 rad wide
-        just above phi = pi/2, released below it, whose falls from the boundary cross the hinge.
+        An arc's hinge crossing is that of its falls from the boundary; a crossing's let-go points reach
+        from just past the boundary to its own overshoot (up to ``max_overshoot``), and where a corner
+        arc opens or closes in between (at phi = a hull vertex's interior angle) their falls can cross
+        the hinge when the arc's do not: e.g. the example's e3/left -> e0/right closing from phi 1.1904,
+        let go below the corner arc's opening at 1.1903 (1 to 12 crossings of each library part at mu 0
+        and 0.2 had such let-go points without this check).
         """
         crosses = np.zeros(len(falls), dtype=bool)
         fallen = [k for k, fall in enumerate(falls) if fall.outcome == mechanics.OUTCOME_FALL]
