@@ -306,6 +306,25 @@ def test_random_parts_cross_the_hinge_as_the_falls_from_their_boundaries_do():
         _assert_hinge_crossing_judged_at_the_boundary(build_transition_graph(part))
 
 
+def test_resolving_paths_whose_outcome_does_not_change_adds_no_samples():
+    """A pass can be left with active paths whose samples all agree (a random 4-vertex part's third pass had one,
+    with 7 event roots): locating their changes raised IndexError indexing the empty list of changes."""
+    from cone_manipulator.core.graph import _ArcFinder, _Paths, boundary_paths
+
+    graph = build_transition_graph(LIBRARY["example"])
+    finder = _ArcFinder(_Paths(boundary_paths(graph.domain_shadows.values()), graph.limits, graph.overshoot))
+    finder.run()
+    samples = finder.samples
+    left, differs = samples.pairs()
+    changing = set(samples.path[left[differs]].tolist())
+    steady = np.array([p for p in set(finder.events.path.tolist()) - changing
+                       if (finder.events.path[~finder.events.margin_only] == p).any()])
+    assert steady.size
+    before = samples.u.copy()
+    finder._resolve(steady)
+    np.testing.assert_array_equal(samples.u, before)
+
+
 def test_event_roots_are_found_at_jumps_too():
     from cone_manipulator.core.graph import _section_roots
     low, high = np.array([0.0, 0.0, 1.0]), np.array([1.0, 2.0, 3.0])

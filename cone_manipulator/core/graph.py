@@ -1137,6 +1137,8 @@ class _ArcFinder:
         is_active = _mask(len(self.paths.paths), active)
         left, differs = samples.pairs()
         change = left[differs & is_active[samples.path[left]]]
+        if change.size == 0:        # (e.g. a last pass for a path whose new kinks changed nothing)
+            return
         right = _locate(samples.path[change], samples.u[change], roots.path, roots.root) - 1
         valid = right >= 0
         pair = change[np.where(valid, right, 0)]
