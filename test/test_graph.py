@@ -263,26 +263,28 @@ def test_hinge_crossing_of_many_falls_at_once_is_each_fall_alone():
 
 
 def _assert_hinge_crossing_judged_at_the_boundary(graph):
-    """Every fall arc's crosses_hinge is that of its falls from the boundary, ends included; those removed say so.
+    """Every fall arc crosses the hinge as the falls from its boundary do (ends included); those removed say so.
 
-    A fall from the boundary at q, 1e-9 past it (where the motion leaves the shadow, not the arc's release point:
-    a squeeze's lies DEFAULT_OVERSHOOT beyond): from the source's to the target's flush orientation there, in the
-    sense of the arc's fall. Returns the crossing values seen.
+    The falls from 1e-9 past the boundary, where the motion leaves the shadow (not from the arc's release point:
+    a squeeze's lies DEFAULT_OVERSHOOT beyond), each with its own sense; compared where the fall reaches the arc's
+    target (elsewhere, next to another event, the arc has the release point's). Returns the crossing values seen.
     """
     part, arcs = graph.part, graph.arcs + graph.removed
     u = [np.linspace(*arc.u_range, 5) for arc in arcs]      # (the arc's ends: its first and last samples)
-    phi = np.concatenate([arc.path.points(x)[0] for arc, x in zip(arcs, u)])
-    release = np.concatenate([np.stack(arc.path.release_points(x, arc.overshoot), -1) for arc, x in zip(arcs, u)])
+    points = np.concatenate([np.stack(arc.path.release_points(x, 1e-9), -1) for arc, x in zip(arcs, u)])
     arcs_at = np.repeat(arcs, 5)
-    phi += 1e-9 * np.array([0.0 if arc.motion.is_tilt else 1.0 if arc.motion is Motion.OPEN else -1.0
-                            for arc in arcs_at])
-    direction = mechanics.releases_from_states(part, [mechanics.state_index(part, arc.source) for arc in arcs_at],
-                                               release[:, 0], release[:, 1], graph.limits.palm_length).direction
-    start = [flush_psi(arc.source.edge_normal_angle, arc.source.palm, p) for arc, p in zip(arcs_at, phi)]
-    end = [flush_psi(arc.target.edge_normal_angle, arc.target.palm, p) for arc, p in zip(arcs_at, phi)]
-    crosses = falls_cross_hinge(part, phi, start, end, direction).reshape(len(arcs), 5)
-    for arc, row in zip(arcs, crosses.tolist()):
-        assert row == [arc.crosses_hinge] * 5, arc.describe()
+    falls = mechanics.releases_from_states(part, [mechanics.state_index(part, arc.source) for arc in arcs_at],
+                                           points[:, 0], points[:, 1], graph.limits.palm_length).results(part)
+    same = [k for k, (arc, fall) in enumerate(zip(arcs_at, falls))
+            if fall.outcome == mechanics.OUTCOME_FALL and fall.target == arc.target]
+    assert len(same) > 0.85 * len(falls)
+    phi, beta = points[same, 0], points[same, 1]
+    start = [flush_psi(arcs_at[k].source.edge_normal_angle, arcs_at[k].source.palm, points[k, 0]) for k in same]
+    crosses = falls_cross_hinge(part, phi, start, [falls[k].target_theta for k in same] - beta,
+                                [falls[k].direction for k in same])
+    for k, crossing in zip(same, crosses.tolist()):
+        assert crossing == arcs_at[k].crosses_hinge, (arcs_at[k].describe(), k % 5)
+    for arc in arcs:
         assert (HINGE_CROSSING_REASON in arc.removed_reason) == arc.crosses_hinge, arc.describe()
     return {arc.crosses_hinge for arc in arcs}
 
@@ -292,7 +294,9 @@ def test_an_arc_crosses_the_hinge_as_the_falls_from_its_boundary_do(name):
     """A squeeze's release point lies DEFAULT_OVERSHOOT past the boundary; a corner arc that opens or closes in
     between (phi = a vertex's interior angle) gave arcs the hinge crossing of the release point, not of the falls
     from the boundary: the l_bracket kept CLOSE arcs 5e-5 rad wide just above pi/2 whose falls cross the hinge
-    (the rectangle, pentagon, hex nut and right triangle such arcs too, and OPEN arcs removed whose falls do not)."""
+    (every library part had such arcs, or OPEN arcs removed whose falls do not). Near a corner of a shadow the
+    release point can lie past a second boundary too, from which the part falls the other way round: the example
+    kept an arc (e3/left -> e0/right closing at phi 1.1904) whose falls from the boundary cross the hinge."""
     assert _assert_hinge_crossing_judged_at_the_boundary(build_transition_graph(LIBRARY[name])) == {True, False}
 
 

@@ -12,7 +12,8 @@ the joint that moves is pushed :data:`DEFAULT_OVERSHOOT` past the boundary, the 
 released at rest in the old state's flush orientation there, and the quasi-static fall
 (:func:`mechanics.release_from_state`) gives the outcome, target and energy margin; whether
 that fall crosses the hinge is judged at the boundary itself (:data:`HINGE_PROBE` past it),
-where the motion leaves the shadow and the fall starts. Along a boundary piece the outcome
+where the motion leaves the shadow and the fall starts, in the sense the boundary's slope
+turns the part (see :meth:`_Paths.falls`). Along a boundary piece the outcome
 (and target, hinge crossing, device-limit status) changes only at events known in closed
 form (see :class:`_ArcFinder`): the piece is sampled on a grid, the events are tested on
 either side, a change no event explains is k-sectioned to :data:`SPLIT_TOLERANCE` (a path
@@ -365,7 +366,8 @@ class TransitionArc:
         margin_min, margin_max: smallest and largest energy margin of the fall along the
             interval (including its ends), m; None when there is no fall.
         crosses_hinge: the fall slides the part over the hinge from one palm to the other (the fall
-            from the boundary, :data:`HINGE_PROBE` past it: not judged at the release point).
+            from the boundary, :data:`HINGE_PROBE` past it, in the sense the boundary's slope turns
+            the part: not judged at the release point).
         removed_reason: why device limits remove the arc ('' when they do not).
         overshoot: how far past the boundary the arc was evaluated, rad.
         palm_length: the palm length it was evaluated with, m.
@@ -746,6 +748,10 @@ class _Paths:
         self.tilt = np.array([p.motion.is_tilt for p in paths])
         sense = np.where([p.motion in (Motion.TILT_UP, Motion.OPEN) for p in paths], 1.0, -1.0)
         self.step, self.hinge_step = overshoot * sense, HINGE_PROBE * sense
+        # The sense of the fall from a boundary of condition 2: psi decreases once U's left slope turns
+        # positive, increases once its right slope turns negative (0: another boundary).
+        senses = {BoundaryKind.LEFT_SLOPE: -1, BoundaryKind.RIGHT_SLOPE: 1}
+        self.falls_towards = np.array([senses.get(p.boundary.kind, 0) for p in paths], dtype=np.intp)
         curves = [None if isinstance(p.boundary, PhiBoundary) else p.boundary for p in paths]
         self.phi_fixed = np.array([p.boundary.phi if c is None else 0.0 for p, c in zip(paths, curves)])
         self.curves = _Curves(curves)
@@ -791,9 +797,11 @@ class _Paths:
         the limits); arcs split where it changes. A rest keeps only its outcome, a release
         point outside 0 < phi < pi is "outside". The hinge crossing is the fall's from the
         boundary point, where the motion leaves the shadow and the part starts to fall: from
-        the source's to the target's flush orientation :data:`HINGE_PROBE` past the boundary
-        (a squeeze's release point lies the overshoot beyond, across which a corner arc can
-        open or close).
+        the source's to the target's flush orientation :data:`HINGE_PROBE` past the boundary,
+        in the sense in which the boundary's slope turns the part (a squeeze's release point lies
+        the overshoot beyond, across which a corner arc can open or close, and near a corner of
+        the shadow past a second boundary, from which the part falls the other way round;
+        across a catch or palm-limit boundary, a fall only in that case, the release's sense).
         """
         limits = self.limits
         boundary_phi, boundary_beta = self.boundary_points(path, u)
@@ -809,10 +817,11 @@ class _Paths:
         margin[rows], direction[rows], stable[rows] = batch.margin, batch.direction, batch.stable
         crosses = np.zeros(count, dtype=bool)
         fallen = rows[batch.outcome == _FALL]
-        start_phi, reached = self.hinge_phi(path[fallen], boundary_phi[fallen]), target[fallen]
+        start_phi, reached, sense = (self.hinge_phi(path[fallen], boundary_phi[fallen]), target[fallen],
+                                     self.falls_towards[path[fallen]])
         crosses[fallen] = falls_cross_hinge(self.part, start_phi, self.source_psi(path[fallen], start_phi),
                                             flush_psis(self.alphas[reached], self.is_left[reached], start_phi),
-                                            direction[fallen])
+                                            np.where(sense != 0, sense, direction[fallen]))
         inside = limits.contains(phi, beta)
         keyed = outcome != _REST
         flags = np.where(keyed & (outcome != _OUTSIDE), stable + 2 * crosses + 4 * inside, 0)

@@ -1274,9 +1274,9 @@ class Planner:
         An arc's hinge crossing is that of its falls from the boundary; a crossing's let-go points reach
         from just past the boundary to its own overshoot (up to ``max_overshoot``), and where a corner
         arc opens or closes in between (at phi = a hull vertex's interior angle) their falls can cross
-        the hinge when the arc's do not: e.g. the example's e3/left -> e0/right closing from phi 1.1904,
-        let go below the corner arc's opening at 1.1903 (1 to 12 crossings of each library part at mu 0
-        and 0.2 had such let-go points without this check).
+        the hinge when the arc's do not: e.g. the rectangle's e0/left -> e1/right opening from phi 1.476
+        at mu 0.2, let go past pi/2 (without this check 0 to 12 crossings of each library part at mu 0
+        and 0.2 had such let-go points).
         """
         crosses = np.zeros(len(falls), dtype=bool)
         fallen = [k for k, fall in enumerate(falls) if fall.outcome == mechanics.OUTCOME_FALL]
