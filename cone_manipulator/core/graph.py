@@ -35,7 +35,7 @@ of the best point). Nothing is evaluated twice:
 the arcs' end points are their samples' release points, the middles of runs of two samples are
 evaluated in the fall call of the event probes, a later event pass searches only the brackets it
 has not searched before, a pass that added no samples updates no reach. A library part's graph
-takes 5 to 16 vectorised fall calls over 1,400 to 4,300 release points, 5 to 8 rounds of event
+takes 5 to 16 vectorised fall calls over 1,400 to 4,500 release points, 5 to 8 rounds of event
 root search per pass (the kink slopes jump at the support switches of kinks in reach: those
 brackets are k-sectioned) and 5 or 6 for the squeeze arcs' middles (a smooth search: the secant pair and the
 k-section points every round, the guard shrinking with the secant's convergence); what remains is the
