@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from cone_manipulator.core import part as part_module
 from cone_manipulator.core.part import (InvalidPartError, load_parts_library, make_part, parse_polygon,
                                         parts_from_mapping, resolve_part)
 
@@ -139,3 +142,14 @@ def test_library_entries_are_validated(tmp_path):
     good.write_text("parts:\n  tri:\n    vertices: [[0, 0], [0.02, 0], [0, 0.02]]\n    description: small\n")
     parts = load_parts_library(good)
     assert list(parts) == ["tri"] and parts["tri"].description == "small"
+
+
+def test_outside_a_checkout_and_a_ros_environment_the_library_is_looked_for_under_the_prefix(monkeypatch, tmp_path):
+    """Code installed without its checkout, AMENT_PREFIX_PATH unset: the ament index raised OSError; the next
+    place in the documented order is the prefix's share folder."""
+    monkeypatch.delenv("CONE_MANIPULATOR_PARTS", raising=False)
+    monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
+    monkeypatch.setattr(part_module, "__file__", str(tmp_path / "site-packages" / "cone_manipulator" / "core" /
+                                                     "part.py"))
+    assert part_module.default_library_path() == \
+        Path(sys.prefix) / "share" / "cone_manipulator" / "config" / "parts.yaml"

@@ -305,7 +305,7 @@ def default_library_path() -> Path:
     else:
         try:
             return Path(get_package_share_directory("cone_manipulator")) / "config" / "parts.yaml"
-        except PackageNotFoundError:
+        except (PackageNotFoundError, OSError):     # OSError: AMENT_PREFIX_PATH unset (no ROS environment)
             pass
     return Path(sys.prefix) / "share" / "cone_manipulator" / "config" / "parts.yaml"
 
