@@ -84,6 +84,9 @@ def test_edges_run_counter_clockwise_with_outward_normals():
     assert part.edge_index(part.edge_normal_angles[2] + 2 * math.pi) == 2
     with pytest.raises(KeyError, match="no hull edge"):
         part.edge_index(part.edge_normal_angles[2] + 0.01)
+    for angle in (math.nan, math.inf, -math.inf):       # no normal: was edge 0 (argmin of all-NaN differences)
+        with pytest.raises(KeyError, match="no hull edge"):
+            part.edge_index(angle)
 
 
 def test_non_convex_part_uses_its_hull_but_its_own_area_centroid():

@@ -427,6 +427,9 @@ def test_plan_command_json(capsys, tmp_path) -> None:
     assert "polygon must be" in capsys.readouterr().err
     assert cli_main(["--part", "example", "--from", "0/up", "--to", "1/left"]) == 2
     assert "palm must be 'left' or 'right', got 'up'" in capsys.readouterr().err
+    for normal in ("nan", "inf"):      # was planned from (or to) edge 0
+        assert cli_main(["--part", "example", "--from", "0/left", "--to", f"n={normal}/right"]) == 2
+        assert f"no hull edge with normal angle {normal} rad" in capsys.readouterr().err
     for mu in ("-1", "nan", "11"):      # bad input (exit 2, as documented), not a planner refusal (1)
         with pytest.raises(SystemExit) as stopped:
             cli_main(["--part", "example", "--from", "0/left", "--to", "1/left", "--mu-max", mu])

@@ -108,16 +108,17 @@ class Part:
         """Index of the hull edge with this outward normal angle (modulo 2*pi).
 
         Raises:
-            KeyError: no hull edge has that normal.
+            KeyError: no hull edge has that normal (also for a NaN or infinite angle, which is no normal).
         """
-        diff = np.abs(wrap_angle(self.edge_normal_angles - normal_angle))
-        best = int(np.argmin(diff))
-        if diff[best] > tol:
-            raise KeyError(
-                f"part {self.name!r} has no hull edge with normal angle {normal_angle:.6f} rad; "
-                f"its edges have {', '.join(f'{a:.6f}' for a in self.edge_normal_angles)}"
-            )
-        return best
+        if math.isfinite(normal_angle):
+            diff = np.abs(wrap_angle(self.edge_normal_angles - normal_angle))
+            best = int(np.argmin(diff))
+            if diff[best] <= tol:
+                return best
+        raise KeyError(
+            f"part {self.name!r} has no hull edge with normal angle {normal_angle:.6f} rad; "
+            f"its edges have {', '.join(f'{a:.6f}' for a in self.edge_normal_angles)}"
+        )
 
     def transformed(self, rotation_angle: float = 0.0, offset: ArrayLike = (0.0, 0.0), scale: float = 1.0,
                     mirror_x: bool = False) -> "Part":
