@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any, Sequence
@@ -50,6 +51,14 @@ def friction(text: str) -> float:
     value = float(text)
     if not 0.0 <= value <= MAX_MU:
         raise argparse.ArgumentTypeError(f"a friction coefficient must be a number in [0, {MAX_MU:g}], got {text!r}")
+    return value
+
+
+def finite_number(text: str) -> float:
+    """An argparse type: a finite number, so that NaN or infinity is bad input (exit 2), not a planner refusal (1)."""
+    value = float(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
     return value
 
 
@@ -128,11 +137,11 @@ def cli_main(argv: Sequence[str]) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     add_part_arguments(parser)
     add_state_arguments(parser, "the paper's start: the start palm horizontal, the part lying on that edge")
-    parser.add_argument("--start-config", nargs=2, type=float, metavar=("PHI", "BETA"),
+    parser.add_argument("--start-config", nargs=2, type=finite_number, metavar=("PHI", "BETA"),
                         help="cone configuration of the start state (default: well inside its shadow)")
     goal = parser.add_mutually_exclusive_group()      # the planner would take the configuration and drop theta
-    goal.add_argument("--goal-theta", type=float, help="exact world orientation at the goal, rad")
-    goal.add_argument("--goal-config", nargs=2, type=float, metavar=("PHI", "BETA"),
+    goal.add_argument("--goal-theta", type=finite_number, help="exact world orientation at the goal, rad")
+    goal.add_argument("--goal-config", nargs=2, type=finite_number, metavar=("PHI", "BETA"),
                       help="exact cone configuration at the goal")
     parser.add_argument("--palm-length", type=float, help="palm length, m (default from the params file)")
     parser.add_argument("--objective", default="most_robust",

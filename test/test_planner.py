@@ -434,6 +434,11 @@ def test_plan_command_json(capsys, tmp_path) -> None:
         with pytest.raises(SystemExit) as stopped:
             cli_main(["--part", "example", "--from", "0/left", "--to", "1/left", "--mu-max", mu])
         assert stopped.value.code == 2 and "friction coefficient" in capsys.readouterr().err
+    for option, values in (("--goal-theta", ["nan"]), ("--start-config", ["nan", "0"]),
+                           ("--goal-config", ["1.5", "inf"])):       # bad input (2), was a planner refusal (1)
+        with pytest.raises(SystemExit) as stopped:
+            cli_main(["--part", "example", "--from", "0/left", "--to", "1/left", option, *values])
+        assert stopped.value.code == 2 and "must be a finite number" in capsys.readouterr().err
     with pytest.raises(SystemExit) as stopped:       # two goals: refused, not one of them silently dropped
         cli_main(["--part", "example", "--from", "0/left", "--to", "1/left", "--goal-config", "1.5", "0.3",
                   "--goal-theta", "0.1"])

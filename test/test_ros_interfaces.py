@@ -121,6 +121,14 @@ def _spin_until(node, predicate, timeout: float) -> bool:
     return True
 
 
+def test_reorient_command_refuses_a_nan_goal_theta_as_bad_input(capsys):
+    from cone_manipulator.ros.reorient_command import cli_main
+
+    with pytest.raises(SystemExit) as stopped:      # before any ROS call: was sent, and refused by the node (1)
+        cli_main(["--part", "example", "--from", "0/left", "--to", "1/left", "--goal-theta", "nan"])
+    assert stopped.value.code == 2 and "--goal-theta: must be a finite number, got 'nan'" in capsys.readouterr().err
+
+
 def test_reorient_service_across_processes(node, ros_process):
     """A client here calls the stub's Reorient service in another process."""
     service = f"/cone_test_{os.getpid()}/reorient"

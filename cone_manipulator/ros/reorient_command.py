@@ -35,8 +35,8 @@ from rclpy.validate_namespace import validate_namespace
 
 from cone_manipulator.core.part import InvalidPartError, Part
 from cone_manipulator.core.planner import Objective, PlanRequest
-from cone_manipulator.plan_command import (add_part_arguments, add_state_arguments, describe_plan, friction,
-                                           parse_state, part_from_arguments, plan_to_dict)
+from cone_manipulator.plan_command import (add_part_arguments, add_state_arguments, describe_plan,
+                                           finite_number, friction, parse_state, part_from_arguments, plan_to_dict)
 from cone_manipulator.ros.conversions import object_state_from_msg, part_to_msg, plan_from_response, \
     plan_request_to_msg
 
@@ -64,7 +64,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--namespace", default="/", metavar="NS",
                         help="the nodes' namespace (their --ros-args -r __ns:=NS), default the root: the service "
                              "is NS/cone_planner/reorient")
-    parser.add_argument("--goal-theta", type=float, help="exact world orientation at the goal, rad")
+    parser.add_argument("--goal-theta", type=finite_number, help="exact world orientation at the goal, rad")
     parser.add_argument("--objective", default=None, choices=[o.name.lower() for o in Objective],
                         help="what the plan optimises (default: the node's default_objective)")
     parser.add_argument("--mu-max", type=friction, default=0.0,
