@@ -3,6 +3,8 @@
 Each subcommand lives in the module that owns its concept and exposes
 ``cli_main(argv) -> int``; this file only dispatches, so importing the tool
 does not import rclpy, pymunk or matplotlib until a subcommand needs them.
+Ctrl-C ends any subcommand with one line and exit status 130 (commands
+with something to stop, such as bringup or reorient, handle it themselves).
 """
 
 from __future__ import annotations
@@ -41,8 +43,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if command not in SUBCOMMANDS:
         print(f"cone-manipulator: unknown command {command!r}\n\n{_usage()}", file=sys.stderr)
         return 2
-    module = importlib.import_module(SUBCOMMANDS[command][0])
-    return int(module.cli_main(rest) or 0)
+    try:
+        module = importlib.import_module(SUBCOMMANDS[command][0])
+        return int(module.cli_main(rest) or 0)
+    except KeyboardInterrupt:       # Ctrl-C in a command that does not handle it itself: one line, no traceback
+        print(f"cone-manipulator {command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
 from dataclasses import asdict, replace
 
 import numpy as np
@@ -195,6 +199,43 @@ def test_the_simulate_command_writes_json_csv_and_png(tmp_path, capsys):
     blocker.write_text("")
     assert main(["simulate", "trial", "--trials", "1", "--out", str(blocker / "out")]) == 2   # before the trial
     assert "a_file" in capsys.readouterr().err
+
+
+def _ignores_ctrl_c(_: int) -> bool:
+    return signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+
+
+def test_ctrl_c_ends_a_command_with_one_line_and_no_traceback(monkeypatch, capsys):
+    from cone_manipulator import cli, plan_command
+
+    def interrupted(argv):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(plan_command, "cli_main", interrupted)
+    try:
+        status = cli.main(["plan"])
+    except KeyboardInterrupt:
+        pytest.fail("Ctrl-C propagated out of the command: a traceback")
+    assert status == 130
+    assert capsys.readouterr().err == "cone-manipulator plan: interrupted\n"
+    # The pool's workers leave Ctrl-C (SIGINT to the whole process group) to the parent: each printed a traceback.
+    assert ex.run_parallel(_ignores_ctrl_c, [0, 1, 2, 3], workers=2) == [True] * 4
+
+
+def test_ctrl_c_during_simulate_stops_it_and_its_workers_without_tracebacks(tmp_path):
+    command = [sys.executable, "-m", "cone_manipulator.cli", "simulate", "trial", "--workers", "2", "--out",
+               str(tmp_path)]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    shown = b""
+    while b"1/50" not in shown:             # the workers run trials: Ctrl-C as a terminal sends it, to the group
+        chunk = os.read(process.stderr.fileno(), 4096)
+        assert chunk, f"simulate ended before its first trial: {shown!r}"
+        shown += chunk
+    os.killpg(process.pid, signal.SIGINT)
+    out, err = process.communicate(timeout=60)
+    err = (shown + err).decode()
+    assert process.returncode == 130, err
+    assert "cone-manipulator simulate: interrupted" in err and "Traceback" not in err, err
 
 
 def test_the_rig_follows_the_planner_speed_without_lag(paper_plan):

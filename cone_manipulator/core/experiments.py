@@ -47,6 +47,7 @@ import csv
 import json
 import math
 import multiprocessing
+import signal
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -326,6 +327,15 @@ def run_transition(spec: TransitionSpec) -> TransitionResult:
         agrees=final_label == spec.model_target.label, wall_time=time.perf_counter() - began)
 
 
+def _leave_ctrl_c_to_the_parent() -> None:
+    """A pool worker's initializer: ignore SIGINT, which Ctrl-C sends the whole process group.
+
+    The parent alone stops on it (leaving the pool terminates the workers); without this each worker printed
+    its own KeyboardInterrupt traceback.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def run_parallel(function: Callable[[SpecT], ResultT], specs: Sequence[SpecT], workers: int = DEFAULT_WORKERS,
                  progress: Progress | None = None) -> list[ResultT]:
     """``[function(s) for s in specs]``, in ``workers`` processes (1: in this one), in order."""
@@ -342,7 +352,7 @@ def run_parallel(function: Callable[[SpecT], ResultT], specs: Sequence[SpecT], w
                 progress(len(results), total)
         return results
     chunk = max(1, min(8, total // (4 * workers)))
-    with multiprocessing.get_context().Pool(int(workers)) as pool:
+    with multiprocessing.get_context().Pool(int(workers), initializer=_leave_ctrl_c_to_the_parent) as pool:
         for result in pool.imap(function, specs, chunksize=chunk):
             results.append(result)
             if progress is not None:
