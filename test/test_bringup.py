@@ -178,6 +178,9 @@ def test_a_missing_params_file_is_refused(tmp_path):
     result = subprocess.run([sys.executable, "-m", "cone_manipulator.cli", "bringup", "--params",
                              str(tmp_path / "none.yaml")], capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and f"params file {tmp_path / 'none.yaml'} does not exist" in result.stderr
+    result = subprocess.run([sys.executable, "-m", "cone_manipulator.cli", "bringup", "--params", str(tmp_path)],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and f"params file {tmp_path} is not a file" in result.stderr   # "does not exist"
 
 
 def test_the_backend_is_the_params_files_unless_the_command_line_says_otherwise(tmp_path, ros_env):

@@ -297,7 +297,7 @@ def cli_main(argv: Sequence[str]) -> int:
     params = args.params or default_params_file()
     problem = None
     if not params.is_file():
-        problem = f"params file {params} does not exist"
+        problem = f"params file {params} {'is not a file' if params.exists() else 'does not exist'}"
     elif args.real_time_factor is not None and not 0.0 <= args.real_time_factor <= 1000.0:
         problem = f"--real-time-factor must be between 0 and 1000, got {args.real_time_factor}"
     elif not args.stop_timeout >= 0.0:
