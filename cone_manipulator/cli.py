@@ -4,12 +4,14 @@ Each subcommand lives in the module that owns its concept and exposes
 ``cli_main(argv) -> int``; this file only dispatches, so importing the tool
 does not import rclpy, pymunk or matplotlib until a subcommand needs them.
 Ctrl-C ends any subcommand with one line and exit status 130 (commands
-with something to stop, such as bringup or reorient, handle it themselves).
+with something to stop, such as bringup or reorient, handle it themselves);
+output into a pipe closed early (``| head``) ends it quietly, status 141.
 """
 
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 from typing import Sequence
 
@@ -45,10 +47,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         module = importlib.import_module(SUBCOMMANDS[command][0])
-        return int(module.cli_main(rest) or 0)
+        status = int(module.cli_main(rest) or 0)
+        sys.stdout.flush()          # here, not at exit, so that a closed pipe is caught below
+        return status
     except KeyboardInterrupt:       # Ctrl-C in a command that does not handle it itself: one line, no traceback
         print(f"cone-manipulator {command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:         # the reader went away (``| head``): stop quietly, as SIGPIPE would
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())     # the flush at exit would fail again
+        return 141
 
 
 if __name__ == "__main__":

@@ -222,6 +222,16 @@ def test_ctrl_c_ends_a_command_with_one_line_and_no_traceback(monkeypatch, capsy
     assert ex.run_parallel(_ignores_ctrl_c, [0, 1, 2, 3], workers=2) == [True] * 4
 
 
+@pytest.mark.parametrize("output", [[], ["--json"]])          # flushed at exit / written while printing
+def test_output_into_a_closed_pipe_ends_quietly(output):
+    command = [sys.executable, "-m", "cone_manipulator.cli", "plan", "--part", "example", "--from", "0/left",
+               "--to", "1/left", *output]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    process.stdout.close()                  # as `| head` does once it has its lines; before the plan is printed
+    err = process.communicate(timeout=60)[1].decode()
+    assert process.returncode == 141 and "BrokenPipeError" not in err, err     # was a traceback, status 1
+
+
 def test_ctrl_c_during_simulate_stops_it_and_its_workers_without_tracebacks(tmp_path):
     command = [sys.executable, "-m", "cone_manipulator.cli", "simulate", "trial", "--workers", "2", "--out",
                str(tmp_path)]
