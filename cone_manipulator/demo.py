@@ -355,11 +355,15 @@ def run_demo(out_dir: Path, real_time_factor: float) -> int:
     def say(text: str) -> None:
         print(f"[{time.monotonic() - began:5.1f} s] {text}", flush=True)
 
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"cone-manipulator demo: cannot write to {out_dir}: {exc}", file=sys.stderr)
+        return 2
     say(f"cone-manipulator demo: {use_local_ros_environment()}")
     params = default_params_file()
     part = load_parts_library()[PART_NAME]
     start, goal = mechanics.state_id(part, PAPER_START_EDGE, PALM), mechanics.state_id(part, PAPER_GOAL_EDGE, PALM)
-    out_dir.mkdir(parents=True, exist_ok=True)
     shutil.rmtree(out_dir / "logs", ignore_errors=True)    # the logs of this run only
     # The driver starts in real time: fast simulation only while executing, so that its stream of /clock and
     # joint states does not slow down the planner's first plan (graph and crossings, a few seconds).
