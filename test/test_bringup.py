@@ -183,6 +183,16 @@ def test_a_missing_params_file_is_refused(tmp_path):
     assert result.returncode == 2 and f"params file {tmp_path} is not a file" in result.stderr   # "does not exist"
 
 
+def test_a_log_folder_that_cannot_be_made_is_refused_before_the_nodes_start(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    result = subprocess.run([sys.executable, "-m", "cone_manipulator.cli", "bringup", "--log-dir",
+                             str(blocker / "logs")], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2, result.stdout + result.stderr          # was a NotADirectoryError traceback
+    assert f"cone-manipulator bringup: cannot make the log folder {blocker / 'logs'}" in result.stderr
+    assert "Traceback" not in result.stderr and "started" not in result.stdout
+
+
 def test_the_backend_is_the_params_files_unless_the_command_line_says_otherwise(tmp_path, ros_env):
     """bringup passed backend:=sim by default, which overrode a params file's backend: ros2_control."""
     params = tmp_path / "robot.yaml"

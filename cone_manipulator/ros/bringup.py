@@ -321,6 +321,11 @@ def cli_main(argv: Sequence[str]) -> int:
         return 2
     log_dir = args.log_dir or default_log_root() / f"cone_manipulator_bringup_{time.strftime('%Y%m%d-%H%M%S')}_" \
                                                    f"{os.getpid()}"
+    try:
+        log_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"cone-manipulator bringup: cannot make the log folder {log_dir}: {exc}", file=sys.stderr)
+        return 2
     supervisor = Supervisor(node_commands(params.resolve(), backend, args.sim_time, args.real_time_factor),
                             log_dir, args.stop_timeout)
     for signum in (signal.SIGINT, signal.SIGTERM):
