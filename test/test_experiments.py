@@ -242,7 +242,13 @@ def test_ctrl_c_during_simulate_stops_it_and_its_workers_without_tracebacks(tmp_
         assert chunk, f"simulate ended before its first trial: {shown!r}"
         shown += chunk
     os.killpg(process.pid, signal.SIGINT)
-    out, err = process.communicate(timeout=60)
+    try:
+        out, err = process.communicate(timeout=60)
+    except subprocess.TimeoutExpired:           # say what still runs (the command, or a worker holding the pipe)
+        still = subprocess.run(["ps", "-o", "pid,stat,wchan:24,args", "-g", str(process.pid)], capture_output=True,
+                               text=True).stdout
+        os.killpg(process.pid, signal.SIGKILL)
+        pytest.fail(f"still running 60 s after Ctrl-C (exit status {process.poll()}):\n{still}")
     err = (shown + err).decode()
     assert process.returncode == 130, err
     assert "cone-manipulator simulate: interrupted" in err and "Traceback" not in err, err
