@@ -267,7 +267,7 @@ def _step_text(plan: Plan, plan_time: float) -> str:
     step = plan.steps[index]
     what = (f"{step.motion.name.lower().replace('_', ' ')}: {step.from_state.label} -> {step.to_state.label}"
             if step.is_transition else f"move inside {step.from_state.label}")
-    return f"step {index + 1}/{len(plan.steps)}, {what}"
+    return f"step {index} (steps 0 to {len(plan.steps) - 1}, as the printed plan numbers them), {what}"
 
 
 def write_animation(recording: Recording, part: Part, planner: Planner, plan: Plan, path: Path,

@@ -117,7 +117,8 @@ def plan_to_dict(plan: Plan) -> dict[str, Any]:
 
 def describe_plan(plan: Plan) -> str:
     """A human-readable table of the plan."""
-    lines = [f"plan for {plan.request.start} -> {plan.request.goal}: {len(plan.transitions)} transitions, "
+    count = len(plan.transitions)
+    lines = [f"plan for {plan.request.start} -> {plan.request.goal}: {count} transition{'' if count == 1 else 's'}, "
              f"cycle time {plan.duration:.2f} s, planned in {1e3 * plan.planning_time:.1f} ms"]
     for i, step in enumerate(plan.steps):
         phi, beta = step.configuration
@@ -184,5 +185,6 @@ def cli_main(argv: Sequence[str]) -> int:
         except OSError as exc:
             print(f"cone-manipulator plan: cannot write the figure: {exc}", file=sys.stderr)
             return 2
+        print(f"cone-manipulator plan: wrote {args.figure}", file=sys.stderr)     # (stdout: the plan, or its JSON)
     print(json.dumps(plan_to_dict(plan), indent=1, allow_nan=False) if args.json else describe_plan(plan))
     return 0

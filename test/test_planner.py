@@ -452,6 +452,11 @@ def test_plan_command_json(capsys, tmp_path) -> None:
     assert cli_main(["--part", "example", "--from", "0/left", "--to", "1/left", "--figure",
                      str(tmp_path / "a_folder.png")]) == 2
     assert "cannot write the figure" in capsys.readouterr().err
+    figure = tmp_path / "out" / "plan.png"
+    assert cli_main(["--part", "example", "--from", "0/left", "--to", "1/left", "--json", "--figure", str(figure)]) == 0
+    written = capsys.readouterr()
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"wrote {figure}" in written.err
+    assert json.loads(written.out)["steps"]       # the figure's line is not in the JSON on stdout
     assert StateId  # the state type the command parses into
 
 

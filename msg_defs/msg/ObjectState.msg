@@ -13,7 +13,9 @@ uint8 SOURCE_SENSOR=2
 uint8 source
 
 # Position of the part's centre of gravity in the world frame (origin at the
-# hinge), metres.
+# hinge), metres. The model (SOURCE_MODEL) knows the pose only with a rest
+# state: with has_rest_state false (nothing known, e.g. before the first
+# execution, or lost) x, y and theta are 0 and the contacts false.
 float64 x
 float64 y
 
