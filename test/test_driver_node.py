@@ -8,6 +8,7 @@ controller: it receives the forwarded trajectory and publishes the
 broadcaster's joint states.
 """
 
+import importlib
 import math
 import os
 import time
@@ -599,6 +600,18 @@ def test_a_params_file_rcl_cannot_parse_stops_the_start_with_its_reason(ros_proc
     assert (f"{node}: cannot start: bad ROS arguments: Couldn't parse params file: '--params-file {params}'. Error: "
             "Cannot have a value before ros__parameters at line 2\n" in output + "\n"), output
     assert "Traceback" not in output, output
+
+
+@pytest.mark.parametrize("node", ["cone_driver", "cone_planner"])
+def test_help_prints_the_usage_and_parameters_and_starts_no_node(ros_process, node):
+    """``cone_planner --help`` started the node (rclpy ignores --help)."""
+    process = ros_process(["python", "-m", "cone_manipulator.ros.process", node, "--help"])
+    assert process.wait(timeout=START_TIMEOUT) == 0
+    process.reader.join(timeout=5.0)
+    output = process_output(process)
+    module = driver_node if node == "cone_driver" else importlib.import_module("cone_manipulator.ros.planner_node")
+    assert output.startswith(f"usage: {node} [--ros-args") and "ready" not in output, output
+    assert all(f"\n  {spec.name} (default " in output for spec in module.PARAMETERS), output
 
 
 def test_ros2_control_backend_forwards_trajectories_and_relays_joint_states(ros_process, client):

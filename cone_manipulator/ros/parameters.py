@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Sequence
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
@@ -55,6 +55,24 @@ class ParameterSpec:
         if bad:
             return f"{self.name} values must lie in [{self.minimum:g}, {self.maximum:g}], got {bad[0]!r}"
         return None
+
+
+def help_text(node: str, summary: str, specs: Sequence[ParameterSpec]) -> str:
+    """What ``NODE --help`` prints: the usage, what the node is, and its parameters with defaults and ranges."""
+    lines = [f"usage: {node} [--ros-args [-p NAME:=VALUE]... [--params-file FILE] [-r __ns:=NAMESPACE]]", "",
+             summary.replace("``", ""), "",
+             "parameters (read-only ones only at start; README.md, 'ROS 2 nodes', says more):"]
+
+    def shown(value: Any) -> str:
+        if isinstance(value, float):
+            return f"{value:.6g}"
+        return f"[{', '.join(map(shown, value))}]" if isinstance(value, (list, tuple)) else repr(value)
+
+    for spec in specs:
+        bounds = f", in [{spec.minimum:.6g}, {spec.maximum:.6g}]" if spec.minimum is not None else ""
+        lines.append(f"  {spec.name} (default {shown(spec.default)}{bounds}{', read-only' if spec.read_only else ''})"
+                     f": {spec.description}")
+    return "\n".join(lines)
 
 
 def resolve_topic(node: Any, parameter: str, topic: str) -> str:

@@ -135,13 +135,19 @@ def run_node(name: str, argv: Sequence[str]) -> int:
     """Run node ``name`` (of :data:`NODE_MODULES`) with command line ``argv``; its exit status.
 
     The stop signals are caught before the node's module is imported: one that comes meanwhile ends the process
-    with status 0 before the node starts.
+    with status 0 before the node starts. ``-h`` or ``--help`` (before ``--ros-args``) prints the node's usage
+    and parameters instead of starting it.
     """
     stop = catch_stop_signals()     # a signal bringup's mask held back comes now
     if stop.is_set():
         return 0
-    main = importlib.import_module(NODE_MODULES[name]).main
-    return 0 if stop.is_set() else main(argv)
+    module = importlib.import_module(NODE_MODULES[name])
+    own = list(argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:])
+    if "-h" in own or "--help" in own:
+        from cone_manipulator.ros.parameters import help_text
+        print(help_text(name, module.__doc__.splitlines()[0], module.PARAMETERS))
+        return 0
+    return 0 if stop.is_set() else module.main(argv)
 
 
 def planner() -> int:
