@@ -432,6 +432,22 @@ def test_an_execution_with_only_unusable_joint_states_times_out_saying_why(clien
     assert "joint states came but were ignored, with NaN or infinite positions" in answer.message, answer.message
 
 
+def test_an_execution_whose_joint_states_publisher_sends_nothing_times_out_saying_so(client):
+    """A driver with the ros2_control backend and no joint_state_broadcaster publishes /joint_states but sends
+    nothing: the answer asked 'is the driver running?' of a running driver."""
+    publisher = client.node.create_publisher(JointState, "/joint_states", 10)
+    try:
+        deadline = time.monotonic() + START_TIMEOUT     # until the planner has discovered it
+        while True:
+            answer = client.call(reorient_request(execute=True))
+            if "publisher" in answer.message or time.monotonic() > deadline:
+                break
+    finally:
+        client.node.destroy_publisher(publisher)
+    assert (answer.success, answer.error_code) == (False, CODES.TIMEOUT)
+    assert "of it sent nothing" in answer.message and "joint_state_broadcaster" in answer.message, answer.message
+
+
 #: An octagon not in the library: a graph and crossings to compute (a second or more), on a worker thread.
 OCTAGON = outline((0.03, 0.0), (0.0212, 0.0141), (0.0, 0.02), (-0.0212, 0.0141), (-0.03, 0.0), (-0.0212, -0.0141),
                   (0.0, -0.02), (0.0212, -0.0141))

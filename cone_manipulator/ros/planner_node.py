@@ -871,8 +871,12 @@ class ConePlannerNode(Node):
                 raise RequestError(_CODES.TIMEOUT, f"the joint states on {self.joint_states_topic} are stamped "
                                    f"{(since - joints.stamp_ns) * 1e-9 + JOINT_FRESHNESS:.2f} s before the request "
                                    f"came (node clock): is the driver's clock (use_sim_time) the node's?")
+            publishers = self.count_publishers(self.joint_states_topic)
             raise RequestError(_CODES.TIMEOUT, self._no_joint_states(
-                f"no usable joint states on {self.joint_states_topic} within {timeout:g} s", "is the driver running?"))
+                f"no usable joint states on {self.joint_states_topic} within {timeout:g} s",
+                f"{publishers} publisher{'' if publishers == 1 else 's'} of it sent nothing (the ros2_control backend "
+                f"relays its controller's joint_state_broadcaster: is that running?)" if publishers else
+                "nobody publishes it: is the driver running?"))
         measured = np.array(self._joints.positions)
         if request.start_configuration is not None and not request.flat_start:
             phi, beta = request.start_configuration
