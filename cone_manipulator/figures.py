@@ -37,9 +37,9 @@ from matplotlib.patches import FancyArrowPatch, Polygon, Rectangle  # noqa: E402
 from .core import mechanics  # noqa: E402
 from .core.conventions import Palm, StateId, palm_direction, rotation  # noqa: E402
 from .core.graph import DeviceLimits, Motion, TransitionGraph, build_transition_graph  # noqa: E402
-from .core.part import InvalidPartError, Part, parse_polygon, resolve_part  # noqa: E402
+from .core.part import InvalidPartError, Part  # noqa: E402
 from .core.planner import PlannerSettings  # noqa: E402
-from .plan_command import default_params_file  # noqa: E402
+from .plan_command import add_part_arguments, default_params_file, part_from_arguments  # noqa: E402
 from .core.regions import BoundaryCurve, BoundaryKind, PhiBoundary, Shadow  # noqa: E402
 
 #: Resolution of the PNG files, dots per inch; the sizes below are in inches.
@@ -423,12 +423,10 @@ def write_figures(part: Part, out_dir: str | Path, phi: float = DEFAULT_PHI, bet
 
 
 def cli_main(argv: Sequence[str]) -> int:
-    """``cone-manipulator figures --part NAME --out DIR [--phi PHI --beta BETA] [--only NAMES]``."""
+    """``cone-manipulator figures (--part NAME | --polygon P | --part-file F) --out DIR [--phi PHI] ...``."""
     parser = argparse.ArgumentParser(prog="cone-manipulator figures",
                                      description="Write PNG figures of a part's energy, shadows and transition graph.")
-    source = parser.add_mutually_exclusive_group(required=True)
-    source.add_argument("--part", help="a part of the parts library (e.g. example)")
-    source.add_argument("--polygon", help="an outline 'x1,y1 x2,y2 ...' in metres")
+    add_part_arguments(parser)
     parser.add_argument("--out", required=True, help="directory to write the PNG files to")
     parser.add_argument("--phi", type=float, default=DEFAULT_PHI, help="opening of the energy figures, rad")
     parser.add_argument("--beta", type=float, default=DEFAULT_BETA, help="tilt of the energy figures, rad")
@@ -439,7 +437,7 @@ def cli_main(argv: Sequence[str]) -> int:
                         help=f"comma-separated figures to write (default all: {','.join(FIGURES)})")
     args = parser.parse_args(list(argv))
     try:
-        part = resolve_part(args.part, parse_polygon(args.polygon) if args.polygon is not None else None)
+        part = part_from_arguments(args)
         settings = PlannerSettings.from_params_file(args.params or default_params_file())
         if args.palm_length is not None:
             settings = settings.with_palm_length(args.palm_length)

@@ -546,6 +546,13 @@ def test_figures_command_draws_the_limits_of_the_params_file(tmp_path, monkeypat
     assert figures.cli_main(["--part", "example", "--out", str(tmp_path), "--params", str(tmp_path / "none")]) == 2
 
 
+def test_figures_command_takes_a_part_file_as_plan_does(tmp_path, capsys):
+    part_file = tmp_path / "triangle.yaml"
+    part_file.write_text("parts:\n  triangle: {vertices: [[0, 0], [0.04, 0], [0, 0.03]]}\n")
+    assert figures.cli_main(["--part-file", str(part_file), "--out", str(tmp_path / "figs"), "--only", "energy"]) == 0
+    assert capsys.readouterr().out.split() == [str(tmp_path / "figs" / "energy.png")]
+
+
 def test_figures_command_reports_bad_input(tmp_path, capsys):
     assert figures.cli_main(["--part", "no_such_part", "--out", str(tmp_path)]) == 2
     assert "unknown part" in capsys.readouterr().err
@@ -557,6 +564,11 @@ def test_figures_command_reports_bad_input(tmp_path, capsys):
     assert "polygon must be" in capsys.readouterr().err
     assert figures.cli_main(["--part", "example", "--out", str(tmp_path), "--only", "nonsense"]) == 2
     assert figures.cli_main(["--part", "example", "--out", str(tmp_path), "--phi", "4"]) == 2
+    one_part = tmp_path / "two_parts.yaml"         # --part-file, as plan takes it: one part
+    one_part.write_text("parts:\n  a: {vertices: [[0, 0], [0.04, 0], [0, 0.03]]}\n"
+                        "  b: {vertices: [[0, 0], [0.03, 0], [0, 0.03]]}\n")
+    assert figures.cli_main(["--part-file", str(one_part), "--out", str(tmp_path), "--only", "energy"]) == 2
+    assert "expected exactly one part, found 2" in capsys.readouterr().err
     for beta in ("nan", "inf", "5"):        # were drawn as an empty energy figure, exit 0
         assert figures.cli_main(["--part", "example", "--out", str(tmp_path), "--beta", beta, "--only", "energy"]) == 2
         assert "beta must be" in capsys.readouterr().err
