@@ -55,28 +55,30 @@ def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cone-manipulator simulate",
                                      description="Run the paper's experiments on the simulated rig (no ROS needed).")
     sub = parser.add_subparsers(dest="experiment", required=True)
+    defaults = argparse.ArgumentDefaultsHelpFormatter      # each option's help shows its default
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--workers", type=int, default=experiments.DEFAULT_WORKERS, help="worker processes")
     common.add_argument("--seed", type=int, default=0, help="seed of the random starts and samples")
-    common.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output directory (default out/simulate)")
+    common.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output directory")
     common.add_argument("--params", type=Path, default=None,
-                        help="params file of the planner settings (default config/cone_manipulator.yaml)")
-    trial = sub.add_parser("trial", parents=[common], help="the paper's 50-trial experiment")
-    trial.add_argument("--part", default="example", help="library part (default example)")
-    trial.add_argument("--trials", type=int, default=experiments.PAPER_TRIALS)
+                        help="params file of the planner settings (default config/cone_manipulator.yaml)%(default).0s")
+    trial = sub.add_parser("trial", parents=[common], help="the paper's 50-trial experiment", formatter_class=defaults)
+    trial.add_argument("--part", default="example", help="library part")
+    trial.add_argument("--trials", type=int, default=experiments.PAPER_TRIALS, help="trials")
     trial.add_argument("--mu", type=friction, default=experiments.PAPER_MU, help="friction of the runs")
     trial.add_argument("--mu-max", type=friction, default=experiments.PAPER_MU_MAX, help="friction bound of the plan")
-    sweep = sub.add_parser("sweep", parents=[common], help="all-pairs plans against friction")
-    sweep.add_argument("--part", default="example", help="library part, or 'all' (default example)")
+    sweep = sub.add_parser("sweep", parents=[common], help="all-pairs plans against friction", formatter_class=defaults)
+    sweep.add_argument("--part", default="example", help="library part, or 'all'")
     sweep.add_argument("--trials", type=int, default=experiments.SWEEP_TRIALS, help="trials per plan and mu")
     sweep.add_argument("--mu", type=friction, nargs="+", default=list(experiments.SWEEP_MUS),
-                       help="friction values (default 0 0.02 0.05 0.1 0.15 0.2 0.25 0.3)")
+                       help="friction values")
     sweep.add_argument("--mu-max", type=friction, default=experiments.PAPER_MU_MAX, help="friction bound of the plans")
-    agreement = sub.add_parser("agreement", parents=[common], help="model against physics, by energy margin")
+    agreement = sub.add_parser("agreement", parents=[common], help="model against physics, by energy margin",
+                               formatter_class=defaults)
     agreement.add_argument("--part", nargs="+", default=list(experiments.AGREEMENT_PARTS), help="library parts")
     agreement.add_argument("--trials", type=int, default=experiments.AGREEMENT_TRANSITIONS,
                            help="transitions sampled")
-    agreement.add_argument("--mu", type=friction, default=0.0, help="friction of the runs (default 0)")
+    agreement.add_argument("--mu", type=friction, default=0.0, help="friction of the runs")
     return parser
 
 
