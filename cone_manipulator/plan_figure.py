@@ -37,8 +37,8 @@ def plan_figure(planner: Planner, plan: Plan) -> plt.Figure:
         draw_part_in_cone(ax, part, pose, reach, colours[state])
         ax.set_xlim(-reach, reach)
         ax.set_ylim(-0.2 * reach, 1.1 * reach)
-        ax.set_title(f"{k}: {title}\n{state.label}, theta={pose.theta:+.2f}\nphi={phi:.2f} beta={beta:+.2f}",
-                     fontsize=9)
+        theta, beta = (round(value, 2) + 0.0 for value in (pose.theta, beta))     # (+0.0: no "-0.00")
+        ax.set_title(f"{k}: {title}\n{state.label}, theta={theta:+.2f}\nphi={phi:.2f} beta={beta:+.2f}", fontsize=9)
     ax = fig.add_subplot(grid[1, :])
     visited = [plan.request.start] + [s.to_state for s in plan.transitions]
     for state in dict.fromkeys(visited):
