@@ -92,7 +92,14 @@ def test_a_misspelt_section_or_a_file_without_vectors_is_an_error(tmp_path, caps
     document["parts"][0]["fall"] = document["parts"][0].pop("falls")
     path = tmp_path / "misspelt.json"
     path.write_text(json.dumps(document))
-    with pytest.raises(ConformanceFileError, match=r"parts\[0\] has unknown keys fall \(a part has centroid, edges"):
+    with pytest.raises(ConformanceFileError, match=r"keys the format does not know .*: parts\[0\]\.fall$"):
+        check_vectors(path)
+    document["parts"][0]["falls"] = document["parts"][0].pop("fall")
+    exit_ = document["parts"][1]["tilt_boundaries"][2]["stable_beta_intervals"][0]["exits"]["decreasing_beta"]
+    exit_["target_stabel"] = exit_.pop("target_stable", True)         # one level down: the same
+    path.write_text(json.dumps(document))
+    with pytest.raises(ConformanceFileError, match=r"parts\[1\]\.tilt_boundaries\[2\]\.stable_beta_intervals\[0\]"
+                                                   r"\.exits\.decreasing_beta\.target_stabel$"):
         check_vectors(path)
     for part in document["parts"]:
         for section in ("stable_states", "tilt_boundaries", "falls", "fall"):

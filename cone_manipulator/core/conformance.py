@@ -32,9 +32,18 @@ INTERVAL_TOLERANCE = 1e-5
 MARGIN_TOLERANCE = 1e-6
 #: Tolerance for the file's part description (stored rounded to 1e-9).
 GEOMETRY_TOLERANCE = 1e-8
-#: The keys of a part entry (the file's README).
-PART_KEYS = frozenset({"name", "polygon", "palm_length", "centroid", "edges", "stable_states", "tilt_boundaries",
-                       "falls"})
+_STATE = {"edge_normal_angle": None, "palm": None}
+_EXIT = {"outcome": None, "target_stable": None, "energy_margin": None, **_STATE}
+#: The keys of a part entry and of everything in it (the file's README): a key maps to the schema of its value
+#: (or of each item of a list), None for a value without keys. A key not here would go unchecked (misspelt).
+PART_SCHEMA: dict[str, Any] = {
+    "name": None, "polygon": None, "palm_length": None, "centroid": None,
+    "edges": {"normal_angle": None, "from": None, "to": None},
+    "stable_states": {"phi": None, "beta": None, "states": {"theta": None, **_STATE}},
+    "tilt_boundaries": {"phi": None, **_STATE, "stable_beta_intervals": {
+        "beta_min": None, "beta_max": None, "exits": {"decreasing_beta": _EXIT, "increasing_beta": _EXIT}}},
+    "falls": {"phi": None, "beta": None, "start_theta": None, "energy_margin": None, **_STATE},
+}
 #: Offset of the exit evaluations beyond an interval end (the file's README), rad.
 EXIT_OFFSET = 0.002
 
@@ -201,20 +210,33 @@ def check_fall(part: Part, entry: Mapping[str, Any]) -> Mismatch | None:
                     _outcome_text(expected), _outcome_text(got))
 
 
+def _unknown_keys(value: Any, schema: Mapping[str, Any] | None, where: str) -> list[str]:
+    """Where ``value`` (a mapping, or a list of them) has keys that ``schema`` does not know, as paths."""
+    if schema is None:
+        return []
+    found = []
+    for k, item in enumerate(value if isinstance(value, list) else [value]):
+        at = f"{where}[{k}]" if isinstance(value, list) else where
+        if isinstance(item, Mapping):      # (anything else is malformed: its check says so)
+            for key, nested in item.items():
+                found += _unknown_keys(nested, schema[key], f"{at}.{key}") if key in schema else [f"{at}.{key}"]
+    return found
+
+
 def _checks(document: Mapping[str, Any], source: str) -> Iterator[tuple[str, Callable[[], Mismatch | None]]]:
     """(label, check) for every entry of the file, in file order.
 
     Raises:
-        ConformanceFileError: a part entry that is not an object, has a key the format does not know (a misspelt
-            section would go unchecked) or describes its part wrongly.
+        ConformanceFileError: a part entry that is not an object, has a key the format does not know anywhere
+            in it (a misspelt key would go unchecked) or describes its part wrongly.
     """
     for index, part_entry in enumerate(document["parts"]):
         if not isinstance(part_entry, Mapping):
             raise ConformanceFileError(f"{source}: parts[{index}] is not an object")
-        unknown = sorted(map(str, set(part_entry) - PART_KEYS))
+        unknown = _unknown_keys(part_entry, PART_SCHEMA, f"parts[{index}]")
         if unknown:
-            raise ConformanceFileError(f"{source}: parts[{index}] has unknown keys {', '.join(unknown)} "
-                                       f"(a part has {', '.join(sorted(PART_KEYS))})")
+            raise ConformanceFileError(f"{source}: keys the format does not know (they would go unchecked): "
+                                       f"{', '.join(unknown[:5])}{' ...' if len(unknown) > 5 else ''}")
         try:
             part = _load_part(part_entry)
             palm_length = float(part_entry.get("palm_length", math.inf))
