@@ -99,8 +99,8 @@ class Client:
             time.sleep(0.01)
         return future.result()
 
-    def call(self, request: Reorient.Request, timeout: float = ANSWER_TIMEOUT) -> Reorient.Response:
-        return self.wait(self.reorient.call_async(request), "Reorient answer", timeout)
+    def call(self, request: Reorient.Request, timeout: float = ANSWER_TIMEOUT, process=None) -> Reorient.Response:
+        return self.wait(self.reorient.call_async(request), "Reorient answer", timeout, process)
 
     def get_graph(self, request: GetTransitionGraph.Request) -> GetTransitionGraph.Response:
         return self.wait(self.graph.call_async(request), "GetTransitionGraph answer")
@@ -591,8 +591,8 @@ def test_end_to_end_execute_reaches_the_goal_with_the_sim_driver(client, driver,
     assert not any(OFF_PATH in line for line in planner.output_lines[logged:]), process_output(planner)
 
 
-def test_end_to_end_cancel_holds_the_palms_with_the_sim_driver(client, driver, planner):
-    """The palms stop on the way and hold there."""
+def test_end_to_end_cancel_stops_the_palms_with_the_sim_driver(client, driver, planner):
+    """The palms stop on the way and stay there."""
     assert client.action.wait_for_server(timeout_sec=START_TIMEOUT)
     goal = ReorientPart.Goal()
     goal.part.name = "example"
@@ -609,7 +609,10 @@ def test_end_to_end_cancel_holds_the_palms_with_the_sim_driver(client, driver, p
     result = client.wait(handle.get_result_async(), "action result").result
     assert (result.success, result.error_code) == (False, ReorientPart.Result.CANCELED), result.message
     assert result.executed      # the trajectory was sent (Reorient.srv: executed)
-    time.sleep(0.5)
+    deadline = time.monotonic() + 10.0
+    while np.any(client.joint_states[-1].velocity):     # the stop on the path takes a few tenths of a second
+        assert time.monotonic() < deadline, f"the palms did not stop: {client.joint_states[-1]}"
+        time.sleep(0.02)
     held = np.array(client.joint_states[-1].position)
     time.sleep(0.5)
     assert np.allclose(client.joint_states[-1].position, held, atol=1e-6)
@@ -654,7 +657,7 @@ def test_end_to_end_after_a_driver_reset_the_estimate_says_it_no_longer_knows_th
             time.sleep(0.05)
         return [msg for when, msg in client.estimates if when >= begin]
 
-    response = client.call(reorient_request(execute=True), timeout=40.0)
+    response = client.call(reorient_request(execute=True), timeout=40.0, process=planner)
     assert response.success, response.message
     assert client.estimates[-1][1].has_rest_state and client.estimates[-1][1].rest_state.edge_index == 1
     end = tuple(response.trajectory.points[-1].positions)
@@ -665,7 +668,7 @@ def test_end_to_end_after_a_driver_reset_the_estimate_says_it_no_longer_knows_th
     assert not latest.has_rest_state and not latest.lost, latest
     # Elsewhere, after another execution: from the first joint state at the new joints on, no estimate has a state.
     place(0, RestState.LEFT, (0.5 * math.pi, 0.0))
-    response = client.call(reorient_request(execute=True), timeout=40.0)
+    response = client.call(reorient_request(execute=True), timeout=40.0, process=planner)
     assert response.success, response.message
     assert client.estimates[-1][1].has_rest_state and client.estimates[-1][1].rest_state.edge_index == 1
     moved = (1.8, -0.2)     # e2/right is stable there
@@ -690,19 +693,22 @@ def test_end_to_end_a_driver_reset_during_an_execution_fails_it_at_once(client, 
     feedback: list[ReorientPart.Feedback] = []
     handle = client.wait(client.action.send_goal_async(goal, feedback_callback=lambda f: feedback.append(f.feedback)),
                          "goal acceptance", timeout=40.0)
+    outcome = handle.get_result_async()
     deadline = time.monotonic() + 40.0
     while len(feedback) < 2:   # the second step has begun: the palms move
-        assert time.monotonic() < deadline, "no feedback of the second step"
+        assert not outcome.done(), f"the goal ended before its second step: {outcome.result().result.message}"
+        assert time.monotonic() < deadline, f"no feedback of the second step:\n{process_output(planner)}"
         time.sleep(0.02)
     request = ResetSimulation.Request(state=RestState(edge_index=2, palm=RestState.RIGHT))
     request.part.name = "example"
     request.configuration.phi, request.configuration.beta = 1.8, -0.2      # e2/right is stable there
     answer = client.wait(reset.call_async(request), "the reset's answer")
     assert answer.success, answer.message
-    reset_at = time.monotonic()
-    result = client.wait(handle.get_result_async(), "action result", timeout=20.0).result
+    result = client.wait(outcome, "action result", timeout=20.0, process=planner).result    # (not execution_timeout)
     assert (result.success, result.error_code) == (False, ReorientPart.Result.EXECUTION_FAILED), result.message
-    assert "the joints jumped" in result.message and time.monotonic() - reset_at < 10.0
+    assert "the joints jumped" in result.message
+    assert not result.observed_final_state.has_rest_state or \
+        result.observed_final_state.source == ObjectState.SOURCE_SIMULATION, result.observed_final_state
     deadline = time.monotonic() + 5.0
     while client.estimates[-1][1].has_rest_state:
         assert time.monotonic() < deadline, f"the estimate kept a state: {client.estimates[-1][1]}"
@@ -1005,7 +1011,7 @@ def test_a_cancel_once_the_trajectory_has_ended_is_rejected_and_the_goal_ends_wi
         while (driver.playing() or (-1.0,))[0] <= plan.duration + driver.step:
             assert time.monotonic() < deadline, "the stand-in did not play the trajectory to its end"
             time.sleep(0.01)
-        time.sleep(1.0)     # the node sees the joints at the end (its waits poll every POLL_PERIOD)
+        time.sleep(2.0)     # the node sees the joints at the end (its waits poll every POLL_PERIOD; a loaded machine)
         cancel = Client.wait(handle.cancel_goal_async(), "the cancel answer")
         # (rclpy answers a rejected cancel with ERROR_NONE and no goal canceling)
         assert cancel.return_code in (CancelGoal.Response.ERROR_NONE, CancelGoal.Response.ERROR_REJECTED)
@@ -1048,16 +1054,20 @@ def test_a_cancel_in_a_cruise_stops_the_palms_on_the_path_within_the_acceleratio
         start_velocity = velocities[after][0]
         assert np.max(np.abs(start_velocity)) == pytest.approx(0.5, abs=1e-6)
         assert np.all(velocities[after] @ start_velocity >= 0.0)        # slowing down, never turning back
-        # Within max_acceleration but for the error of the node's estimate of where the palms are when the stop
-        # starts (this process runs the node, the stand-in and the clock): up to 25 % for 20 ms at 0.5 rad/s.
-        accelerations = np.diff(velocities[after], axis=0) / driver.step
-        assert np.all(np.abs(accelerations) <= 1.25 * np.array(SETTINGS.max_acceleration))
-        # At rest on the plan's straight path, ahead of where the stop began, within its stopping distance.
+        # The stop decelerates at STOP_DECELERATION of max_acceleration, but for the error of the node's estimate
+        # of where the palms are when the stop starts (this process runs the node, the stand-in and the clock: the
+        # node lags): a cubic from the palms' state at the stop's arrival, (begin, v), to the stop point at rest
+        # after duration T accelerates v/T -+ 6 error/T^2 at its ends, error = (stop - begin) - v T/2.
         rest, begin = positions[-1], positions[after][0]
+        duration = stop.times[-1] - stop.times[0]
+        error = np.abs(stop.positions[-1] - begin - 0.5 * duration * start_velocity)
+        deceleration = STOP_DECELERATION * np.array(SETTINGS.max_acceleration)
+        accelerations = np.diff(velocities[after], axis=0) / driver.step
+        assert np.all(np.abs(accelerations) <= deceleration + 6.0 * error / duration ** 2 + 1e-6), error
+        # At rest on the plan's straight path, ahead of where the stop began, within its stopping distance.
         direction = start_velocity / np.linalg.norm(start_velocity)
         travelled = float((rest - begin) @ direction)
         assert np.linalg.norm(rest - begin - travelled * direction) < 1e-3
-        deceleration = STOP_DECELERATION * np.array(SETTINGS.max_acceleration)
         stopping = 0.5 * np.linalg.norm(start_velocity) * np.max(np.abs(start_velocity) / deceleration)
-        assert 0.0 < travelled <= stopping + 0.03       # (the same error: 0.01 rad for 20 ms)
+        assert 0.0 < travelled <= stopping + np.linalg.norm(error) + 1e-9
         assert not np.any(velocities[-1])

@@ -160,9 +160,13 @@ JOINT_STATES_DEPTH = 10
 #: Executing, the joints planned from are measured at most this long (node clock) before the request, s
 #: (more than a lagging real-time driver's stamps and the transport take).
 JOINT_FRESHNESS = 0.5
-#: Between executions, joints that moved farther between two stamped joint states than this many times the speed
-#: limits allow (and START_TOLERANCE more) jumped: they were placed (a reset of the simulation), not moved.
+#: Joints that moved farther between two stamped joint states than this many times the speed limits allow, and
+#: JUMP_TOLERANCE more, jumped: they were placed (a reset of the simulation), not moved. Between executions the
+#: estimate is then forgotten; during one the execution ends.
 JUMP_SPEED_FACTOR = 2.0
+#: The slack of a jump, rad: the motion of 0.1 s at the default speed limits (a real rig's receive-time stamps
+#: can bunch joint states taken tens of milliseconds apart).
+JUMP_TOLERANCE = 0.05
 
 _CODES = Reorient.Response
 _LIMIT_NAMES = ("phi_min", "phi_max", "beta_min", "beta_max", "palm_length", "forbid_hinge_crossing")
@@ -447,12 +451,12 @@ def _jump(previous: JointSample | None, latest: JointSample, max_velocity: Seque
     """How the joints jumped from ``previous`` to ``latest``; empty if they did not, or the stamps do not tell.
 
     Jumped: a joint moved farther than :data:`JUMP_SPEED_FACTOR` times its speed limit over the time between the
-    stamps, and :data:`START_TOLERANCE` more. Unstamped joint states, or stamps going back, tell nothing.
+    stamps, and :data:`JUMP_TOLERANCE` more. Unstamped joint states, or stamps going back, tell nothing.
     """
     if previous is None or not (previous.stamped and latest.stamped) or latest.measured < previous.measured:
         return ""
     elapsed = latest.measured - previous.measured
-    reach = START_TOLERANCE + JUMP_SPEED_FACTOR * elapsed * np.asarray(max_velocity, dtype=float)
+    reach = JUMP_TOLERANCE + JUMP_SPEED_FACTOR * elapsed * np.asarray(max_velocity, dtype=float)
     if np.all(np.abs(np.subtract(latest.positions, previous.positions)) <= reach):
         return ""
     return (f"from phi={previous.positions[0]:.4f}, beta={previous.positions[1]:.4f} to "
@@ -514,8 +518,6 @@ class ConePlannerNode(Node):
         # A flat start lies on the catch boundary, where the model has no stable state (as in the planner's
         # replay): the tracker ignores the joints while they are within START_TOLERANCE of the plan's first point.
         self._flat_start: np.ndarray | None = None
-        # Joint jumps seen (placed, not moved: see _jump), counted, and the latest's description.
-        self._joint_jumps: tuple[int, str] = (0, "")
         # ReorientPart goals being served (by goal id): set once the joints have reached the trajectory's end.
         self._motion_ended: dict[bytes, threading.Event] = {}
 
@@ -605,10 +607,8 @@ class ConePlannerNode(Node):
             measured = stamp.sec + 1e-9 * stamp.nanosec if stamp.sec or stamp.nanosec else math.nan
             previous, self._joints = self._joints, JointSample(positions, moving, time.monotonic(), stamp, measured)
             jump = _jump(previous, self._joints, self.config.settings.max_velocity)
-            if jump:
-                self._joint_jumps = (self._joint_jumps[0] + 1, jump)
-                if self._tracker is not None and not self._execution_lock.locked():
-                    self._forget_estimate(f"the joints jumped {jump} (placed, not moved: a reset of the simulation?)")
+            if jump and self._tracker is not None and not self._execution_lock.locked():
+                self._forget_estimate(f"the joints jumped {jump} (placed, not moved: a reset of the simulation?)")
             if self._flat_start is not None and np.abs(np.subtract(positions, self._flat_start)).max() > \
                     START_TOLERANCE:
                 self._flat_start = None   # the palms have left the flat start: the part is in the start state
@@ -643,7 +643,8 @@ class ConePlannerNode(Node):
                     if (observed is None) != (tracker.state is None) or observed is not None and not \
                             tracker.state.matches(observed.edge_normal_angle, observed.palm):
                         self._forget_estimate(f"the driver observes {_describe_observed(msg)}, the model "
-                                              f"{tracker.state or 'the part lost'} (a reset of the simulation?)")
+                                              f"{tracker.state or 'the part lost'} (the part did not follow the "
+                                              f"plan, or was placed elsewhere)")
             self._inputs.notify_all()
 
     def _forget_estimate(self, why: str) -> None:
@@ -877,7 +878,8 @@ class ConePlannerNode(Node):
                 f"{publishers} publisher{'' if publishers == 1 else 's'} of it sent nothing (the ros2_control backend "
                 f"relays its controller's joint_state_broadcaster: is that running?)" if publishers else
                 "nobody publishes it: is the driver running?"))
-        measured = np.array(self._joints.positions)
+        planned_from = self._joints     # (an execution ends if the joints jump from here on)
+        measured = np.array(planned_from.positions)
         if request.start_configuration is not None and not request.flat_start:
             phi, beta = request.start_configuration
             if np.abs(np.array([phi, beta]) - measured).max() > START_TOLERANCE:
@@ -915,7 +917,7 @@ class ConePlannerNode(Node):
             driver_count = self._driver_state.count if self._driver_state is not None else 0
         self._trajectory_publisher.publish(trajectory_to_msg(plan.trajectory, config.joint_names))
         self.get_logger().info(f"executing: {self._plan_summary(plan)}")
-        outcome = self._follow(part, plan, config, driver_count, feedback, cancelled, ended)
+        outcome = self._follow(part, plan, config, planned_from, driver_count, feedback, cancelled, ended)
         outcome = replace(outcome, message=f"{outcome.message} ({self._plan_summary(plan)})")
         self.get_logger().info(f"execution ended ({outcome.code}): {outcome.message}")
         return outcome
@@ -940,12 +942,15 @@ class ConePlannerNode(Node):
         msg = self._driver_state.msg
         return object_state_from_msg(msg) if msg.at_rest else None
 
-    def _follow(self, part: Part, plan: Plan, config: PlannerNodeConfig, driver_count: int, feedback: Callable | None,
-                cancelled: Callable[[], bool], ended: threading.Event | None = None) -> Outcome:
+    def _follow(self, part: Part, plan: Plan, config: PlannerNodeConfig, planned_from: JointSample, driver_count: int,
+                feedback: Callable | None, cancelled: Callable[[], bool], ended: threading.Event | None = None
+                ) -> Outcome:
         """Wait for the end of the trajectory and the part at rest; feedback at each step.
 
         A cancel counts only until the joints have reached the trajectory's end (then ``ended`` is set): after
-        that nothing is left to stop, and the part is judged once at rest.
+        that nothing is left to stop, and the part is judged once at rest. Joints that jump (:func:`_jump`, by
+        the speed limits planned with) from the sample planned from on end the execution at once: the palms
+        were placed elsewhere (a simulation's ``~/reset``), no stop is sent, and the estimate is forgotten.
         """
         clock = self.get_clock()     # sim time with use_sim_time: the driver may run faster than real time
         started = clock.now()
@@ -957,15 +962,16 @@ class ConePlannerNode(Node):
         first = plan.trajectory.positions[0]
         away = np.flatnonzero(np.abs(plan.trajectory.positions - first).max(axis=1) > START_TOLERANCE)
         leaves = float(plan.trajectory.times[away[0]]) if away.size else math.inf
-        moved, published, arrived = False, time.monotonic(), False
-        with self._inputs:
-            jumps_before = self._joint_jumps[0]
+        moved, published, arrived, previous = False, time.monotonic(), False, planned_from
         while True:
             with self._inputs:
                 self._inputs.wait(POLL_PERIOD)
-                joints, driver, estimate, jumps = self._joints, self._driver_state, self._estimate(), self._joint_jumps
-                if jumps[0] > jumps_before:
-                    self._forget_estimate(f"the joints jumped {jumps[1]} during an execution")
+                joints, driver = self._joints, self._driver_state
+                jump = _jump(previous, joints, config.settings.max_velocity)
+                if jump:
+                    self._forget_estimate(f"the joints jumped {jump} during an execution")
+                estimate = self._estimate()
+            previous = joints
             now = time.monotonic()
             elapsed = (clock.now() - started).nanoseconds * 1e-9
             driver_seen = driver is not None and driver.count > driver_count
@@ -975,13 +981,13 @@ class ConePlannerNode(Node):
                 arrived = True
                 if ended is not None:
                     ended.set()
+            if jump:      # before a cancel: no stop, the palms are no longer on the trajectory's path
+                return Outcome(_CODES.EXECUTION_FAILED, f"the joints jumped {jump} (placed, not moved: a reset of "
+                                                        f"the simulation?); the execution is abandoned", observed)
             if cancelled() and not arrived:
                 held = self._stop(plan.trajectory, elapsed, joints.positions, config)
                 return Outcome(_CODES.CANCELED, f"canceled after {elapsed:.2f} s; palms stopped at phi={held[0]:.4f}, "
                                                 f"beta={held[1]:.4f}", observed)
-            if jumps[0] > jumps_before:      # no stop: the palms are no longer on the trajectory's path
-                return Outcome(_CODES.EXECUTION_FAILED, f"the joints jumped {jumps[1]} (placed, not moved: a reset "
-                                                        f"of the simulation?); the execution is abandoned", observed)
             if self._stopping.is_set():
                 self._stop(plan.trajectory, elapsed, joints.positions, config)
                 return Outcome(_CODES.EXECUTION_FAILED, "the node is shutting down: palms stopped", observed)
