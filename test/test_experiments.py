@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -229,6 +230,31 @@ def test_output_into_a_closed_pipe_ends_quietly(output):
     process.stdout.close()                  # as `| head` does once it has its lines; before the plan is printed
     err = process.communicate(timeout=60)[1].decode()
     assert process.returncode == 141 and "BrokenPipeError" not in err, err     # was a traceback, status 1
+
+
+def test_ctrl_c_during_simulate_stops_it_and_its_workers_without_tracebacks(tmp_path):
+    """Ctrl-C in a terminal sends SIGINT to the whole group: each worker printed a traceback, and once the command
+    hung in the pool's shutdown (a KeyboardInterrupt raised inside its waits)."""
+    command = [sys.executable, "-m", "cone_manipulator.cli", "simulate", "trial", "--workers", "2", "--out",
+               str(tmp_path)]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    shown = b""
+    while b"6/50" not in shown:             # the workers run trials (the progress counts chunks of 6)
+        chunk = os.read(process.stderr.fileno(), 4096)
+        assert chunk, f"simulate ended before its first trials: {shown!r}"
+        shown += chunk
+    os.killpg(process.pid, signal.SIGINT)
+    try:
+        err = process.communicate(timeout=60)[1]
+    except subprocess.TimeoutExpired:           # say what still runs (the command, or a worker holding the pipe)
+        still = subprocess.run(["ps", "-o", "pid,stat,wchan:24,args", "-g", str(process.pid)], capture_output=True,
+                               text=True).stdout
+        os.killpg(process.pid, signal.SIGKILL)
+        process.communicate()
+        pytest.fail(f"still running 60 s after Ctrl-C (exit status {process.poll()}):\n{still}")
+    err = (shown + err).decode()
+    assert process.returncode == 130, err
+    assert "cone-manipulator simulate: interrupted" in err and "Traceback" not in err, err
 
 
 def test_the_rig_follows_the_planner_speed_without_lag(paper_plan):

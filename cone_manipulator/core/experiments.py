@@ -44,10 +44,12 @@ plots (matplotlib, Agg backend) by :func:`write_results`.
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import math
 import multiprocessing
 import signal
+import threading
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -104,6 +106,8 @@ SEQUENCE_STEPS = 30
 SEQUENCE_PERSIST = 3
 #: Default number of worker processes.
 DEFAULT_WORKERS = 2
+#: While a pool runs, the parent looks for a Ctrl-C this often, s.
+INTERRUPT_POLL = 0.1
 #: A position grid this fine (m) brackets the ends of the flat-start interval, then bisection.
 _FLAT_GRID = 1e-3
 
@@ -336,9 +340,19 @@ def _leave_ctrl_c_to_the_parent() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def _apply_to_each(function: Callable[[SpecT], ResultT], specs: Sequence[SpecT]) -> list[ResultT]:
+    """A pool task: ``function`` over a chunk of specs."""
+    return [function(spec) for spec in specs]
+
+
 def run_parallel(function: Callable[[SpecT], ResultT], specs: Sequence[SpecT], workers: int = DEFAULT_WORKERS,
                  progress: Progress | None = None) -> list[ResultT]:
-    """``[function(s) for s in specs]``, in ``workers`` processes (1: in this one), in order."""
+    """``[function(s) for s in specs]``, in ``workers`` processes (1: in this one), in order.
+
+    Ctrl-C (SIGINT, in the main thread) stops the pool and raises KeyboardInterrupt here, between results: a
+    KeyboardInterrupt raised asynchronously inside the pool's own waits could leave its shutdown hanging (seen
+    once: the command stuck after Ctrl-C, its workers ended but never reaped).
+    """
     if int(workers) < 1:
         raise ValueError(f"workers must be at least 1, got {workers!r}")
     results: list[ResultT] = []
@@ -352,11 +366,26 @@ def run_parallel(function: Callable[[SpecT], ResultT], specs: Sequence[SpecT], w
                 progress(len(results), total)
         return results
     chunk = max(1, min(8, total // (4 * workers)))
-    with multiprocessing.get_context().Pool(int(workers), initializer=_leave_ctrl_c_to_the_parent) as pool:
-        for result in pool.imap(function, specs, chunksize=chunk):
-            results.append(result)
-            if progress is not None:
-                progress(len(results), total)
+    interrupted = threading.Event()
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set()) if in_main else None
+    try:
+        with multiprocessing.get_context().Pool(int(workers), initializer=_leave_ctrl_c_to_the_parent) as pool:
+            # (chunks by hand: imap with a chunksize returns a generator, which cannot wait with a timeout)
+            pending = pool.imap(functools.partial(_apply_to_each, function),
+                                [specs[start:start + chunk] for start in range(0, total, chunk)])
+            while len(results) < total:
+                if interrupted.is_set():
+                    raise KeyboardInterrupt     # (leaving the pool terminates its workers)
+                try:
+                    results.extend(pending.next(timeout=INTERRUPT_POLL))
+                except multiprocessing.TimeoutError:
+                    continue
+                if progress is not None:
+                    progress(len(results), total)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
     return results
 
 
