@@ -44,7 +44,6 @@ plots (matplotlib, Agg backend) by :func:`write_results`.
 from __future__ import annotations
 
 import csv
-import functools
 import json
 import math
 import multiprocessing
@@ -331,27 +330,37 @@ def run_transition(spec: TransitionSpec) -> TransitionResult:
         agrees=final_label == spec.model_target.label, wall_time=time.perf_counter() - began)
 
 
-def _leave_ctrl_c_to_the_parent() -> None:
-    """A pool worker's initializer: ignore SIGINT, which Ctrl-C sends the whole process group.
+#: A pool worker's work: (function, specs), set by its initializer.
+_worker_work: tuple[Callable[[Any], Any], Sequence[Any]] | None = None
 
-    The parent alone stops on it (leaving the pool terminates the workers); without this each worker printed
-    its own KeyboardInterrupt traceback.
+
+def _start_worker(function: Callable[[SpecT], ResultT], specs: Sequence[SpecT]) -> None:
+    """A pool worker's initializer: keep the work, and leave Ctrl-C to the parent.
+
+    The specs come once, with the worker (inherited when forked), so that a task is a range of their indexes:
+    specs in the tasks (a plan's trajectory, the part) filled the task pipe, and Pool.terminate, which a
+    Ctrl-C runs, then hung on the pool's task thread, blocked writing to workers it had killed. SIGINT, which
+    Ctrl-C sends the whole process group, is ignored here: the parent alone stops on it (each worker printed its
+    own KeyboardInterrupt traceback).
     """
+    global _worker_work
+    _worker_work = (function, specs)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _apply_to_each(function: Callable[[SpecT], ResultT], specs: Sequence[SpecT]) -> list[ResultT]:
-    """A pool task: ``function`` over a chunk of specs."""
-    return [function(spec) for spec in specs]
+def _run_range(bounds: tuple[int, int]) -> list[Any]:
+    """A pool task: the worker's function over its specs ``bounds[0]`` to ``bounds[1] - 1``."""
+    function, specs = _worker_work
+    return [function(specs[k]) for k in range(*bounds)]
 
 
 def run_parallel(function: Callable[[SpecT], ResultT], specs: Sequence[SpecT], workers: int = DEFAULT_WORKERS,
                  progress: Progress | None = None) -> list[ResultT]:
     """``[function(s) for s in specs]``, in ``workers`` processes (1: in this one), in order.
 
-    Ctrl-C (SIGINT, in the main thread) stops the pool and raises KeyboardInterrupt here, between results: a
-    KeyboardInterrupt raised asynchronously inside the pool's own waits could leave its shutdown hanging (seen
-    once: the command stuck after Ctrl-C, its workers ended but never reaped).
+    Ctrl-C (SIGINT, in the main thread) stops the pool and raises KeyboardInterrupt here, between results, not
+    inside the pool's own waits; the tasks are index ranges (see :func:`_start_worker`): with the specs in them a
+    Ctrl-C could leave the command hanging in the pool's shutdown, its workers ended but never reaped.
     """
     if int(workers) < 1:
         raise ValueError(f"workers must be at least 1, got {workers!r}")
@@ -370,10 +379,9 @@ def run_parallel(function: Callable[[SpecT], ResultT], specs: Sequence[SpecT], w
     in_main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set()) if in_main else None
     try:
-        with multiprocessing.get_context().Pool(int(workers), initializer=_leave_ctrl_c_to_the_parent) as pool:
+        with multiprocessing.get_context().Pool(int(workers), _start_worker, (function, specs)) as pool:
             # (chunks by hand: imap with a chunksize returns a generator, which cannot wait with a timeout)
-            pending = pool.imap(functools.partial(_apply_to_each, function),
-                                [specs[start:start + chunk] for start in range(0, total, chunk)])
+            pending = pool.imap(_run_range, [(start, min(start + chunk, total)) for start in range(0, total, chunk)])
             while len(results) < total:
                 if interrupted.is_set():
                     raise KeyboardInterrupt     # (leaving the pool terminates its workers)
