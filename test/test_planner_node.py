@@ -952,7 +952,7 @@ class PlayingStandIn:
 @contextlib.contextmanager
 def planner_with_stand_in(prefix: str, speed: float, step: float):
     """A planner node of this process on sim time, the plan of the module's request, a :class:`PlayingStandIn`
-    at its start and an action client: yields (plan, stand-in, action client)."""
+    at its start and an action client: yields (plan, stand-in, action client, planner node)."""
     overrides = [Parameter("use_sim_time", value=True), Parameter("joint_states_topic", value=f"{prefix}/joint_states"),
                  Parameter("driver_trajectory_topic", value=f"{prefix}/joint_trajectory"),
                  Parameter("driver_object_state_topic", value=f"{prefix}/object_state")]
@@ -979,7 +979,7 @@ def planner_with_stand_in(prefix: str, speed: float, step: float):
         driver = PlayingStandIn(client_context, prefix, planned.trajectory.points[0].positions,
                                 planned.steps[0].from_state, planned.predicted_final_state, speed, step)
         executors[1].add_node(driver.node)
-        yield joint_trajectory_from_msg(planned.trajectory), driver, action
+        yield joint_trajectory_from_msg(planned.trajectory), driver, action, node
     finally:
         if driver is not None:
             driver.close()
@@ -1004,14 +1004,16 @@ def test_a_cancel_once_the_trajectory_has_ended_is_rejected_and_the_goal_ends_wi
     """The palms have reached the trajectory's end and the part is still settling: nothing is left to stop, so the
     cancel is rejected and the goal succeeds once the part rests in the goal (it was CANCELED, "palms held", though
     the whole trajectory ran and the part then came to rest in the goal)."""
-    with planner_with_stand_in("/settling_test", speed=5.0, step=SIM_STEP) as (plan, driver, action):
+    with planner_with_stand_in("/settling_test", speed=5.0, step=SIM_STEP) as (plan, driver, action, node):
         handle = Client.wait(action.send_goal_async(reorient_goal()), "goal acceptance")
         assert handle.accepted
         deadline = time.monotonic() + 60.0
         while (driver.playing() or (-1.0,))[0] <= plan.duration + driver.step:
             assert time.monotonic() < deadline, "the stand-in did not play the trajectory to its end"
             time.sleep(0.01)
-        time.sleep(2.0)     # the node sees the joints at the end (its waits poll every POLL_PERIOD; a loaded machine)
+        while not all(ended.is_set() for ended in node._motion_ended.values()):     # the node sees the end
+            assert time.monotonic() < deadline, "the node did not see the joints at the trajectory's end"
+            time.sleep(0.01)
         cancel = Client.wait(handle.cancel_goal_async(), "the cancel answer")
         # (rclpy answers a rejected cancel with ERROR_NONE and no goal canceling)
         assert cancel.return_code in (CancelGoal.Response.ERROR_NONE, CancelGoal.Response.ERROR_REJECTED)
@@ -1023,12 +1025,43 @@ def test_a_cancel_once_the_trajectory_has_ended_is_rejected_and_the_goal_ends_wi
         assert result.error_code == CODES.OK and result.executed and len(driver.trajectories) == 1   # no stop sent
 
 
+def test_a_jump_of_the_joints_while_the_node_plans_an_execution_ends_it_before_anything_is_sent(monkeypatch):
+    """The palms placed elsewhere (a reset) after the node measured them to plan from: the plan starts where they
+    were. The execution went on and was judged on the jump only once following, after the trajectory had been
+    sent (before that, it waited for the trajectory's end until execution_timeout)."""
+    with planner_with_stand_in("/jump_test", speed=1.0, step=0.01) as (plan, driver, action, node):
+        cached = node.planners.get
+
+        def get(part, settings):        # the planner, whose plan first waits for the node to see a jump
+            planner = cached(part, settings)
+            plan = planner.plan
+
+            def plan_after_a_jump(request):
+                jumps = node._joint_jumps[0]
+                with driver.lock:
+                    driver.position = driver.position + np.array([0.3, -0.2])
+                deadline = time.monotonic() + 10.0
+                while node._joint_jumps[0] == jumps:
+                    assert time.monotonic() < deadline, "the node saw no jump"
+                    time.sleep(0.01)
+                return plan(request)
+
+            monkeypatch.setattr(planner, "plan", plan_after_a_jump)
+            return planner
+
+        monkeypatch.setattr(node.planners, "get", get)
+        handle = Client.wait(action.send_goal_async(reorient_goal()), "goal acceptance")
+        result = Client.wait(handle.get_result_async(), "the result", timeout=30.0).result
+        assert (result.error_code, result.executed) == (CODES.EXECUTION_FAILED, False), result.message
+        assert "the joints jumped" in result.message and not driver.trajectories
+
+
 def test_a_cancel_in_a_cruise_stops_the_palms_on_the_path_within_the_acceleration_limits():
     """Canceled at full speed, the palms slow down along the plan's path at most at max_acceleration and come to
     rest ahead, played from their motion as a joint_trajectory_controller plays the stop. The stop was a point at
     the last measured joints, which lag the palms: the palms overshot it, turned back (at 11 rad/s^2) and
     reversed onto it."""
-    with planner_with_stand_in("/stop_test", speed=1.0, step=0.01) as (plan, driver, action):
+    with planner_with_stand_in("/stop_test", speed=1.0, step=0.01) as (plan, driver, action, _):
         handle = Client.wait(action.send_goal_async(reorient_goal()), "goal acceptance")
         assert handle.accepted
         cruise = plan.times[np.flatnonzero(np.max(np.abs(plan.velocities), axis=1) >= 0.5 - 1e-9)[:2]]
@@ -1061,6 +1094,7 @@ def test_a_cancel_in_a_cruise_stops_the_palms_on_the_path_within_the_acceleratio
         rest, begin = positions[-1], positions[after][0]
         duration = stop.times[-1] - stop.times[0]
         error = np.abs(stop.positions[-1] - begin - 0.5 * duration * start_velocity)
+        assert np.max(error) <= 0.5 * 0.1, error        # (the node lagged the palms by less than 0.1 s)
         deceleration = STOP_DECELERATION * np.array(SETTINGS.max_acceleration)
         accelerations = np.diff(velocities[after], axis=0) / driver.step
         assert np.all(np.abs(accelerations) <= deceleration + 6.0 * error / duration ** 2 + 1e-6), error

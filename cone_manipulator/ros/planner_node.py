@@ -42,7 +42,8 @@ Interface (names relative to the node, node name ``cone_planner``):
   told apart by velocities and order only). The model knows the state only from
   an execution's start on: between executions, once the joints jump (between
   two stamped joint states farther than :data:`JUMP_SPEED_FACTOR` times the
-  speed limits allow: placed, as the simulation's ``~/reset`` does, not moved)
+  speed limits allow, and :data:`JUMP_TOLERANCE` more: placed, as the
+  simulation's ``~/reset`` does, not moved)
   or the driver's object state has the part at rest in another state (or lost,
   or the model has it lost and the driver does not), the estimate is forgotten
   (warned): ``has_rest_state`` false, ``lost`` false, until the next execution.
@@ -518,6 +519,10 @@ class ConePlannerNode(Node):
         # A flat start lies on the catch boundary, where the model has no stable state (as in the planner's
         # replay): the tracker ignores the joints while they are within START_TOLERANCE of the plan's first point.
         self._flat_start: np.ndarray | None = None
+        # Jumps of the joints seen (every pair of joint states, see _jump), counted, and the latest's description;
+        # while an execution runs they are judged by the speed limits it planned with.
+        self._joint_jumps: tuple[int, str] = (0, "")
+        self._jump_speeds: Sequence[float] | None = None
         # ReorientPart goals being served (by goal id): set once the joints have reached the trajectory's end.
         self._motion_ended: dict[bytes, threading.Event] = {}
 
@@ -606,9 +611,12 @@ class ConePlannerNode(Node):
             stamp = msg.header.stamp
             measured = stamp.sec + 1e-9 * stamp.nanosec if stamp.sec or stamp.nanosec else math.nan
             previous, self._joints = self._joints, JointSample(positions, moving, time.monotonic(), stamp, measured)
-            jump = _jump(previous, self._joints, self.config.settings.max_velocity)
-            if jump and self._tracker is not None and not self._execution_lock.locked():
-                self._forget_estimate(f"the joints jumped {jump} (placed, not moved: a reset of the simulation?)")
+            speeds = self.config.settings.max_velocity if self._jump_speeds is None else self._jump_speeds
+            jump = _jump(previous, self._joints, speeds)
+            if jump:
+                self._joint_jumps = (self._joint_jumps[0] + 1, jump)
+                if self._tracker is not None and not self._execution_lock.locked():
+                    self._forget_estimate(f"the joints jumped {jump} (placed, not moved: a reset of the simulation?)")
             if self._flat_start is not None and np.abs(np.subtract(positions, self._flat_start)).max() > \
                     START_TOLERANCE:
                 self._flat_start = None   # the palms have left the flat start: the part is in the start state
@@ -646,6 +654,12 @@ class ConePlannerNode(Node):
                                               f"{tracker.state or 'the part lost'} (the part did not follow the "
                                               f"plan, or was placed elsewhere)")
             self._inputs.notify_all()
+
+    def _jumped(self) -> str:
+        """An execution's end by a jump of the joints: the estimate forgotten, and why (inputs lock held)."""
+        jump = self._joint_jumps[1]
+        self._forget_estimate(f"the joints jumped {jump} during an execution")
+        return f"the joints jumped {jump} (placed, not moved: a reset of the simulation?); the execution is abandoned"
 
     def _forget_estimate(self, why: str) -> None:
         """The model cannot know the part's state any more (placed, or seen elsewhere): say so (inputs lock held)."""
@@ -782,6 +796,8 @@ class ConePlannerNode(Node):
             try:
                 outcome = self._execute(part, plan_request, response, config, feedback, cancelled, ended)
             finally:
+                with self._inputs:
+                    self._jump_speeds = None
                 self._execution_lock.release()
             if outcome.observed is not None:
                 response.executed = True
@@ -878,8 +894,9 @@ class ConePlannerNode(Node):
                 f"{publishers} publisher{'' if publishers == 1 else 's'} of it sent nothing (the ros2_control backend "
                 f"relays its controller's joint_state_broadcaster: is that running?)" if publishers else
                 "nobody publishes it: is the driver running?"))
-        planned_from = self._joints     # (an execution ends if the joints jump from here on)
-        measured = np.array(planned_from.positions)
+        with self._inputs:      # an execution ends if the joints jump from here on
+            self._jump_speeds, jumps_before = config.settings.max_velocity, self._joint_jumps[0]
+            measured = np.array(self._joints.positions)
         if request.start_configuration is not None and not request.flat_start:
             phi, beta = request.start_configuration
             if np.abs(np.array([phi, beta]) - measured).max() > START_TOLERANCE:
@@ -908,6 +925,8 @@ class ConePlannerNode(Node):
         if cancelled():     # (planning can take seconds)
             return Outcome(_CODES.CANCELED, "canceled before execution")
         with self._inputs:
+            if self._joint_jumps[0] > jumps_before:     # placed while it waited or planned: the plan starts elsewhere
+                return Outcome(_CODES.EXECUTION_FAILED, self._jumped(), None)
             self._tracker = ModelTracker(part, request.start, config.settings.limits.palm_length)
             self._flat_start = start if request.flat_start else None
             if self._flat_start is None:
@@ -917,7 +936,7 @@ class ConePlannerNode(Node):
             driver_count = self._driver_state.count if self._driver_state is not None else 0
         self._trajectory_publisher.publish(trajectory_to_msg(plan.trajectory, config.joint_names))
         self.get_logger().info(f"executing: {self._plan_summary(plan)}")
-        outcome = self._follow(part, plan, config, planned_from, driver_count, feedback, cancelled, ended)
+        outcome = self._follow(part, plan, config, jumps_before, driver_count, feedback, cancelled, ended)
         outcome = replace(outcome, message=f"{outcome.message} ({self._plan_summary(plan)})")
         self.get_logger().info(f"execution ended ({outcome.code}): {outcome.message}")
         return outcome
@@ -942,15 +961,16 @@ class ConePlannerNode(Node):
         msg = self._driver_state.msg
         return object_state_from_msg(msg) if msg.at_rest else None
 
-    def _follow(self, part: Part, plan: Plan, config: PlannerNodeConfig, planned_from: JointSample, driver_count: int,
+    def _follow(self, part: Part, plan: Plan, config: PlannerNodeConfig, jumps_before: int, driver_count: int,
                 feedback: Callable | None, cancelled: Callable[[], bool], ended: threading.Event | None = None
                 ) -> Outcome:
         """Wait for the end of the trajectory and the part at rest; feedback at each step.
 
         A cancel counts only until the joints have reached the trajectory's end (then ``ended`` is set): after
-        that nothing is left to stop, and the part is judged once at rest. Joints that jump (:func:`_jump`, by
-        the speed limits planned with) from the sample planned from on end the execution at once: the palms
-        were placed elsewhere (a simulation's ``~/reset``), no stop is sent, and the estimate is forgotten.
+        that nothing is left to stop, and the part is judged once at rest. A jump of the joints (:func:`_jump`, by
+        the speed limits planned with) since the joints were measured to plan from (``jumps_before`` jumps seen
+        then) ends the execution at once: the palms were placed elsewhere (a simulation's ``~/reset``), no stop
+        is sent, and the estimate is forgotten.
         """
         clock = self.get_clock()     # sim time with use_sim_time: the driver may run faster than real time
         started = clock.now()
@@ -962,16 +982,13 @@ class ConePlannerNode(Node):
         first = plan.trajectory.positions[0]
         away = np.flatnonzero(np.abs(plan.trajectory.positions - first).max(axis=1) > START_TOLERANCE)
         leaves = float(plan.trajectory.times[away[0]]) if away.size else math.inf
-        moved, published, arrived, previous = False, time.monotonic(), False, planned_from
+        moved, published, arrived = False, time.monotonic(), False
         while True:
             with self._inputs:
                 self._inputs.wait(POLL_PERIOD)
                 joints, driver = self._joints, self._driver_state
-                jump = _jump(previous, joints, config.settings.max_velocity)
-                if jump:
-                    self._forget_estimate(f"the joints jumped {jump} during an execution")
+                jumped = self._jumped() if self._joint_jumps[0] > jumps_before else ""
                 estimate = self._estimate()
-            previous = joints
             now = time.monotonic()
             elapsed = (clock.now() - started).nanoseconds * 1e-9
             driver_seen = driver is not None and driver.count > driver_count
@@ -981,9 +998,8 @@ class ConePlannerNode(Node):
                 arrived = True
                 if ended is not None:
                     ended.set()
-            if jump:      # before a cancel: no stop, the palms are no longer on the trajectory's path
-                return Outcome(_CODES.EXECUTION_FAILED, f"the joints jumped {jump} (placed, not moved: a reset of "
-                                                        f"the simulation?); the execution is abandoned", observed)
+            if jumped:      # before a cancel: no stop, the palms are no longer on the trajectory's path
+                return Outcome(_CODES.EXECUTION_FAILED, jumped, observed)
             if cancelled() and not arrived:
                 held = self._stop(plan.trajectory, elapsed, joints.positions, config)
                 return Outcome(_CODES.CANCELED, f"canceled after {elapsed:.2f} s; palms stopped at phi={held[0]:.4f}, "
