@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import select
 import sys
 from typing import Sequence
 
@@ -53,9 +54,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:       # Ctrl-C in a command that does not handle it itself: one line, no traceback
         print(f"cone-manipulator {command}: interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:         # the reader went away (``| head``): stop quietly, as SIGPIPE would
+    except BrokenPipeError:
+        if not _stdout_reader_gone():       # another pipe of the command's: a real error
+            raise
+        # The reader of stdout went away (``| head``): stop quietly, as SIGPIPE would.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())     # the flush at exit would fail again
         return 141
+
+
+def _stdout_reader_gone() -> bool:
+    """Whether stdout is a pipe whose reader has closed it (poll reports an error on its write end)."""
+    try:
+        descriptor = sys.stdout.fileno()
+    except (OSError, ValueError):       # no file behind stdout (e.g. captured): not a closed pipe
+        return False
+    poller = select.poll()
+    poller.register(descriptor, select.POLLOUT)
+    return any(events & select.POLLERR for _, events in poller.poll(0))
 
 
 if __name__ == "__main__":

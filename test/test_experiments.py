@@ -218,8 +218,25 @@ def test_ctrl_c_ends_a_command_with_one_line_and_no_traceback(monkeypatch, capsy
         pytest.fail("Ctrl-C propagated out of the command: a traceback")
     assert status == 130
     assert capsys.readouterr().err == "cone-manipulator plan: interrupted\n"
+
+    def broken_pipe(argv):      # a pipe of the command's own, stdout still open: the error is not hidden
+        raise BrokenPipeError("a pipe of the command's")
+
+    monkeypatch.setattr(plan_command, "cli_main", broken_pipe)
+    with pytest.raises(BrokenPipeError):
+        cli.main(["plan"])
     # The pool's workers leave Ctrl-C (SIGINT to the whole process group) to the parent: each printed a traceback.
     assert ex.run_parallel(_ignores_ctrl_c, [0, 1, 2, 3], workers=2) == [True] * 4
+
+
+def test_a_ctrl_c_after_the_last_result_of_a_pool_is_not_lost():
+    """A SIGINT while the last progress is shown only set the pool's flag, and the command carried on."""
+    def progress(done: int, total: int) -> None:
+        if done == total:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        ex.run_parallel(_ignores_ctrl_c, [0, 1, 2, 3], workers=2, progress=progress)
 
 
 @pytest.mark.parametrize("output", [[], ["--json"]])          # flushed at exit / written while printing

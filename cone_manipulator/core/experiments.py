@@ -394,6 +394,8 @@ def run_parallel(function: Callable[[SpecT], ResultT], specs: Sequence[SpecT], w
     finally:
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
+    if interrupted.is_set():        # (a Ctrl-C after the last result, or while the pool closed)
+        raise KeyboardInterrupt
     return results
 
 
