@@ -6,8 +6,9 @@ sets, in ``os.environ``:
 - ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``: DDS discovery stays on the
   loopback interface (the only network this project may use in tests);
 - ``ROS_DOMAIN_ID``: ``CONE_TEST_DOMAIN_ID`` if that is set, otherwise a
-  domain derived from the process id and made unique among concurrent test
-  processes on this machine by an exclusive lock file per domain.
+  domain derived from the process id; either is made unique among concurrent
+  test processes on this machine by an exclusive lock file per domain (a given
+  id that another process holds stops the run).
 
 Fixtures:
 
@@ -47,22 +48,30 @@ def _claim_domain_id() -> int:
         domain = int(override)
         if not 0 <= domain <= 232:
             raise ValueError(f"CONE_TEST_DOMAIN_ID={override} is not a valid ROS domain id")
+        if not _hold_domain(domain):     # (a process picking its own id could have taken it)
+            raise RuntimeError(f"CONE_TEST_DOMAIN_ID={override}: another test process holds that ROS domain id")
         return domain
     span = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1
     start = os.getpid() % span
-    lock_dir = Path(tempfile.gettempdir()) / "cone_manipulator_test_domains"
-    lock_dir.mkdir(exist_ok=True)
     for offset in range(span):
         domain = DOMAIN_ID_MIN + (start + offset) % span
-        handle = open(lock_dir / f"domain_{domain}.lock", "w")
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        _LOCK_FILES.append(handle)
-        return domain
+        if _hold_domain(domain):
+            return domain
     raise RuntimeError(f"all ROS domain ids {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are held by other test processes")
+
+
+def _hold_domain(domain: int) -> bool:
+    """Take this machine's lock on a ROS domain id for the life of the process; False if another process holds it."""
+    lock_dir = Path(tempfile.gettempdir()) / "cone_manipulator_test_domains"
+    lock_dir.mkdir(exist_ok=True)
+    handle = open(lock_dir / f"domain_{domain}.lock", "w")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.close()
+        return False
+    _LOCK_FILES.append(handle)
+    return True
 
 
 def _configure_ros_environment() -> None:
