@@ -21,65 +21,33 @@ The helper :func:`start_ros_process` does the same outside a fixture.
 
 from __future__ import annotations
 
-import fcntl
 import os
 import queue
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from pathlib import Path
 
+from cone_manipulator.ros.bringup import lock_domain, use_local_ros_environment
+
 import pytest
 
-#: ROS domain ids the tests may use (Fast DDS: ids up to 101 are safe on Linux).
-DOMAIN_ID_MIN = 1
-DOMAIN_ID_MAX = 100
-
-_LOCK_FILES: list = []  # held open for the life of the process
-
-
-def _claim_domain_id() -> int:
-    """Pick a ROS domain id no other test process on this machine holds."""
+def _configure_ros_environment() -> None:
+    """Loopback discovery and a ROS domain id of this process's own (bringup's locks, shared with demos and benches)."""
+    if "rclpy" in sys.modules:  # pragma: no cover - a guard, not a path
+        raise RuntimeError("rclpy was imported before test/conftest.py could set the ROS environment")
+    os.environ.pop("ROS_DOMAIN_ID", None)       # (the Makefile's, for the demo): each test process its own
     override = os.environ.get("CONE_TEST_DOMAIN_ID")
     if override:
         domain = int(override)
         if not 0 <= domain <= 232:
             raise ValueError(f"CONE_TEST_DOMAIN_ID={override} is not a valid ROS domain id")
-        if not _hold_domain(domain):     # (a process picking its own id could have taken it)
+        if not lock_domain(domain):     # (a process picking its own id could have taken it)
             raise RuntimeError(f"CONE_TEST_DOMAIN_ID={override}: another test process holds that ROS domain id")
-        return domain
-    span = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1
-    start = os.getpid() % span
-    for offset in range(span):
-        domain = DOMAIN_ID_MIN + (start + offset) % span
-        if _hold_domain(domain):
-            return domain
-    raise RuntimeError(f"all ROS domain ids {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are held by other test processes")
-
-
-def _hold_domain(domain: int) -> bool:
-    """Take this machine's lock on a ROS domain id for the life of the process; False if another process holds it."""
-    lock_dir = Path(tempfile.gettempdir()) / "cone_manipulator_test_domains"
-    lock_dir.mkdir(exist_ok=True)
-    handle = open(lock_dir / f"domain_{domain}.lock", "w")
-    try:
-        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        handle.close()
-        return False
-    _LOCK_FILES.append(handle)
-    return True
-
-
-def _configure_ros_environment() -> None:
-    if "rclpy" in sys.modules:  # pragma: no cover - a guard, not a path
-        raise RuntimeError("rclpy was imported before test/conftest.py could set the ROS environment")
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ.pop("ROS_STATIC_PEERS", None)
-    os.environ["ROS_DOMAIN_ID"] = str(_claim_domain_id())
+        os.environ["ROS_DOMAIN_ID"] = str(domain)       # (then only checked again, and found held by this one)
+    use_local_ros_environment()
 
 
 _configure_ros_environment()

@@ -24,6 +24,7 @@ from cone_manipulator_msgs.msg import (
     TransitionArc,
 )
 from cone_manipulator_msgs.srv import GetTransitionGraph, Reorient
+from cone_manipulator.ros import bringup
 import conftest
 from conftest import process_output, stop_process, wait_for_line
 
@@ -192,7 +193,7 @@ def test_environment_is_local(ros_env):
     assert ros_env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     assert ros_env["ROS_DOMAIN_ID"] == os.environ["ROS_DOMAIN_ID"]
     assert 0 <= int(ros_env["ROS_DOMAIN_ID"]) <= 232
-    assert len(conftest._LOCK_FILES) <= 1, "conftest.py was imported twice and claimed two domains"
+    assert len(bringup._DOMAIN_LOCKS) <= 1, "conftest.py was imported twice and claimed two domains"
 
 
 def test_other_domain_is_not_heard(node, ros_process, ros_env):

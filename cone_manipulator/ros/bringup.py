@@ -64,7 +64,7 @@ DOMAIN_ID_MIN, DOMAIN_ID_MAX = 1, 100
 _DOMAIN_LOCKS: list[IO[str]] = []   # held open for the life of the process
 
 
-def _lock_domain(domain: int) -> bool:
+def lock_domain(domain: int) -> bool:
     """Take the lock of ``domain`` (kept for the life of the process); False when another process holds it."""
     DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
     handle = open(DOMAIN_LOCK_DIR / f"domain_{domain}.lock", "w")
@@ -90,12 +90,12 @@ def use_local_ros_environment() -> str:
     given = os.environ.get("ROS_DOMAIN_ID", "").strip()
     note = ""
     if given:
-        if given.isdigit() and DOMAIN_ID_MIN <= int(given) <= DOMAIN_ID_MAX and not _lock_domain(int(given)):
+        if given.isdigit() and DOMAIN_ID_MIN <= int(given) <= DOMAIN_ID_MAX and not lock_domain(int(given)):
             note = " (WARNING: another test, demo or benchmark on this machine uses this domain too)"
     else:
         span = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1
         domain = next((DOMAIN_ID_MIN + (os.getpid() + k) % span for k in range(span)
-                       if _lock_domain(DOMAIN_ID_MIN + (os.getpid() + k) % span)), None)
+                       if lock_domain(DOMAIN_ID_MIN + (os.getpid() + k) % span)), None)
         if domain is None:
             raise RuntimeError(f"every ROS domain id {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} is in use on this machine; "
                                f"set ROS_DOMAIN_ID")
