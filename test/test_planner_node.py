@@ -832,49 +832,27 @@ def test_execution_without_a_part_sensor_judges_by_the_plan_also_when_joint_stat
     GAP_TIME apart during the motion: the model follows the plan's path between them, not a chord, so its estimate
     (the observation, without a driver object state) reaches the goal."""
     prefix = "/sparse_joints_test"
-    overrides = [Parameter("use_sim_time", value=True), Parameter("joint_states_topic", value=f"{prefix}/joint_states"),
-                 Parameter("driver_trajectory_topic", value=f"{prefix}/joint_trajectory"),
-                 Parameter("driver_object_state_topic", value=f"{prefix}/object_state")]
-    planner_context, client_context = rclpy.Context(), rclpy.Context()
-    rclpy.init(context=planner_context)
-    rclpy.init(context=client_context)
-    name = f"planner_sparse_test_{os.getpid()}"
-    node = planner_node.ConePlannerNode(name, context=planner_context, parameter_overrides=overrides)
-    client = rclpy.create_node(f"sparse_test_client_{os.getpid()}", context=client_context)
-    driver = StandInDriver(client_context, prefix)
-    executors = [SingleThreadedExecutor(context=planner_context), SingleThreadedExecutor(context=client_context)]
-    executors[0].add_node(node)
-    executors[1].add_node(client)
-    executors[1].add_node(driver.node)
-    threads = [threading.Thread(target=executor.spin, daemon=True) for executor in executors]
-    try:
-        for thread in threads:
-            thread.start()
-        reorient = client.create_client(Reorient, f"/{name}/reorient")
-        assert reorient.wait_for_service(timeout_sec=START_TIMEOUT)
-        # rectangle_2to1 from e1/right to e2/left: a chord between joint states 2 s apart ends elsewhere.
-        request = reorient_request("rectangle_2to1", 1, 2, palm=RestState.RIGHT)
-        request.goal.palm = RestState.LEFT
-        planned = Client.wait(reorient.call_async(request), "the plan")
-        assert planned.success, planned.message
-        with driver.lock:
-            driver.rest = tuple(planned.trajectory.points[0].positions)
-        request.execute = True
-        response = Client.wait(reorient.call_async(request), "the execution's answer", timeout=60.0)
-        assert response.success and response.error_code == CODES.OK, response.message
-        observed = response.observed_final_state
-        assert observed.source == ObjectState.SOURCE_MODEL and (observed.rest_state.edge_index,
-                                                                 observed.rest_state.palm) == (2, RestState.LEFT)
-    finally:
-        driver.close()
-        for executor in executors:
-            executor.shutdown()
-        for thread in threads:
-            thread.join(timeout=5.0)
-        node.destroy_node()
-        client.destroy_node()
-        rclpy.try_shutdown(context=planner_context)
-        rclpy.try_shutdown(context=client_context)
+    with planner_in_process(prefix) as (_, name, client, executor):
+        driver = StandInDriver(client.context, prefix)
+        executor.add_node(driver.node)
+        try:
+            reorient = client.create_client(Reorient, f"/{name}/reorient")
+            assert reorient.wait_for_service(timeout_sec=START_TIMEOUT)
+            # rectangle_2to1 from e1/right to e2/left: a chord between joint states 2 s apart ends elsewhere.
+            request = reorient_request("rectangle_2to1", 1, 2, palm=RestState.RIGHT)
+            request.goal.palm = RestState.LEFT
+            planned = Client.wait(reorient.call_async(request), "the plan")
+            assert planned.success, planned.message
+            with driver.lock:
+                driver.rest = tuple(planned.trajectory.points[0].positions)
+            request.execute = True
+            response = Client.wait(reorient.call_async(request), "the execution's answer", timeout=60.0)
+            assert response.success and response.error_code == CODES.OK, response.message
+            observed = response.observed_final_state
+            assert observed.source == ObjectState.SOURCE_MODEL and (observed.rest_state.edge_index,
+                                                                     observed.rest_state.palm) == (2, RestState.LEFT)
+        finally:
+            driver.close()
 
 
 # ---------------------------------------------------------------- a cancel once the trajectory has ended
@@ -950,9 +928,9 @@ class PlayingStandIn:
 
 
 @contextlib.contextmanager
-def planner_with_stand_in(prefix: str, speed: float, step: float):
-    """A planner node of this process on sim time, the plan of the module's request, a :class:`PlayingStandIn`
-    at its start and an action client: yields (plan, stand-in, action client, planner node)."""
+def planner_in_process(prefix: str):
+    """A planner node of this process on sim time, its driver topics under ``prefix``, and a client node in a
+    context of its own, both spinning: yields (the planner node, its name, the client node, the client's executor)."""
     overrides = [Parameter("use_sim_time", value=True), Parameter("joint_states_topic", value=f"{prefix}/joint_states"),
                  Parameter("driver_trajectory_topic", value=f"{prefix}/joint_trajectory"),
                  Parameter("driver_object_state_topic", value=f"{prefix}/object_state")]
@@ -966,23 +944,11 @@ def planner_with_stand_in(prefix: str, speed: float, step: float):
     executors[0].add_node(node)
     executors[1].add_node(client)
     threads = [threading.Thread(target=executor.spin, daemon=True) for executor in executors]
-    driver = None
     try:
         for thread in threads:
             thread.start()
-        reorient = client.create_client(Reorient, f"/{name}/reorient")
-        action = ActionClient(client, ReorientPart, f"/{name}/reorient_part")
-        assert reorient.wait_for_service(timeout_sec=START_TIMEOUT)
-        assert action.wait_for_server(timeout_sec=START_TIMEOUT)
-        planned = Client.wait(reorient.call_async(reorient_request()), "the plan")
-        assert planned.success, planned.message
-        driver = PlayingStandIn(client_context, prefix, planned.trajectory.points[0].positions,
-                                planned.steps[0].from_state, planned.predicted_final_state, speed, step)
-        executors[1].add_node(driver.node)
-        yield joint_trajectory_from_msg(planned.trajectory), driver, action, node
+        yield node, name, client, executors[1]
     finally:
-        if driver is not None:
-            driver.close()
         for executor in executors:
             executor.shutdown()
         for thread in threads:
@@ -991,6 +957,26 @@ def planner_with_stand_in(prefix: str, speed: float, step: float):
         client.destroy_node()
         rclpy.try_shutdown(context=planner_context)
         rclpy.try_shutdown(context=client_context)
+
+
+@contextlib.contextmanager
+def planner_with_stand_in(prefix: str, speed: float, step: float):
+    """:func:`planner_in_process`, the plan of the module's request, a :class:`PlayingStandIn` at its start and
+    an action client: yields (plan, stand-in, action client, planner node)."""
+    with planner_in_process(prefix) as (node, name, client, executor):
+        reorient = client.create_client(Reorient, f"/{name}/reorient")
+        action = ActionClient(client, ReorientPart, f"/{name}/reorient_part")
+        assert reorient.wait_for_service(timeout_sec=START_TIMEOUT)
+        assert action.wait_for_server(timeout_sec=START_TIMEOUT)
+        planned = Client.wait(reorient.call_async(reorient_request()), "the plan")
+        assert planned.success, planned.message
+        driver = PlayingStandIn(client.context, prefix, planned.trajectory.points[0].positions,
+                                planned.steps[0].from_state, planned.predicted_final_state, speed, step)
+        executor.add_node(driver.node)
+        try:
+            yield joint_trajectory_from_msg(planned.trajectory), driver, action, node
+        finally:
+            driver.close()
 
 
 def reorient_goal() -> ReorientPart.Goal:
