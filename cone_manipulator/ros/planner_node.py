@@ -21,8 +21,10 @@ Interface (names relative to the node, node name ``cone_planner``):
   model's estimate is the observation.
 - ``~/reorient_part`` (``action/ReorientPart``): the same, always executing,
   with feedback at each step; a cancel before the joints have reached the
-  trajectory's end stops the palms on its path (decelerating from its motion
-  within ``max_acceleration``: :func:`~cone_manipulator.core.trajectory.stop_on_path`) and returns CANCELED. Once
+  trajectory's end stops the palms on its path (decelerating from its motion at
+  2/3 of ``max_acceleration`` from where the node estimates them, the rest of the
+  limit a margin for that estimate's lag:
+  :func:`~cone_manipulator.core.trajectory.stop_on_path`) and returns CANCELED. Once
   they have, nothing is left to stop: a cancel is rejected, and one accepted
   just before is not acted on; the goal ends with the execution's outcome
   (SUCCEEDED or ABORTED), the part being judged at rest.
