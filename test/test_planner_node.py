@@ -640,10 +640,14 @@ def test_end_to_end_after_a_driver_reset_the_estimate_says_it_no_longer_knows_th
         request = ResetSimulation.Request(state=RestState(edge_index=edge_index, palm=palm))
         request.part.name = "example"
         request.configuration.phi, request.configuration.beta = map(float, configuration)
-        begin = len(observed)
         answer = client.wait(reset.call_async(request), "the reset's answer")
         assert answer.success, answer.message
         deadline = time.monotonic() + 20.0
+        # The driver's states from the placement on (an earlier one may have the part at rest there already)
+        while not np.allclose(client.joint_states[-1].position, configuration, atol=1e-9):
+            assert time.monotonic() < deadline, "the joints did not go where the reset placed them"
+            time.sleep(0.01)
+        begin = len(observed)
         while not any(m.at_rest and m.has_rest_state and (m.rest_state.edge_index, m.rest_state.palm)
                       == (edge_index, palm) for m in observed[begin:]):
             assert time.monotonic() < deadline, "the part did not come to rest where the reset placed it"
