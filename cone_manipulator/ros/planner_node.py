@@ -896,6 +896,11 @@ class ConePlannerNode(Node):
                 f"{publishers} publisher{'' if publishers == 1 else 's'} of it sent nothing (the ros2_control backend "
                 f"relays its controller's joint_state_broadcaster: is that running?)" if publishers else
                 "nobody publishes it: is the driver running?"))
+        resting = self._resting_state_after(arrived, timeout, cancelled)
+        if cancelled():
+            return Outcome(_CODES.CANCELED, "canceled before execution")
+        # Measured once the driver's state after the request has come (its joint states come with it): a reset
+        # of the simulation just before the request is then seen, not taken for a jump during the execution.
         with self._inputs:      # an execution ends if the joints jump from here on
             self._jump_speeds, jumps_before = config.settings.max_velocity, self._joint_jumps[0]
             measured = np.array(self._joints.positions)
@@ -905,9 +910,6 @@ class ConePlannerNode(Node):
                 raise RequestError(_CODES.INVALID_START, f"start configuration (phi={phi:.4f}, beta={beta:.4f}) is not "
                                    f"where the device is (measured phi={measured[0]:.4f}, beta={measured[1]:.4f}); "
                                    f"leave it (0, 0) to start there")
-        resting = self._resting_state_after(arrived, timeout, cancelled)
-        if cancelled():
-            return Outcome(_CODES.CANCELED, "canceled before execution")
         if resting is not None and not request.start.matches(resting.edge_normal_angle, resting.palm):
             raise RequestError(_CODES.INVALID_START, f"the part rests in {resting} (the driver's object state), not "
                                                      f"in the start {request.start}: give the state it is in")
